@@ -1,0 +1,80 @@
+//! Errors of the geometry crate: every one names the offending input.
+
+use thiserror::Error;
+
+/// Why a periodic triangulation could not be built or updated.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum GeometryError {
+    /// The box sides must be finite and strictly positive.
+    #[error("invalid periodic box {lx} x {ly}: both sides must be finite and > 0")]
+    InvalidBox {
+        /// Requested side along x.
+        lx: f64,
+        /// Requested side along y.
+        ly: f64,
+    },
+    /// The box is so elongated that its short side vanishes on the exact grid.
+    #[error(
+        "periodic box {lx} x {ly} is too elongated: the short side is below the exact \
+         coordinate grid ({grid:e}) set by the long side"
+    )]
+    DegenerateBox {
+        /// Requested side along x.
+        lx: f64,
+        /// Requested side along y.
+        ly: f64,
+        /// Grid spacing of exact coordinates.
+        grid: f64,
+    },
+    /// A point coordinate is NaN or infinite.
+    #[error("point {index} has a non-finite coordinate ({x}, {y})")]
+    NonFinite {
+        /// Index of the point in the caller's order.
+        index: usize,
+        /// Its x coordinate.
+        x: f64,
+        /// Its y coordinate.
+        y: f64,
+    },
+    /// Two points sit at the same place on the torus (after wrapping into the box and
+    /// rounding to the exact coordinate grid).
+    #[error(
+        "points {first} and {second} coincide on the torus (after wrapping and rounding to \
+         the {grid:e} grid): a Voronoi cell would be empty"
+    )]
+    CoincidentPoints {
+        /// Index of one point.
+        first: usize,
+        /// Index of the other point.
+        second: usize,
+        /// Grid spacing of exact coordinates.
+        grid: f64,
+    },
+    /// No points were given.
+    #[error("a periodic tessellation needs at least 1 point, got 0")]
+    Empty,
+    /// The number of positions or displacements does not match the triangulation.
+    #[error("expected {expected} points, got {got}")]
+    LengthMismatch {
+        /// Number of cells in the triangulation.
+        expected: usize,
+        /// Number supplied.
+        got: usize,
+    },
+    /// A displacement is NaN, infinite, or so large that the run has clearly blown up.
+    #[error(
+        "displacement of point {index} is ({dx}, {dy}): not finite or larger than the box; \
+         the time step is too large or the forces diverged"
+    )]
+    BadDisplacement {
+        /// Index of the point.
+        index: usize,
+        /// Displacement along x.
+        dx: f64,
+        /// Displacement along y.
+        dy: f64,
+    },
+    /// Internal consistency failure (a bug): reported rather than panicking.
+    #[error("internal error in the periodic triangulation: {0}")]
+    Internal(String),
+}

@@ -1,0 +1,159 @@
+//! The rectangular periodic box and the exact coordinate grid.
+//!
+//! Exact predicates on a torus are only consistent if a point and its periodic
+//! image `p + (sx Lx, sy Ly)` are both represented exactly. We therefore keep
+//! every coordinate and both box sides on one grid of spacing `h = 2^e`, with
+//! `h` about `2^-46` times the longer side. Then every image shift used
+//! anywhere (|s| < 64) is exact in f64, and Shewchuk's adaptive predicates give
+//! the same answer through whichever image they are evaluated.
+
+use crate::GeometryError;
+
+/// Bits of resolution below the longer box side: `grid = 2^(ceil(log2 L) - GRID_BITS)`.
+pub const GRID_BITS: i32 = 46;
+
+/// A rectangular periodic domain `[0, lx) x [0, ly)` with its exact coordinate grid.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PeriodicBox {
+    lx: f64,
+    ly: f64,
+    grid: f64,
+}
+
+impl PeriodicBox {
+    /// A box of sides `lx` x `ly`. Both sides are rounded to the exact grid
+    /// (relative change below 2e-14); [`PeriodicBox::lx`] returns the value used.
+    pub fn new(lx: f64, ly: f64) -> Result<Self, GeometryError> {
+        if !(lx.is_finite() && ly.is_finite() && lx > 0.0 && ly > 0.0) {
+            return Err(GeometryError::InvalidBox { lx, ly });
+        }
+        let longest = lx.max(ly);
+        let exponent = longest.log2().ceil() as i32 - GRID_BITS;
+        let grid = 2f64.powi(exponent);
+        let snapped_x = (lx / grid).round() * grid;
+        let snapped_y = (ly / grid).round() * grid;
+        if snapped_x < 64.0 * grid || snapped_y < 64.0 * grid {
+            return Err(GeometryError::DegenerateBox { lx, ly, grid });
+        }
+        Ok(Self {
+            lx: snapped_x,
+            ly: snapped_y,
+            grid,
+        })
+    }
+
+    /// A square box of side `l`.
+    pub fn square(l: f64) -> Result<Self, GeometryError> {
+        Self::new(l, l)
+    }
+
+    /// Side along x (on the exact grid).
+    #[inline]
+    pub fn lx(&self) -> f64 {
+        self.lx
+    }
+
+    /// Side along y (on the exact grid).
+    #[inline]
+    pub fn ly(&self) -> f64 {
+        self.ly
+    }
+
+    /// Box area `lx * ly`.
+    #[inline]
+    pub fn area(&self) -> f64 {
+        self.lx * self.ly
+    }
+
+    /// Spacing of the exact coordinate grid.
+    #[inline]
+    pub fn grid(&self) -> f64 {
+        self.grid
+    }
+
+    /// Round a coordinate to the nearest grid point (exact: `grid` is a power of two).
+    #[inline]
+    pub fn snap(&self, x: f64) -> f64 {
+        (x / self.grid).round() * self.grid
+    }
+
+    /// Wrap one coordinate into `[0, side)` and round it to the grid; returns the
+    /// wrapped value and the number of box lengths `k` removed (`x ~ wrapped + k side`).
+    #[inline]
+    fn wrap_axis(&self, x: f64, side: f64) -> (f64, i32) {
+        let mut k = (x / side).floor();
+        let mut wrapped = self.snap(x - k * side);
+        // Rounding can land on `side` or just below 0: fix by exact grid shifts.
+        while wrapped >= side {
+            wrapped -= side;
+            k += 1.0;
+        }
+        while wrapped < 0.0 {
+            wrapped += side;
+            k -= 1.0;
+        }
+        (wrapped, k as i32)
+    }
+
+    /// Wrap a point into the box and onto the grid: returns `([x, y], [kx, ky])`
+    /// with `point ~ wrapped + (kx lx, ky ly)`.
+    #[inline]
+    pub fn wrap(&self, p: [f64; 2]) -> ([f64; 2], [i32; 2]) {
+        let (x, kx) = self.wrap_axis(p[0], self.lx);
+        let (y, ky) = self.wrap_axis(p[1], self.ly);
+        ([x, y], [kx, ky])
+    }
+
+    /// The minimum-image form of a separation vector.
+    #[inline]
+    pub fn minimum_image(&self, d: [f64; 2]) -> [f64; 2] {
+        [
+            d[0] - self.lx * (d[0] / self.lx).round(),
+            d[1] - self.ly * (d[1] / self.ly).round(),
+        ]
+    }
+
+    /// Coordinates of `p` shifted by the image offset `s` (exact for grid points).
+    #[inline]
+    pub fn shifted(&self, p: [f64; 2], s: [i32; 2]) -> [f64; 2] {
+        [p[0] + s[0] as f64 * self.lx, p[1] + s[1] as f64 * self.ly]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rejects_bad_boxes() {
+        assert!(PeriodicBox::new(0.0, 1.0).is_err());
+        assert!(PeriodicBox::new(-1.0, 1.0).is_err());
+        assert!(PeriodicBox::new(f64::NAN, 1.0).is_err());
+        assert!(PeriodicBox::new(1.0, f64::INFINITY).is_err());
+        assert!(matches!(
+            PeriodicBox::new(1.0, 1e-14),
+            Err(GeometryError::DegenerateBox { .. })
+        ));
+    }
+
+    #[test]
+    fn wrap_is_exact_and_in_range() {
+        let b = PeriodicBox::new(1000f64.sqrt(), 7.3).unwrap();
+        for &x in &[-1e-300, -0.0, 0.0, b.lx(), b.lx() * 3.5, -b.lx() * 2.0 - 1e-3, 1e6] {
+            let ([wx, _], [kx, _]) = b.wrap([x, 0.0]);
+            assert!((0.0..b.lx()).contains(&wx), "{x} -> {wx}");
+            assert_eq!(b.snap(wx), wx);
+            assert!((wx + kx as f64 * b.lx() - x).abs() <= 1e-9 * x.abs().max(1.0));
+            // An image shift of a grid point is exact: shifting back recovers it.
+            let s = wx + 5.0 * b.lx();
+            assert_eq!(s - 5.0 * b.lx(), wx);
+        }
+    }
+
+    #[test]
+    fn box_sides_change_by_less_than_grid() {
+        let b = PeriodicBox::new(1000f64.sqrt(), 2.0).unwrap();
+        assert!((b.lx() - 1000f64.sqrt()).abs() <= b.grid());
+        assert_eq!(b.ly(), 2.0);
+    }
+}

@@ -1,0 +1,885 @@
+//! The periodic Delaunay triangulation on a rectangular torus, and its
+//! maintenance by exact edge flips as the points move.
+//!
+//! Each triangle is stored once, as three cell indices in counter-clockwise
+//! order with the periodic image offset of each corner (corner 0 always at
+//! offset zero): its geometry is `pos[v_k] + off_k * (lx, ly)`. Adjacency
+//! stores, for the edge opposite corner `k`, the neighbouring triangle and
+//! the corner of it opposite the same edge. Frames of two neighbours differ by
+//! a lattice translation read off a shared vertex.
+//!
+//! The build triangulates the points plus a band of their images in the plane
+//! (exact, perturbed predicates: ties are broken identically for every image),
+//! then keeps each triangle whose lexicographically smallest corner lies in the
+//! primary box. It accepts the result only if every kept triangle's circumdisk
+//! lies inside the band and exactly `2N` were kept, which proves it is the
+//! unique (perturbed) periodic Delaunay triangulation; otherwise it widens the
+//! band and retries.
+
+use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
+use crate::predicates::{in_circle_perturbed, orient2d};
+use crate::{GeometryError, PeriodicBox};
+
+/// A pair of cells whose Delaunay edge changed in one update.
+///
+/// A flip is a T1 neighbour exchange: the edge `lost[0]-lost[1]` disappears and
+/// `gained[0]-gained[1]` appears. After a full rebuild (rare, see
+/// [`UpdateReport::rebuilt`]) the pairing is not known: lost edges are then
+/// reported with `gained = [NO_CELL; 2]` and gained edges with `lost = [NO_CELL; 2]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EdgeFlip {
+    /// The two cells that stop being neighbours.
+    pub lost: [u32; 2],
+    /// The two cells that become neighbours.
+    pub gained: [u32; 2],
+}
+
+/// Placeholder cell index in [`EdgeFlip`] for an unpaired change.
+pub const NO_CELL: u32 = u32::MAX;
+
+/// What one [`PeriodicTriangulation::displace`] call did to the topology.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct UpdateReport {
+    /// Edge flips made (each one a T1 event).
+    pub flips: usize,
+    /// Extra sub-steps taken because a full move would have inverted a triangle.
+    pub substeps: usize,
+    /// Whether the update fell back to rebuilding the triangulation from scratch.
+    pub rebuilt: bool,
+}
+
+/// Cumulative counters over the life of a triangulation.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct TopologyCounters {
+    /// Total edge flips.
+    pub flips: u64,
+    /// Total extra sub-steps (moves split because a triangle would invert).
+    pub substeps: u64,
+    /// Total full rebuilds after the initial build.
+    pub rebuilds: u64,
+}
+
+/// For each cell, the triangle corners around it in counter-clockwise order
+/// (compressed rows: cell `i` owns `corners[start[i]..start[i + 1]]`).
+#[derive(Debug, Clone, Default)]
+pub struct CellFans {
+    /// Row starts, `n + 1` entries.
+    pub start: Vec<u32>,
+    /// Packed corners `(triangle << 2) | corner`, CCW around each cell.
+    pub corners: Vec<u32>,
+    /// For each triangle and corner, its position in `corners`.
+    pub slot_of_corner: Vec<[u32; 3]>,
+}
+
+#[inline]
+fn pack(t: u32, k: usize) -> u32 {
+    (t << 2) | k as u32
+}
+
+#[inline]
+fn unpack(x: u32) -> (u32, usize) {
+    (x >> 2, (x & 3) as usize)
+}
+
+#[inline]
+fn next(k: usize) -> usize {
+    if k == 2 {
+        0
+    } else {
+        k + 1
+    }
+}
+
+#[inline]
+fn prev(k: usize) -> usize {
+    if k == 0 {
+        2
+    } else {
+        k - 1
+    }
+}
+
+#[inline]
+fn sub_offset(a: [i32; 2], b: [i32; 2]) -> [i32; 2] {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+#[inline]
+fn add_offset(a: [i32; 2], b: [i32; 2]) -> [i32; 2] {
+    [a[0] + b[0], a[1] + b[1]]
+}
+
+/// The periodic Delaunay triangulation of `N` points on a torus, with its
+/// dual Voronoi structure (see [`crate::VoronoiGeometry`]).
+#[derive(Debug, Clone)]
+pub struct PeriodicTriangulation {
+    periodic_box: PeriodicBox,
+    positions: Vec<[f64; 2]>,
+    triangles: Vec<[u32; 3]>,
+    offsets: Vec<[[i32; 2]; 3]>,
+    adjacency: Vec<[u32; 3]>,
+    vertex_corner: Vec<u32>,
+    fans: CellFans,
+    counters: TopologyCounters,
+    flips: Vec<EdgeFlip>,
+    // Scratch reused by every update, so the time step does not allocate.
+    candidate: Vec<[f64; 2]>,
+    remaining: Vec<[f64; 2]>,
+    stack: Vec<u32>,
+}
+
+/// Where the Lawson pass stopped.
+enum FlipOutcome {
+    Delaunay,
+    NeedsRebuild,
+}
+
+impl PeriodicTriangulation {
+    /// Triangulate `points` (any real coordinates: they are wrapped into the box
+    /// and rounded to its exact grid).
+    ///
+    /// Errors: no points, a NaN or infinite coordinate, two points that coincide
+    /// on the torus.
+    pub fn new(points: &[[f64; 2]], periodic_box: PeriodicBox) -> Result<Self, GeometryError> {
+        if points.is_empty() {
+            return Err(GeometryError::Empty);
+        }
+        let mut positions = Vec::with_capacity(points.len());
+        for (index, p) in points.iter().enumerate() {
+            if !(p[0].is_finite() && p[1].is_finite()) {
+                return Err(GeometryError::NonFinite {
+                    index,
+                    x: p[0],
+                    y: p[1],
+                });
+            }
+            positions.push(periodic_box.wrap(*p).0);
+        }
+        let mut tri = Self {
+            periodic_box,
+            positions,
+            triangles: Vec::new(),
+            offsets: Vec::new(),
+            adjacency: Vec::new(),
+            vertex_corner: Vec::new(),
+            fans: CellFans::default(),
+            counters: TopologyCounters::default(),
+            flips: Vec::new(),
+            candidate: Vec::new(),
+            remaining: Vec::new(),
+            stack: Vec::new(),
+        };
+        tri.rebuild_topology()?;
+        Ok(tri)
+    }
+
+    /// The periodic box.
+    #[inline]
+    pub fn periodic_box(&self) -> &PeriodicBox {
+        &self.periodic_box
+    }
+
+    /// Number of cells (points).
+    #[inline]
+    pub fn n_cells(&self) -> usize {
+        self.positions.len()
+    }
+
+    /// Positions, wrapped into the box and on the exact grid.
+    #[inline]
+    pub fn positions(&self) -> &[[f64; 2]] {
+        &self.positions
+    }
+
+    /// Triangles as three cell indices, counter-clockwise (`2N` of them).
+    #[inline]
+    pub fn triangles(&self) -> &[[u32; 3]] {
+        &self.triangles
+    }
+
+    /// Periodic image offset of each triangle corner (corner 0 is `[0, 0]`).
+    #[inline]
+    pub fn offsets(&self) -> &[[[i32; 2]; 3]] {
+        &self.offsets
+    }
+
+    /// For triangle `t` and corner `k`: the packed `(neighbour << 2) | corner`
+    /// across the edge opposite `k`.
+    #[inline]
+    pub fn adjacency(&self) -> &[[u32; 3]] {
+        &self.adjacency
+    }
+
+    /// Counter-clockwise fans of triangle corners around every cell.
+    #[inline]
+    pub fn fans(&self) -> &CellFans {
+        &self.fans
+    }
+
+    /// Cumulative flip, sub-step and rebuild counters.
+    #[inline]
+    pub fn counters(&self) -> TopologyCounters {
+        self.counters
+    }
+
+    /// The topology changes made by the last [`Self::displace`] call.
+    #[inline]
+    pub fn last_flips(&self) -> &[EdgeFlip] {
+        &self.flips
+    }
+
+    /// Position of corner `k` of triangle `t` in the triangle's frame.
+    #[inline]
+    pub fn corner_position(&self, t: usize, k: usize) -> [f64; 2] {
+        let v = self.triangles[t][k] as usize;
+        self.periodic_box.shifted(self.positions[v], self.offsets[t][k])
+    }
+
+    /// Unpack an adjacency entry into `(triangle, corner)`.
+    #[inline]
+    pub fn unpack_corner(packed: u32) -> (usize, usize) {
+        let (t, k) = unpack(packed);
+        (t as usize, k)
+    }
+
+    /// The neighbouring cells of cell `i` as `(cell, image offset of that
+    /// neighbour relative to i)`, CCW, one entry per Delaunay edge. Entry `s`
+    /// is the neighbour across the Voronoi edge from vertex `s` to vertex `s + 1`
+    /// of the cell's polygon (see [`crate::VoronoiGeometry`]).
+    pub fn neighbours_of(&self, i: usize) -> Vec<(u32, [i32; 2])> {
+        let f = &self.fans;
+        (f.start[i]..f.start[i + 1])
+            .map(|slot| {
+                let (t, k) = unpack(f.corners[slot as usize]);
+                let t = t as usize;
+                let j = prev(k);
+                (
+                    self.triangles[t][j],
+                    sub_offset(self.offsets[t][j], self.offsets[t][k]),
+                )
+            })
+            .collect()
+    }
+
+    fn rebuild_topology(&mut self) -> Result<(), GeometryError> {
+        let n = self.positions.len();
+        let b = self.periodic_box;
+        let (lx, ly) = (b.lx(), b.ly());
+        let spacing = (b.area() / n as f64).sqrt();
+        let mut pad = (3.0 * spacing).min(lx.max(ly));
+        let limit = 4.0 * lx.max(ly) + 4.0 * spacing;
+        loop {
+            if let Some(found) = self.try_build(pad)? {
+                let (triangles, offsets) = found;
+                self.triangles = triangles;
+                self.offsets = offsets;
+                if self.link_adjacency() {
+                    self.rebuild_fans()?;
+                    return Ok(());
+                }
+            }
+            if pad >= limit {
+                return Err(GeometryError::Internal(format!(
+                    "no consistent periodic triangulation found with an image band of {pad}"
+                )));
+            }
+            pad = (pad * 2.0).min(limit);
+        }
+    }
+
+    /// Triangulate the points with an image band of width `pad`; `None` if the
+    /// band was too thin to certify the result.
+    #[allow(clippy::type_complexity)]
+    fn try_build(
+        &self,
+        pad: f64,
+    ) -> Result<Option<(Vec<[u32; 3]>, Vec<[[i32; 2]; 3]>)>, GeometryError> {
+        let n = self.positions.len();
+        let b = self.periodic_box;
+        let (lx, ly) = (b.lx(), b.ly());
+        let mut coords: Vec<[f64; 2]> = Vec::with_capacity(n + n / 4 + 64);
+        let mut origin: Vec<(u32, [i32; 2])> = Vec::with_capacity(coords.capacity());
+        let range = |x: f64, side: f64| {
+            let lo = ((-pad - x) / side).floor() as i32 - 1;
+            let hi = ((side + pad - x) / side).ceil() as i32 + 1;
+            (lo, hi)
+        };
+        for (i, &p) in self.positions.iter().enumerate() {
+            let (sx0, sx1) = range(p[0], lx);
+            let (sy0, sy1) = range(p[1], ly);
+            for sx in sx0..=sx1 {
+                let x = p[0] + sx as f64 * lx;
+                if x < -pad || x >= lx + pad {
+                    continue;
+                }
+                for sy in sy0..=sy1 {
+                    let y = p[1] + sy as f64 * ly;
+                    if y < -pad || y >= ly + pad {
+                        continue;
+                    }
+                    coords.push([x, y]);
+                    origin.push((i as u32, [sx, sy]));
+                }
+            }
+        }
+        let order = hilbert_order(&coords);
+        let planar = PlanarDelaunay::build(coords, &order).map_err(|c| {
+            let (a, bb) = (origin[c.0 as usize].0, origin[c.1 as usize].0);
+            GeometryError::CoincidentPoints {
+                first: a.min(bb) as usize,
+                second: a.max(bb) as usize,
+                grid: b.grid(),
+            }
+        })?;
+        let real = planar.n_real() as u32;
+        let margin = 1e-6 * spacing_of(&b, n) + 1e-9 * lx.max(ly);
+        let (safe_lo, safe_hi) = ([-pad + margin, -pad + margin], [lx + pad - margin, ly + pad - margin]);
+        let mut triangles = Vec::with_capacity(2 * n);
+        let mut offsets = Vec::with_capacity(2 * n);
+        for v in &planar.triangles {
+            if v.iter().any(|&x| x >= real) {
+                continue;
+            }
+            let pts = [
+                planar.points[v[0] as usize],
+                planar.points[v[1] as usize],
+                planar.points[v[2] as usize],
+            ];
+            let mut anchor = 0;
+            for k in 1..3 {
+                let (p, q) = (pts[k], pts[anchor]);
+                if p[0] < q[0] || (p[0] == q[0] && p[1] < q[1]) {
+                    anchor = k;
+                }
+            }
+            if origin[v[anchor] as usize].1 != [0, 0] {
+                continue;
+            }
+            let (centre, radius) = circumcircle(pts[0], pts[1], pts[2]);
+            if !(centre[0] - radius >= safe_lo[0]
+                && centre[1] - radius >= safe_lo[1]
+                && centre[0] + radius <= safe_hi[0]
+                && centre[1] + radius <= safe_hi[1])
+            {
+                return Ok(None);
+            }
+            let base = origin[v[0] as usize].1;
+            triangles.push([
+                origin[v[0] as usize].0,
+                origin[v[1] as usize].0,
+                origin[v[2] as usize].0,
+            ]);
+            offsets.push([
+                [0, 0],
+                sub_offset(origin[v[1] as usize].1, base),
+                sub_offset(origin[v[2] as usize].1, base),
+            ]);
+        }
+        if triangles.len() != 2 * n {
+            return Ok(None);
+        }
+        Ok(Some((triangles, offsets)))
+    }
+
+    /// Pair every half-edge with its twin through a per-cell list of corners.
+    /// Returns false if some edge has no unique twin (the band was too thin).
+    fn link_adjacency(&mut self) -> bool {
+        let n = self.positions.len();
+        let nt = self.triangles.len();
+        let mut start = vec![0u32; n + 1];
+        for v in &self.triangles {
+            for &c in v {
+                start[c as usize + 1] += 1;
+            }
+        }
+        for i in 0..n {
+            start[i + 1] += start[i];
+        }
+        let mut fill = start.clone();
+        let mut corners = vec![0u32; 3 * nt];
+        for (t, v) in self.triangles.iter().enumerate() {
+            for (k, &c) in v.iter().enumerate() {
+                corners[fill[c as usize] as usize] = pack(t as u32, k);
+                fill[c as usize] += 1;
+            }
+        }
+        self.adjacency = vec![[NONE; 3]; nt];
+        for t in 0..nt {
+            for k in 0..3 {
+                let (ka, kb) = (next(k), prev(k));
+                let a = self.triangles[t][ka];
+                let b = self.triangles[t][kb];
+                let rel = sub_offset(self.offsets[t][kb], self.offsets[t][ka]);
+                let mut twin = NONE;
+                for &packed in &corners[start[a as usize] as usize..start[a as usize + 1] as usize] {
+                    let (t2, j) = unpack(packed);
+                    let m = prev(j);
+                    let v2 = &self.triangles[t2 as usize];
+                    let o2 = &self.offsets[t2 as usize];
+                    if v2[m] == b && sub_offset(o2[j], o2[m]) == [-rel[0], -rel[1]] {
+                        if twin != NONE {
+                            return false;
+                        }
+                        twin = pack(t2, next(j));
+                    }
+                }
+                if twin == NONE {
+                    return false;
+                }
+                self.adjacency[t][k] = twin;
+            }
+        }
+        self.vertex_corner = (0..n).map(|i| corners[start[i] as usize]).collect();
+        true
+    }
+
+    /// Walk each cell's corners counter-clockwise into [`CellFans`].
+    fn rebuild_fans(&mut self) -> Result<(), GeometryError> {
+        let n = self.positions.len();
+        let nt = self.triangles.len();
+        let fans = &mut self.fans;
+        fans.start.clear();
+        fans.start.resize(n + 1, 0);
+        for v in &self.triangles {
+            for &c in v {
+                fans.start[c as usize + 1] += 1;
+            }
+        }
+        for i in 0..n {
+            fans.start[i + 1] += fans.start[i];
+        }
+        fans.corners.clear();
+        fans.corners.resize(3 * nt, 0);
+        fans.slot_of_corner.clear();
+        fans.slot_of_corner.resize(nt, [0; 3]);
+        for i in 0..n {
+            let (begin, end) = (fans.start[i], fans.start[i + 1]);
+            let first = self.vertex_corner[i];
+            let mut current = first;
+            let mut slot = begin;
+            loop {
+                if slot == end {
+                    return Err(GeometryError::Internal(format!(
+                        "the corner fan of cell {i} does not close"
+                    )));
+                }
+                let (t, k) = unpack(current);
+                fans.corners[slot as usize] = current;
+                fans.slot_of_corner[t as usize][k] = slot;
+                slot += 1;
+                let (t2, k2) = unpack(self.adjacency[t as usize][next(k)]);
+                current = pack(t2, next(k2));
+                if current == first {
+                    break;
+                }
+            }
+            if slot != end {
+                return Err(GeometryError::Internal(format!(
+                    "the corner fan of cell {i} closes early"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Move every point by `displacements` and restore the Delaunay property.
+    ///
+    /// Positions are rounded to the exact grid and wrapped into the box. When a
+    /// point is wrapped, `image_shifts[i]` (if given) is incremented by the
+    /// number of box lengths it crossed, so unwrapped trajectories stay exact.
+    /// Every edge flip is recorded (see [`Self::last_flips`]). If the full move
+    /// would invert a triangle, the move is split into sub-steps, each followed
+    /// by flips; only if that fails is the triangulation rebuilt.
+    ///
+    /// Errors: wrong length; a displacement that is not finite or not smaller
+    /// than half the shorter box side (a sign of a blown-up run).
+    pub fn displace(
+        &mut self,
+        displacements: &[[f64; 2]],
+        mut image_shifts: Option<&mut [[i32; 2]]>,
+    ) -> Result<UpdateReport, GeometryError> {
+        let n = self.positions.len();
+        if displacements.len() != n {
+            return Err(GeometryError::LengthMismatch {
+                expected: n,
+                got: displacements.len(),
+            });
+        }
+        if let Some(shifts) = image_shifts.as_deref() {
+            if shifts.len() != n {
+                return Err(GeometryError::LengthMismatch {
+                    expected: n,
+                    got: shifts.len(),
+                });
+            }
+        }
+        let max_step = 0.5 * self.periodic_box.lx().min(self.periodic_box.ly());
+        for (index, d) in displacements.iter().enumerate() {
+            if !(d[0].abs() < max_step && d[1].abs() < max_step) {
+                return Err(GeometryError::BadDisplacement {
+                    index,
+                    dx: d[0],
+                    dy: d[1],
+                });
+            }
+        }
+        self.flips.clear();
+        let mut report = UpdateReport::default();
+        self.remaining.clear();
+        self.remaining.extend_from_slice(displacements);
+        let mut level = 0u32;
+        let mut attempts = 0usize;
+        loop {
+            attempts += 1;
+            if attempts > 256 || level > 48 {
+                self.rebuild_at_remaining(&mut image_shifts)?;
+                report.rebuilt = true;
+                break;
+            }
+            let fraction = 0.5f64.powi(level as i32);
+            self.fill_candidate(fraction);
+            if !self.all_positive_with_candidate() {
+                level += 1;
+                report.substeps += 1;
+                continue;
+            }
+            self.commit_candidate(&mut image_shifts);
+            match self.restore_delaunay(&mut report.flips) {
+                FlipOutcome::Delaunay => {}
+                FlipOutcome::NeedsRebuild => {
+                    self.rebuild_at_remaining(&mut image_shifts)?;
+                    report.rebuilt = true;
+                    break;
+                }
+            }
+            if level == 0 {
+                break;
+            }
+            level -= 1;
+        }
+        if report.flips > 0 && !report.rebuilt {
+            self.rebuild_fans()?;
+        }
+        self.counters.flips += report.flips as u64;
+        self.counters.substeps += report.substeps as u64;
+        self.counters.rebuilds += u64::from(report.rebuilt);
+        Ok(report)
+    }
+
+    fn fill_candidate(&mut self, fraction: f64) {
+        let b = self.periodic_box;
+        self.candidate.clear();
+        self.candidate.extend(
+            self.positions
+                .iter()
+                .zip(&self.remaining)
+                .map(|(p, d)| [b.snap(p[0] + d[0] * fraction), b.snap(p[1] + d[1] * fraction)]),
+        );
+    }
+
+    fn all_positive_with_candidate(&self) -> bool {
+        let b = self.periodic_box;
+        self.triangles.iter().zip(&self.offsets).all(|(v, o)| {
+            let a = self.candidate[v[0] as usize];
+            let p = b.shifted(self.candidate[v[1] as usize], o[1]);
+            let q = b.shifted(self.candidate[v[2] as usize], o[2]);
+            orient2d(a, p, q) > 0.0
+        })
+    }
+
+    /// Adopt the candidate positions, wrap them, and fix the offsets of the
+    /// triangles around every wrapped point.
+    fn commit_candidate(&mut self, image_shifts: &mut Option<&mut [[i32; 2]]>) {
+        let b = self.periodic_box;
+        for i in 0..self.positions.len() {
+            let c = self.candidate[i];
+            let old = self.positions[i];
+            self.remaining[i][0] -= c[0] - old[0];
+            self.remaining[i][1] -= c[1] - old[1];
+            let (wrapped, shift) = b.wrap(c);
+            self.positions[i] = wrapped;
+            if shift != [0, 0] {
+                if let Some(shifts) = image_shifts.as_deref_mut() {
+                    shifts[i] = add_offset(shifts[i], shift);
+                }
+                self.shift_cell_offsets(i, shift);
+            }
+        }
+    }
+
+    /// Cell `i` was moved by `-shift` box lengths: add `shift` to its offset in
+    /// every triangle around it so no triangle's geometry changes.
+    fn shift_cell_offsets(&mut self, i: usize, shift: [i32; 2]) {
+        let first = self.vertex_corner[i];
+        let mut current = first;
+        loop {
+            let (t, k) = unpack(current);
+            let t = t as usize;
+            self.offsets[t][k] = add_offset(self.offsets[t][k], shift);
+            if k == 0 {
+                let base = self.offsets[t][0];
+                for corner in self.offsets[t].iter_mut() {
+                    *corner = sub_offset(*corner, base);
+                }
+            }
+            let (t2, k2) = unpack(self.adjacency[t][next(k)]);
+            current = pack(t2, next(k2));
+            if current == first {
+                break;
+            }
+        }
+    }
+
+    fn rebuild_at_remaining(
+        &mut self,
+        image_shifts: &mut Option<&mut [[i32; 2]]>,
+    ) -> Result<(), GeometryError> {
+        let before = self.edge_set();
+        let b = self.periodic_box;
+        for i in 0..self.positions.len() {
+            let p = self.positions[i];
+            let d = self.remaining[i];
+            let (wrapped, shift) = b.wrap([p[0] + d[0], p[1] + d[1]]);
+            self.positions[i] = wrapped;
+            if let Some(shifts) = image_shifts.as_deref_mut() {
+                shifts[i] = add_offset(shifts[i], shift);
+            }
+            self.remaining[i] = [0.0, 0.0];
+        }
+        self.rebuild_topology()?;
+        let after = self.edge_set();
+        self.flips.retain(|_| false);
+        for e in before.difference(&after) {
+            self.flips.push(EdgeFlip {
+                lost: [e.0, e.1],
+                gained: [NO_CELL; 2],
+            });
+        }
+        for e in after.difference(&before) {
+            self.flips.push(EdgeFlip {
+                lost: [NO_CELL; 2],
+                gained: [e.0, e.1],
+            });
+        }
+        Ok(())
+    }
+
+    /// Every undirected edge once, as `(a, b, offset of b from a)` in its
+    /// canonical (smaller) orientation.
+    fn edge_set(&self) -> std::collections::BTreeSet<(u32, u32, i32, i32)> {
+        let mut set = std::collections::BTreeSet::new();
+        for (t, v) in self.triangles.iter().enumerate() {
+            for k in 0..3 {
+                let (a, b) = (v[next(k)], v[prev(k)]);
+                let d = sub_offset(self.offsets[t][prev(k)], self.offsets[t][next(k)]);
+                set.insert((a, b, d[0], d[1]).min((b, a, -d[0], -d[1])));
+            }
+        }
+        set
+    }
+
+    /// Positions of the corner opposite edge `k` of `t`, the edge itself, and the
+    /// far apex across it, all in `t`'s frame: `(r, p, q, s)`.
+    #[inline]
+    fn quad(&self, t: usize, k: usize, t2: usize, k2: usize) -> ([f64; 2], [f64; 2], [f64; 2], [f64; 2], [i32; 2]) {
+        let b = self.periodic_box;
+        let v = &self.triangles[t];
+        let o = &self.offsets[t];
+        let (kp, kq) = (next(k), prev(k));
+        // p sits at corner prev(k2) of t2; the frames differ by this translation.
+        let frame = sub_offset(o[kp], self.offsets[t2][prev(k2)]);
+        let s_offset = add_offset(self.offsets[t2][k2], frame);
+        let r = b.shifted(self.positions[v[k] as usize], o[k]);
+        let p = b.shifted(self.positions[v[kp] as usize], o[kp]);
+        let q = b.shifted(self.positions[v[kq] as usize], o[kq]);
+        let s = b.shifted(self.positions[self.triangles[t2][k2] as usize], s_offset);
+        (r, p, q, s, s_offset)
+    }
+
+    #[inline]
+    fn edge_is_illegal(&self, t: usize, k: usize) -> bool {
+        let (t2, k2) = unpack(self.adjacency[t][k]);
+        let (r, p, q, s, _) = self.quad(t, k, t2 as usize, k2);
+        in_circle_perturbed(r, p, q, s)
+    }
+
+    /// Lawson's flip algorithm with exact perturbed incircle tests.
+    fn restore_delaunay(&mut self, flips: &mut usize) -> FlipOutcome {
+        let nt = self.triangles.len();
+        let cap = 20 * nt + 1000;
+        let mut made = 0usize;
+        self.stack.clear();
+        for t in 0..nt {
+            for k in 0..3 {
+                let (t2, k2) = unpack(self.adjacency[t][k]);
+                // Visit each edge once, from its lower (triangle, corner) side.
+                if (t2 as usize, k2) < (t, k) {
+                    continue;
+                }
+                if self.edge_is_illegal(t, k) && !self.flip_edge(t, k, &mut made) {
+                    return FlipOutcome::NeedsRebuild;
+                }
+            }
+        }
+        while let Some(packed) = self.stack.pop() {
+            if made > cap {
+                return FlipOutcome::NeedsRebuild;
+            }
+            let (t, k) = unpack(packed);
+            if self.edge_is_illegal(t as usize, k) && !self.flip_edge(t as usize, k, &mut made) {
+                return FlipOutcome::NeedsRebuild;
+            }
+        }
+        *flips += made;
+        FlipOutcome::Delaunay
+    }
+
+    /// Flip the edge opposite corner `k` of `t`. Returns false if the flip is
+    /// not representable (a triangle adjacent to itself, possible only for a
+    /// handful of points) or would not produce two positive triangles.
+    fn flip_edge(&mut self, t: usize, k: usize, made: &mut usize) -> bool {
+        let (t2u, k2) = unpack(self.adjacency[t][k]);
+        let t2 = t2u as usize;
+        if t2 == t {
+            return false;
+        }
+        let outer = [
+            self.adjacency[t][next(k)],
+            self.adjacency[t][prev(k)],
+            self.adjacency[t2][next(k2)],
+            self.adjacency[t2][prev(k2)],
+        ];
+        if outer
+            .iter()
+            .any(|&x| unpack(x).0 as usize == t || unpack(x).0 as usize == t2)
+        {
+            return false;
+        }
+        let (r, p, q, s, s_offset) = self.quad(t, k, t2, k2);
+        if !(orient2d(r, p, s) > 0.0 && orient2d(r, s, q) > 0.0) {
+            return false;
+        }
+        let v = self.triangles[t];
+        let o = self.offsets[t];
+        let (cr, cp, cq) = (v[k], v[next(k)], v[prev(k)]);
+        let cs = self.triangles[t2][k2];
+        let (or, op, oq) = (o[k], o[next(k)], o[prev(k)]);
+        let [a, bb, c, d] = outer;
+        self.triangles[t] = [cr, cp, cs];
+        self.offsets[t] = [[0, 0], sub_offset(op, or), sub_offset(s_offset, or)];
+        self.adjacency[t] = [c, pack(t2 as u32, 2), bb];
+        self.triangles[t2] = [cr, cs, cq];
+        self.offsets[t2] = [[0, 0], sub_offset(s_offset, or), sub_offset(oq, or)];
+        self.adjacency[t2] = [d, a, pack(t as u32, 1)];
+        let relink = |adj: &mut Vec<[u32; 3]>, x: u32, to: u32| {
+            let (nt, nk) = unpack(x);
+            adj[nt as usize][nk] = to;
+        };
+        relink(&mut self.adjacency, a, pack(t2 as u32, 1));
+        relink(&mut self.adjacency, bb, pack(t as u32, 2));
+        relink(&mut self.adjacency, c, pack(t as u32, 0));
+        relink(&mut self.adjacency, d, pack(t2 as u32, 0));
+        self.vertex_corner[cr as usize] = pack(t as u32, 0);
+        self.vertex_corner[cp as usize] = pack(t as u32, 1);
+        self.vertex_corner[cs as usize] = pack(t as u32, 2);
+        self.vertex_corner[cq as usize] = pack(t2 as u32, 2);
+        self.flips.push(EdgeFlip {
+            lost: [cp.min(cq), cp.max(cq)],
+            gained: [cr.min(cs), cr.max(cs)],
+        });
+        *made += 1;
+        self.stack.extend([
+            pack(t as u32, 0),
+            pack(t as u32, 2),
+            pack(t2 as u32, 0),
+            pack(t2 as u32, 1),
+        ]);
+        true
+    }
+
+    /// Check every structural invariant; returns a description of the first
+    /// violation. Meant for tests and debugging (it costs O(N)).
+    pub fn validate(&self) -> Result<(), String> {
+        let n = self.positions.len();
+        let nt = self.triangles.len();
+        if nt != 2 * n {
+            return Err(format!("{nt} triangles for {n} points, expected {}", 2 * n));
+        }
+        let mut area = 0.0;
+        for t in 0..nt {
+            if self.offsets[t][0] != [0, 0] {
+                return Err(format!("triangle {t}: corner 0 offset not zero"));
+            }
+            let (a, b, c) = (
+                self.corner_position(t, 0),
+                self.corner_position(t, 1),
+                self.corner_position(t, 2),
+            );
+            let o = orient2d(a, b, c);
+            if o <= 0.0 {
+                return Err(format!("triangle {t} is not counter-clockwise ({o})"));
+            }
+            area += 0.5 * o;
+            for k in 0..3 {
+                let (t2, k2) = unpack(self.adjacency[t][k]);
+                let (t2, k2) = (t2 as usize, k2);
+                if t2 >= nt {
+                    return Err(format!("triangle {t} edge {k}: no neighbour"));
+                }
+                if self.adjacency[t2][k2] != pack(t as u32, k) {
+                    return Err(format!("triangle {t} edge {k}: adjacency not symmetric"));
+                }
+                let (pa, pb) = (self.triangles[t][next(k)], self.triangles[t][prev(k)]);
+                let (qa, qb) = (self.triangles[t2][next(k2)], self.triangles[t2][prev(k2)]);
+                if pa != qb || pb != qa {
+                    return Err(format!("triangle {t} edge {k}: twin has other cells"));
+                }
+                let rel = sub_offset(self.offsets[t][prev(k)], self.offsets[t][next(k)]);
+                let rel2 = sub_offset(self.offsets[t2][next(k2)], self.offsets[t2][prev(k2)]);
+                if rel != rel2 {
+                    return Err(format!("triangle {t} edge {k}: twin offsets disagree"));
+                }
+                if self.edge_is_illegal(t, k) {
+                    return Err(format!("triangle {t} edge {k} is not locally Delaunay"));
+                }
+            }
+        }
+        let expected = self.periodic_box.area();
+        if (area - expected).abs() > 1e-9 * expected {
+            return Err(format!("triangles cover {area}, box area {expected}"));
+        }
+        let f = &self.fans;
+        if f.start.len() != n + 1 || f.start[n] as usize != 3 * nt {
+            return Err("fans do not cover every corner".into());
+        }
+        for t in 0..nt {
+            for k in 0..3 {
+                let slot = f.slot_of_corner[t][k] as usize;
+                if f.corners[slot] != pack(t as u32, k) {
+                    return Err(format!("fan slot of triangle {t} corner {k} is stale"));
+                }
+                let c = self.triangles[t][k] as usize;
+                if !(f.start[c] as usize..f.start[c + 1] as usize).contains(&slot) {
+                    return Err(format!("triangle {t} corner {k} is in another cell's fan"));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn spacing_of(b: &PeriodicBox, n: usize) -> f64 {
+    (b.area() / n as f64).sqrt()
+}
+
+/// Circumcentre and circumradius of a triangle (plain f64; only used to
+/// certify the image band, with a safety margin).
+pub(crate) fn circumcircle(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> ([f64; 2], f64) {
+    let (bx, by) = (b[0] - a[0], b[1] - a[1]);
+    let (cx, cy) = (c[0] - a[0], c[1] - a[1]);
+    let d = 2.0 * (bx * cy - by * cx);
+    let (bb, cc) = (bx * bx + by * by, cx * cx + cy * cy);
+    let ux = (cy * bb - by * cc) / d;
+    let uy = (bx * cc - cx * bb) / d;
+    ([a[0] + ux, a[1] + uy], (ux * ux + uy * uy).sqrt())
+}

@@ -1,0 +1,270 @@
+//! Geometric invariants on random inputs and on the degenerate lattices that
+//! break other periodic triangulators.
+
+use rand::{Rng, SeedableRng};
+use vmsoft_geometry::{GeometryError, PeriodicBox, PeriodicTriangulation, Tessellation};
+
+fn check_invariants(points: &[[f64; 2]], b: PeriodicBox) -> Tessellation {
+    let t = Tessellation::new(points, b).unwrap_or_else(|e| panic!("build failed: {e}"));
+    let tri = t.triangulation();
+    if let Err(e) = tri.validate() {
+        panic!("invalid triangulation for {} points: {e}", points.len());
+    }
+    let n = points.len();
+    assert_eq!(t.triangles().len(), 2 * n);
+    let (pairs, lengths) = t.neighbor_pairs();
+    assert_eq!(pairs.len(), 3 * n);
+    assert_eq!(lengths.len(), 3 * n);
+    let total: f64 = t.areas().iter().sum();
+    assert!(
+        (total - b.area()).abs() <= 1e-12 * b.area(),
+        "areas sum to {total}, box {}",
+        b.area()
+    );
+    assert!(t.areas().iter().all(|&a| a > 0.0));
+    // Each cell's neighbour count is its fan length; they sum to 6N.
+    let fans = tri.fans();
+    assert_eq!(fans.start[n] as usize, 6 * n);
+    // Every polygon is closed and counter-clockwise: positive signed area
+    // from the shoelace sum equals the stored area.
+    for i in 0..n {
+        let poly = t.polygon(i);
+        let mut s = 0.0;
+        for k in 0..poly.len() {
+            let (p, q) = (poly[k], poly[(k + 1) % poly.len()]);
+            s += p[0] * q[1] - p[1] * q[0];
+        }
+        assert!((0.5 * s - t.areas()[i]).abs() < 1e-9 * (1.0 + t.areas()[i]));
+    }
+    // Perimeter sum equals twice the sum of Voronoi edge lengths.
+    let perimeter: f64 = t.perimeters().iter().sum();
+    let edges: f64 = lengths.iter().sum();
+    assert!((perimeter - 2.0 * edges).abs() < 1e-9 * perimeter.max(1.0));
+    t
+}
+
+fn square_lattice(m: usize, shift: f64) -> Vec<[f64; 2]> {
+    let mut p = Vec::new();
+    for i in 0..m {
+        for j in 0..m {
+            p.push([i as f64 + shift, j as f64 + shift]);
+        }
+    }
+    p
+}
+
+/// Triangular lattice of `cols x rows` (rows even) in its own rectangular box:
+/// the Voronoi cells are regular hexagons.
+fn triangular_lattice(cols: usize, rows: usize, spacing: f64) -> (Vec<[f64; 2]>, PeriodicBox) {
+    let dy = spacing * 3f64.sqrt() / 2.0;
+    let mut p = Vec::new();
+    for r in 0..rows {
+        for c in 0..cols {
+            let x = (c as f64 + 0.5 * (r % 2) as f64) * spacing;
+            p.push([x, r as f64 * dy]);
+        }
+    }
+    (p, PeriodicBox::new(cols as f64 * spacing, rows as f64 * dy).unwrap())
+}
+
+/// Honeycomb: the vertices of a hexagonal tiling (6 cocircular points around
+/// every hexagon centre).
+fn honeycomb(cols: usize, rows: usize) -> (Vec<[f64; 2]>, PeriodicBox) {
+    let a = 1.0;
+    let w = 3f64.sqrt() * a;
+    let mut p = Vec::new();
+    for r in 0..rows {
+        for c in 0..cols {
+            let x0 = c as f64 * w + if r % 2 == 1 { 0.5 * w } else { 0.0 };
+            let y0 = r as f64 * 1.5 * a;
+            p.push([x0, y0]);
+            p.push([x0, y0 + a]);
+        }
+    }
+    (p, PeriodicBox::new(cols as f64 * w, rows as f64 * 1.5 * a).unwrap())
+}
+
+fn random_points(n: usize, b: &PeriodicBox, seed: u64) -> Vec<[f64; 2]> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| [rng.random::<f64>() * b.lx(), rng.random::<f64>() * b.ly()])
+        .collect()
+}
+
+#[test]
+fn random_points_in_square_and_rectangular_boxes() {
+    for (n, lx, ly, seed) in [
+        (64, 8.0, 8.0, 1),
+        (500, 25.0, 20.0, 2),
+        (1000, 1000f64.sqrt(), 1000f64.sqrt(), 3),
+        (4096, 128.0, 32.0, 4),
+    ] {
+        let b = PeriodicBox::new(lx, ly).unwrap();
+        check_invariants(&random_points(n, &b, seed), b);
+    }
+}
+
+#[test]
+fn exact_square_lattice() {
+    let t = check_invariants(&square_lattice(8, 0.0), PeriodicBox::square(8.0).unwrap());
+    for &a in t.areas() {
+        assert!((a - 1.0).abs() < 1e-12);
+    }
+    for &p in t.perimeters() {
+        assert!((p - 4.0).abs() < 1e-12);
+    }
+    // Each cell has 4 real edges and 2 degenerate (zero-length) ones.
+    let counts = t.edge_counts(1e-9);
+    assert!(counts.iter().all(|&c| c == 4), "{counts:?}");
+    let (_, lengths) = t.neighbor_pairs();
+    assert_eq!(lengths.iter().filter(|&&l| l < 1e-12).count(), 64);
+}
+
+#[test]
+fn square_lattice_shifted_by_half_spacing() {
+    let t = check_invariants(&square_lattice(10, 0.5), PeriodicBox::square(10.0).unwrap());
+    assert!(t.areas().iter().all(|&a| (a - 1.0).abs() < 1e-12));
+}
+
+#[test]
+fn honeycomb_with_six_cocircular_points() {
+    let (p, b) = honeycomb(6, 6);
+    let t = check_invariants(&p, b);
+    let mean = b.area() / p.len() as f64;
+    assert!(t.areas().iter().all(|&a| (a - mean).abs() < 1e-9));
+}
+
+#[test]
+fn triangular_lattice_gives_regular_hexagons() {
+    let (p, b) = triangular_lattice(12, 8, 1.0);
+    let t = check_invariants(&p, b);
+    let hex_area = 3f64.sqrt() / 2.0;
+    let hex_perimeter = 6.0 / 3f64.sqrt();
+    for i in 0..p.len() {
+        assert!((t.areas()[i] - hex_area).abs() < 1e-9);
+        assert!((t.perimeters()[i] - hex_perimeter).abs() < 1e-9);
+    }
+    assert!(t.edge_counts(1e-9).iter().all(|&c| c == 6));
+}
+
+#[test]
+fn jittered_lattices() {
+    for (jitter, seed) in [(1e-12, 5u64), (1e-7, 6)] {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut p = square_lattice(12, 0.0);
+        for q in p.iter_mut() {
+            q[0] += jitter * (rng.random::<f64>() - 0.5);
+            q[1] += jitter * (rng.random::<f64>() - 0.5);
+        }
+        check_invariants(&p, PeriodicBox::square(12.0).unwrap());
+        let (mut h, b) = honeycomb(5, 6);
+        for q in h.iter_mut() {
+            q[0] += jitter * (rng.random::<f64>() - 0.5);
+            q[1] += jitter * (rng.random::<f64>() - 0.5);
+        }
+        check_invariants(&h, b);
+    }
+}
+
+#[test]
+fn points_on_and_outside_the_boundary_are_wrapped() {
+    let b = PeriodicBox::square(4.0).unwrap();
+    let mut p = square_lattice(4, 0.0);
+    p[0] = [4.0, 4.0]; // exactly on the far corner: the same as (0, 0)
+    p[5] = [1.0 - 8.0, 1.0 + 12.0];
+    p[6] = [1.0 + 4.0, 2.0 - 8.0];
+    p[1] = [-0.0, 1.0 + 4.0];
+    let t = check_invariants(&p, b);
+    assert!(t.areas().iter().all(|&a| (a - 1.0).abs() < 1e-12));
+    assert_eq!(t.triangulation().positions()[0], [0.0, 0.0]);
+}
+
+#[test]
+fn small_point_counts() {
+    for n in [1usize, 2, 3, 4, 9, 16] {
+        let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+        for seed in 0..5 {
+            check_invariants(&random_points(n, &b, 100 + seed), b);
+        }
+        let m = (n as f64).sqrt().round() as usize;
+        if m * m == n {
+            check_invariants(&square_lattice(m, 0.0), PeriodicBox::square(m as f64).unwrap());
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_give_clear_errors() {
+    let b = PeriodicBox::square(4.0).unwrap();
+    let err = Tessellation::new(&[], b).unwrap_err();
+    assert_eq!(err, GeometryError::Empty);
+    let err = Tessellation::new(&[[0.0, 0.0], [f64::NAN, 1.0]], b).unwrap_err();
+    assert!(matches!(err, GeometryError::NonFinite { index: 1, .. }), "{err}");
+    let err = Tessellation::new(&[[0.0, 0.0], [1.0, f64::INFINITY]], b).unwrap_err();
+    assert!(matches!(err, GeometryError::NonFinite { index: 1, .. }));
+    let mut p = square_lattice(4, 0.5);
+    p[9] = p[3];
+    let err = Tessellation::new(&p, b).unwrap_err();
+    assert!(
+        matches!(err, GeometryError::CoincidentPoints { first: 3, second: 9, .. }),
+        "{err}"
+    );
+    // Coincident through periodicity.
+    p[9] = [p[3][0] + 4.0, p[3][1] - 8.0];
+    assert!(matches!(
+        Tessellation::new(&p, b).unwrap_err(),
+        GeometryError::CoincidentPoints { .. }
+    ));
+    assert!(PeriodicBox::new(0.0, 3.0).is_err());
+    assert!(PeriodicBox::new(3.0, -1.0).is_err());
+    let msg = Tessellation::new(&[[0.0, 0.0], [0.0, 0.0]], b)
+        .unwrap_err()
+        .to_string();
+    assert!(msg.contains("coincide"), "{msg}");
+}
+
+#[test]
+fn moving_points_keeps_a_valid_delaunay_triangulation() {
+    let b = PeriodicBox::square(16.0).unwrap();
+    let p = random_points(256, &b, 9);
+    let mut tri = PeriodicTriangulation::new(&p, b).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(10);
+    let mut images = vec![[0i32; 2]; p.len()];
+    let mut unwrapped = tri.positions().to_vec();
+    let mut total_flips = 0;
+    for step in 0..400 {
+        let scale = if step % 50 == 49 { 0.6 } else { 0.05 };
+        let d: Vec<[f64; 2]> = (0..p.len())
+            .map(|_| {
+                [
+                    scale * (rng.random::<f64>() - 0.5),
+                    scale * (rng.random::<f64>() - 0.5),
+                ]
+            })
+            .collect();
+        let report = tri.displace(&d, Some(&mut images)).unwrap();
+        total_flips += report.flips;
+        for i in 0..p.len() {
+            unwrapped[i][0] += d[i][0];
+            unwrapped[i][1] += d[i][1];
+        }
+        tri.validate().unwrap_or_else(|e| panic!("step {step}: {e}"));
+        // Wrapped position plus image count reproduces the unwrapped path.
+        for i in 0..p.len() {
+            let q = tri.positions()[i];
+            let x = q[0] + images[i][0] as f64 * b.lx();
+            let y = q[1] + images[i][1] as f64 * b.ly();
+            assert!((x - unwrapped[i][0]).abs() < 1e-9 && (y - unwrapped[i][1]).abs() < 1e-9);
+        }
+    }
+    assert!(total_flips > 100, "only {total_flips} flips");
+    // The maintained triangulation equals a fresh build on the same points.
+    let fresh = PeriodicTriangulation::new(tri.positions(), b).unwrap();
+    let edges = |t: &PeriodicTriangulation| {
+        let mut e: Vec<[u32; 2]> = Tessellation::from_triangulation(t.clone()).neighbor_pairs().0;
+        e.sort();
+        e
+    };
+    assert_eq!(edges(&tri), edges(&fresh));
+    println!("counters: {:?}", tri.counters());
+}
