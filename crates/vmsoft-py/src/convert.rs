@@ -1,0 +1,140 @@
+//! Conversions between Python objects and the Rust types, and error mapping.
+
+use numpy::ndarray::{Array2, Ix2};
+use numpy::{
+    Element, IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods,
+};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use vmsoft_dynamics::DynamicsError;
+use vmsoft_geometry::GeometryError;
+
+use crate::errors;
+
+/// A geometry error as `vmsoft.GeometryError` (a `ValueError`).
+pub fn geometry_error(e: GeometryError) -> PyErr {
+    errors::GeometryError::new_err(e.to_string())
+}
+
+/// A dynamics error: geometry failures as `vmsoft.GeometryError`, the rest as `ValueError`.
+pub fn dynamics_error(e: DynamicsError) -> PyErr {
+    match e {
+        DynamicsError::Geometry(g) => geometry_error(g),
+        other => PyValueError::new_err(other.to_string()),
+    }
+}
+
+/// `numpy.asarray(obj, dtype=float64)` without a copy when `obj` already is one.
+fn as_float_array<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    if let Ok(array) = obj.cast::<PyArrayDyn<f64>>() {
+        return Ok(array.clone());
+    }
+    let numpy = obj.py().import("numpy")?;
+    let converted = numpy.call_method1("asarray", (obj, "float64"))?;
+    Ok(converted.cast_into::<PyArrayDyn<f64>>()?)
+}
+
+/// Python-style rendering of a shape, e.g. `(3,)` or `(4, 3)`.
+fn shape_repr(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => {
+            let parts: Vec<String> = shape.iter().map(|s| s.to_string()).collect();
+            format!("({})", parts.join(", "))
+        }
+    }
+}
+
+/// An `(N, 2)` array-like of coordinates as owned points (any strides, any
+/// real dtype; copied). Other shapes raise `ValueError`.
+pub fn points_arg(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f64; 2]>> {
+    let array = as_float_array(obj)?;
+    let shape = array.shape().to_vec();
+    if shape.len() != 2 || shape[1] != 2 {
+        return Err(PyValueError::new_err(format!(
+            "{name} must have shape (N, 2), got shape {}",
+            shape_repr(&shape)
+        )));
+    }
+    let readonly = array
+        .try_readonly()
+        .map_err(|e| PyValueError::new_err(format!("cannot read {name}: {e}")))?;
+    let view = readonly
+        .as_array()
+        .into_dimensionality::<Ix2>()
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    Ok(view.rows().into_iter().map(|r| [r[0], r[1]]).collect())
+}
+
+/// A per-cell parameter: one value for every cell, or one per cell.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PerCell {
+    /// The same value for every cell (the model adapts to any `N`).
+    Scalar(f64),
+    /// One value per cell (fixes `N`).
+    Array(Vec<f64>),
+}
+
+impl PerCell {
+    /// Number of cells fixed by this parameter, if any.
+    pub fn len(&self) -> Option<usize> {
+        match self {
+            PerCell::Scalar(_) => None,
+            PerCell::Array(v) => Some(v.len()),
+        }
+    }
+
+    /// Value for cell `i`.
+    pub fn get(&self, i: usize) -> f64 {
+        match self {
+            PerCell::Scalar(x) => *x,
+            PerCell::Array(v) => v[i],
+        }
+    }
+
+    /// As a Python float or a fresh `(N,)` float64 array.
+    pub fn to_object(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        Ok(match self {
+            PerCell::Scalar(x) => x.into_pyobject(py)?.into_any().unbind(),
+            PerCell::Array(v) => PyArray1::from_slice(py, v).into_any().unbind(),
+        })
+    }
+}
+
+/// A float or a 1-d array-like as a [`PerCell`] value; other shapes raise `ValueError`.
+pub fn per_cell_arg(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<PerCell> {
+    let array = as_float_array(obj)?;
+    let readonly = array
+        .try_readonly()
+        .map_err(|e| PyValueError::new_err(format!("cannot read {name}: {e}")))?;
+    let view = readonly.as_array();
+    match view.ndim() {
+        0 => Ok(PerCell::Scalar(
+            view.iter().copied().next().unwrap_or(f64::NAN),
+        )),
+        1 => Ok(PerCell::Array(view.iter().copied().collect())),
+        _ => Err(PyValueError::new_err(format!(
+            "{name} must be a scalar or have shape (N,), got shape {}",
+            shape_repr(view.shape())
+        ))),
+    }
+}
+
+/// Rows of `K` values as a fresh `(rows, K)` NumPy array.
+pub fn rows_to_array<T: Element, const K: usize>(
+    py: Python<'_>,
+    rows: Vec<[T; K]>,
+) -> PyResult<Bound<'_, PyArray2<T>>> {
+    let n = rows.len();
+    let array = Array2::from_shape_vec((n, K), rows.into_flattened())
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    Ok(array.into_pyarray(py))
+}
+
+/// Index rows as a fresh int64 `(rows, K)` array.
+pub fn index_rows_to_array<'py, const K: usize>(
+    py: Python<'py>,
+    rows: &[[u32; K]],
+) -> PyResult<Bound<'py, PyArray2<i64>>> {
+    rows_to_array(py, rows.iter().map(|r| r.map(i64::from)).collect())
+}
