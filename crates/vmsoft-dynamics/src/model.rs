@@ -16,7 +16,8 @@
 //! `D = 2 (b_x c_y - b_y c_x)`, and the Jacobians `du/db`, `du/dc` follow by the
 //! quotient rule; corner 0 gets `I - du/db - du/dc` (translation invariance).
 
-use vmsoft_geometry::{PeriodicTriangulation, VoronoiGeometry};
+use rayon::prelude::*;
+use vmsoft_geometry::{parallel, PeriodicTriangulation, VoronoiGeometry, PARALLEL_GRAIN};
 
 use crate::DynamicsError;
 
@@ -103,8 +104,9 @@ impl VoronoiModel {
 pub struct ForceWorkspace {
     /// Cell geometry of the last evaluation.
     pub geometry: VoronoiGeometry,
+    coefficients: Vec<[f64; 2]>,
     vertex_gradient: Vec<[f64; 2]>,
-    corner_gradient: Vec<[f64; 2]>,
+    corner_gradient: Vec<[[f64; 2]; 3]>,
 }
 
 impl VoronoiModel {
@@ -128,65 +130,97 @@ impl VoronoiModel {
         let geometry = &ws.geometry;
         let fans = tri.fans();
         let slots = fans.corners.len();
+        let nt = tri.triangles().len();
+        ws.coefficients.resize(n, [0.0; 2]);
         ws.vertex_gradient.resize(slots, [0.0; 2]);
-        ws.corner_gradient.resize(slots, [0.0; 2]);
+        ws.corner_gradient.resize(nt, [[0.0; 2]; 3]);
 
-        // dE/dh for every polygon vertex, cell by cell.
+        // Per cell: kA (A - A0) / 2 and kP (P - P0); the energy summed in cell order.
         let mut energy = 0.0;
         for i in 0..n {
-            let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
             let da = geometry.areas[i] - self.a0[i];
             let dp = geometry.perimeters[i] - self.p0[i];
             energy += 0.5 * (self.ka * da * da + self.kp * dp * dp);
-            let area_coefficient = 0.5 * self.ka * da;
-            let perimeter_coefficient = self.kp * dp;
-            let w = &geometry.vertices[begin..end];
-            let m = w.len();
-            for s in 0..m {
-                let prev = w[if s == 0 { m - 1 } else { s - 1 }];
-                let next = w[if s + 1 == m { 0 } else { s + 1 }];
-                let here = w[s];
-                let mut g = [
-                    area_coefficient * (next[1] - prev[1]),
-                    area_coefficient * (prev[0] - next[0]),
+            ws.coefficients[i] = [0.5 * self.ka * da, self.kp * dp];
+        }
+
+        // dE/dh at every polygon vertex: dA/dh_s = (y_+ - y_-, x_- - x_+)/2 and
+        // dP/dh_s = unit(h_s - h_-) + unit(h_s - h_+) = units[s-1] - units[s].
+        {
+            let coefficients = &ws.coefficients;
+            let (w, units) = (&geometry.vertices, &geometry.edge_units);
+            let kernel = |(s, g): (usize, &mut [f64; 2])| {
+                let (before, after) = fans.neighbours_of_slot(s);
+                let [ca, cp] = coefficients[fans.cell_of_slot[s] as usize];
+                let (prev, next) = (w[before], w[after]);
+                *g = [
+                    ca * (next[1] - prev[1]) + cp * (units[before][0] - units[s][0]),
+                    ca * (prev[0] - next[0]) + cp * (units[before][1] - units[s][1]),
                 ];
-                for other in [prev, next] {
-                    let d = [here[0] - other[0], here[1] - other[1]];
-                    let length = (d[0] * d[0] + d[1] * d[1]).sqrt();
-                    if length > 0.0 {
-                        let scale = perimeter_coefficient / length;
-                        g[0] += scale * d[0];
-                        g[1] += scale * d[1];
-                    }
-                }
-                ws.vertex_gradient[begin + s] = g;
+            };
+            if parallel(slots) {
+                ws.vertex_gradient
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(PARALLEL_GRAIN)
+                    .for_each(kernel);
+            } else {
+                ws.vertex_gradient.iter_mut().enumerate().for_each(kernel);
             }
         }
 
         // Through the circumcentre Jacobians onto the three corners of each triangle.
-        for (t, slot) in fans.slot_of_corner.iter().enumerate() {
-            let g0 = ws.vertex_gradient[slot[0] as usize];
-            let g1 = ws.vertex_gradient[slot[1] as usize];
-            let g2 = ws.vertex_gradient[slot[2] as usize];
-            let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
-            let [b, c] = geometry.edge_vectors[t];
-            let u = geometry.circumcentres[t];
-            let (grad_b, grad_c) = circumcentre_pullback(b, c, u, g);
-            ws.corner_gradient[slot[1] as usize] = grad_b;
-            ws.corner_gradient[slot[2] as usize] = grad_c;
-            ws.corner_gradient[slot[0] as usize] =
-                [g[0] - grad_b[0] - grad_c[0], g[1] - grad_b[1] - grad_c[1]];
+        {
+            let vertex_gradient = &ws.vertex_gradient;
+            let kernel = |(t, out): (usize, &mut [[f64; 2]; 3])| {
+                let slot = fans.slot_of_corner[t];
+                let g0 = vertex_gradient[slot[0] as usize];
+                let g1 = vertex_gradient[slot[1] as usize];
+                let g2 = vertex_gradient[slot[2] as usize];
+                let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
+                let [b, c] = geometry.edge_vectors[t];
+                let u = geometry.circumcentres[t];
+                let (grad_b, grad_c) = circumcentre_pullback(b, c, u, g);
+                *out = [
+                    [g[0] - grad_b[0] - grad_c[0], g[1] - grad_b[1] - grad_c[1]],
+                    grad_b,
+                    grad_c,
+                ];
+            };
+            if parallel(nt) {
+                ws.corner_gradient
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(PARALLEL_GRAIN)
+                    .for_each(kernel);
+            } else {
+                ws.corner_gradient.iter_mut().enumerate().for_each(kernel);
+            }
         }
 
         // Gather per cell in fan order: the same sums whatever the thread count.
-        for i in 0..n {
-            let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
-            let mut f = [0.0, 0.0];
-            for g in &ws.corner_gradient[begin..end] {
-                f[0] -= g[0];
-                f[1] -= g[1];
+        {
+            let corner_gradient = &ws.corner_gradient;
+            let kernel = |(i, f): (usize, &mut [f64; 2])| {
+                let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+                let mut sum = [0.0, 0.0];
+                for &packed in &fans.corners[begin..end] {
+                    let (t, k) = PeriodicTriangulation::unpack_corner(packed);
+                    let g = corner_gradient[t][k];
+                    sum[0] -= g[0];
+                    sum[1] -= g[1];
+                }
+                *f = sum;
+            };
+            if parallel(n) {
+                forces
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(PARALLEL_GRAIN / 8)
+                    .for_each(kernel);
+            } else {
+                forces.iter_mut().enumerate().for_each(kernel);
             }
-            forces[i] = f;
         }
         Ok(energy)
     }

@@ -32,10 +32,7 @@ fn check_finite_differences(n: usize, p0: f64, seed: u64, samples: usize) {
     let model = VoronoiModel::monodisperse(n, p0, 1.0, 1.0, 1.0).unwrap();
     let (e, f) = forces(&model, &p, b);
     assert!((e - energy(&model, &p, b)).abs() < 1e-9 * e.abs().max(1.0));
-    let fmax = f
-        .iter()
-        .map(|v| v[0].hypot(v[1]))
-        .fold(0.0f64, f64::max);
+    let fmax = f.iter().map(|v| v[0].hypot(v[1])).fold(0.0f64, f64::max);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed + 1000);
     let h = 1e-6;
     let mut worst = 0.0f64;
@@ -145,7 +142,11 @@ fn hexagonal_tiling_is_force_free_with_exact_energy() {
         let model = VoronoiModel::monodisperse(n, p0, 1.0, 1.0, 1.0).unwrap();
         let (e, f) = forces(&model, &p, b);
         let per_cell = 0.5 * (HEXAGON_SHAPE_INDEX - p0).powi(2);
-        assert!((e / n as f64 - per_cell).abs() < 1e-10, "{} vs {per_cell}", e / n as f64);
+        assert!(
+            (e / n as f64 - per_cell).abs() < 1e-10,
+            "{} vs {per_cell}",
+            e / n as f64
+        );
         assert!(f.iter().all(|v| v[0].abs() < 1e-10 && v[1].abs() < 1e-10));
     }
 }

@@ -38,4 +38,6 @@ pub use periodic_box::{PeriodicBox, GRID_BITS};
 pub use triangulation::{
     CellFans, EdgeFlip, PeriodicTriangulation, TopologyCounters, UpdateReport, NO_CELL,
 };
-pub use voronoi::{circumcentre_from_origin, triangle_edges, Tessellation, VoronoiGeometry};
+pub use voronoi::{
+    circumcentre_from_origin, parallel, Tessellation, VoronoiGeometry, PARALLEL_GRAIN,
+};

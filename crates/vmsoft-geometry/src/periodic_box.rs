@@ -18,6 +18,7 @@ pub struct PeriodicBox {
     lx: f64,
     ly: f64,
     grid: f64,
+    inv_grid: f64,
 }
 
 impl PeriodicBox {
@@ -39,6 +40,7 @@ impl PeriodicBox {
             lx: snapped_x,
             ly: snapped_y,
             grid,
+            inv_grid: 1.0 / grid,
         })
     }
 
@@ -74,7 +76,15 @@ impl PeriodicBox {
     /// Round a coordinate to the nearest grid point (exact: `grid` is a power of two).
     #[inline]
     pub fn snap(&self, x: f64) -> f64 {
-        (x / self.grid).round() * self.grid
+        // Adding and removing 1.5 * 2^52 rounds to the nearest integer (ties to
+        // even) in two additions, where `f64::round` is a libm call.
+        const MAGIC: f64 = 6_755_399_441_055_744.0;
+        let v = x * self.inv_grid;
+        if v.abs() < 2_251_799_813_685_248.0 {
+            ((v + MAGIC) - MAGIC) * self.grid
+        } else {
+            v.round() * self.grid
+        }
     }
 
     /// Wrap one coordinate into `[0, side)` and round it to the grid; returns the
@@ -139,7 +149,15 @@ mod tests {
     #[test]
     fn wrap_is_exact_and_in_range() {
         let b = PeriodicBox::new(1000f64.sqrt(), 7.3).unwrap();
-        for &x in &[-1e-300, -0.0, 0.0, b.lx(), b.lx() * 3.5, -b.lx() * 2.0 - 1e-3, 1e6] {
+        for &x in &[
+            -1e-300,
+            -0.0,
+            0.0,
+            b.lx(),
+            b.lx() * 3.5,
+            -b.lx() * 2.0 - 1e-3,
+            1e6,
+        ] {
             let ([wx, _], [kx, _]) = b.wrap([x, 0.0]);
             assert!((0.0..b.lx()).contains(&wx), "{x} -> {wx}");
             assert_eq!(b.snap(wx), wx);
@@ -147,6 +165,27 @@ mod tests {
             // An image shift of a grid point is exact: shifting back recovers it.
             let s = wx + 5.0 * b.lx();
             assert_eq!(s - 5.0 * b.lx(), wx);
+        }
+    }
+
+    #[test]
+    fn fast_snap_matches_round() {
+        let b = PeriodicBox::new(1000f64.sqrt(), 7.3).unwrap();
+        for &x in &[
+            0.1,
+            -3.7,
+            12.345678901234567,
+            31.0,
+            1e-20,
+            -1e-9,
+            1e20,
+            0.5 * b.grid(),
+        ] {
+            assert_eq!(
+                b.snap(x),
+                (x / b.grid()).round_ties_even() * b.grid(),
+                "{x}"
+            );
         }
     }
 

@@ -93,9 +93,8 @@ impl PlanarDelaunay {
     fn locate(&self, p: u32, start: u32) -> Location {
         let q = self.points[p as usize];
         let mut t = start;
-        let mut rotation = 0usize;
         let limit = 4 * self.triangles.len() + 16;
-        for _ in 0..limit {
+        for rotation in 0..limit {
             let v = self.triangles[t as usize];
             let mut moved = false;
             let mut orients = [0.0; 3];
@@ -114,7 +113,6 @@ impl PlanarDelaunay {
                 }
                 orients[k] = o;
             }
-            rotation += 1;
             if moved {
                 continue;
             }

@@ -69,6 +69,20 @@ pub struct CellFans {
     pub corners: Vec<u32>,
     /// For each triangle and corner, its position in `corners`.
     pub slot_of_corner: Vec<[u32; 3]>,
+    /// For each slot, the cell whose fan holds it.
+    pub cell_of_slot: Vec<u32>,
+}
+
+impl CellFans {
+    /// The slots before and after `slot` in its cell's counter-clockwise fan.
+    #[inline]
+    pub fn neighbours_of_slot(&self, slot: usize) -> (usize, usize) {
+        let c = self.cell_of_slot[slot] as usize;
+        let (begin, end) = (self.start[c] as usize, self.start[c + 1] as usize);
+        let before = if slot == begin { end - 1 } else { slot - 1 };
+        let after = if slot + 1 == end { begin } else { slot + 1 };
+        (before, after)
+    }
 }
 
 #[inline]
@@ -117,6 +131,11 @@ pub struct PeriodicTriangulation {
     positions: Vec<[f64; 2]>,
     triangles: Vec<[u32; 3]>,
     offsets: Vec<[[i32; 2]; 3]>,
+    // Corner coordinates of every triangle in one of its periodic frames (a
+    // lattice translate of the frame `offsets` describes): exact grid values,
+    // refreshed with every move and flip, so predicates and circumcentres never
+    // gather positions again.
+    coords: Vec<[[f64; 2]; 3]>,
     adjacency: Vec<[u32; 3]>,
     vertex_corner: Vec<u32>,
     fans: CellFans,
@@ -160,6 +179,7 @@ impl PeriodicTriangulation {
             positions,
             triangles: Vec::new(),
             offsets: Vec::new(),
+            coords: Vec::new(),
             adjacency: Vec::new(),
             vertex_corner: Vec::new(),
             fans: CellFans::default(),
@@ -228,11 +248,19 @@ impl PeriodicTriangulation {
         &self.flips
     }
 
+    /// Corner coordinates of every triangle in one periodic frame of that
+    /// triangle (differences between corners are what matter).
+    #[inline]
+    pub fn triangle_coordinates(&self) -> &[[[f64; 2]; 3]] {
+        &self.coords
+    }
+
     /// Position of corner `k` of triangle `t` in the triangle's frame.
     #[inline]
     pub fn corner_position(&self, t: usize, k: usize) -> [f64; 2] {
         let v = self.triangles[t][k] as usize;
-        self.periodic_box.shifted(self.positions[v], self.offsets[t][k])
+        self.periodic_box
+            .shifted(self.positions[v], self.offsets[t][k])
     }
 
     /// Unpack an adjacency entry into `(triangle, corner)`.
@@ -274,6 +302,7 @@ impl PeriodicTriangulation {
                 self.triangles = triangles;
                 self.offsets = offsets;
                 if self.link_adjacency() {
+                    self.refresh_coordinates();
                     self.rebuild_fans()?;
                     return Ok(());
                 }
@@ -333,7 +362,10 @@ impl PeriodicTriangulation {
         })?;
         let real = planar.n_real() as u32;
         let margin = 1e-6 * spacing_of(&b, n) + 1e-9 * lx.max(ly);
-        let (safe_lo, safe_hi) = ([-pad + margin, -pad + margin], [lx + pad - margin, ly + pad - margin]);
+        let (safe_lo, safe_hi) = (
+            [-pad + margin, -pad + margin],
+            [lx + pad - margin, ly + pad - margin],
+        );
         let mut triangles = Vec::with_capacity(2 * n);
         let mut offsets = Vec::with_capacity(2 * n);
         for v in &planar.triangles {
@@ -411,7 +443,8 @@ impl PeriodicTriangulation {
                 let b = self.triangles[t][kb];
                 let rel = sub_offset(self.offsets[t][kb], self.offsets[t][ka]);
                 let mut twin = NONE;
-                for &packed in &corners[start[a as usize] as usize..start[a as usize + 1] as usize] {
+                for &packed in &corners[start[a as usize] as usize..start[a as usize + 1] as usize]
+                {
                     let (t2, j) = unpack(packed);
                     let m = prev(j);
                     let v2 = &self.triangles[t2 as usize];
@@ -452,6 +485,8 @@ impl PeriodicTriangulation {
         fans.corners.resize(3 * nt, 0);
         fans.slot_of_corner.clear();
         fans.slot_of_corner.resize(nt, [0; 3]);
+        fans.cell_of_slot.clear();
+        fans.cell_of_slot.resize(3 * nt, 0);
         for i in 0..n {
             let (begin, end) = (fans.start[i], fans.start[i + 1]);
             let first = self.vertex_corner[i];
@@ -465,6 +500,7 @@ impl PeriodicTriangulation {
                 }
                 let (t, k) = unpack(current);
                 fans.corners[slot as usize] = current;
+                fans.cell_of_slot[slot as usize] = i as u32;
                 fans.slot_of_corner[t as usize][k] = slot;
                 slot += 1;
                 let (t2, k2) = unpack(self.adjacency[t as usize][next(k)]);
@@ -569,22 +605,45 @@ impl PeriodicTriangulation {
     fn fill_candidate(&mut self, fraction: f64) {
         let b = self.periodic_box;
         self.candidate.clear();
-        self.candidate.extend(
-            self.positions
-                .iter()
-                .zip(&self.remaining)
-                .map(|(p, d)| [b.snap(p[0] + d[0] * fraction), b.snap(p[1] + d[1] * fraction)]),
-        );
+        self.candidate
+            .extend(self.positions.iter().zip(&self.remaining).map(|(p, d)| {
+                [
+                    b.snap(p[0] + d[0] * fraction),
+                    b.snap(p[1] + d[1] * fraction),
+                ]
+            }));
     }
 
-    fn all_positive_with_candidate(&self) -> bool {
+    /// Store every triangle's corner coordinates at the candidate positions and
+    /// report whether all triangles stay strictly counter-clockwise.
+    fn all_positive_with_candidate(&mut self) -> bool {
         let b = self.periodic_box;
-        self.triangles.iter().zip(&self.offsets).all(|(v, o)| {
+        let mut all = true;
+        for ((v, o), c) in self
+            .triangles
+            .iter()
+            .zip(&self.offsets)
+            .zip(self.coords.iter_mut())
+        {
             let a = self.candidate[v[0] as usize];
             let p = b.shifted(self.candidate[v[1] as usize], o[1]);
             let q = b.shifted(self.candidate[v[2] as usize], o[2]);
-            orient2d(a, p, q) > 0.0
-        })
+            *c = [a, p, q];
+            all &= orient2d(a, p, q) > 0.0;
+        }
+        all
+    }
+
+    fn refresh_coordinates(&mut self) {
+        let b = self.periodic_box;
+        self.coords.clear();
+        for (v, o) in self.triangles.iter().zip(&self.offsets) {
+            self.coords.push([
+                self.positions[v[0] as usize],
+                b.shifted(self.positions[v[1] as usize], o[1]),
+                b.shifted(self.positions[v[2] as usize], o[2]),
+            ]);
+        }
     }
 
     /// Adopt the candidate positions, wrap them, and fix the offsets of the
@@ -678,28 +737,23 @@ impl PeriodicTriangulation {
         set
     }
 
-    /// Positions of the corner opposite edge `k` of `t`, the edge itself, and the
-    /// far apex across it, all in `t`'s frame: `(r, p, q, s)`.
+    /// The corner opposite edge `k` of `t`, the edge itself, and the far apex
+    /// across it, all in `t`'s coordinate frame: `(r, p, q, s)`.
     #[inline]
-    fn quad(&self, t: usize, k: usize, t2: usize, k2: usize) -> ([f64; 2], [f64; 2], [f64; 2], [f64; 2], [i32; 2]) {
-        let b = self.periodic_box;
-        let v = &self.triangles[t];
-        let o = &self.offsets[t];
-        let (kp, kq) = (next(k), prev(k));
-        // p sits at corner prev(k2) of t2; the frames differ by this translation.
-        let frame = sub_offset(o[kp], self.offsets[t2][prev(k2)]);
-        let s_offset = add_offset(self.offsets[t2][k2], frame);
-        let r = b.shifted(self.positions[v[k] as usize], o[k]);
-        let p = b.shifted(self.positions[v[kp] as usize], o[kp]);
-        let q = b.shifted(self.positions[v[kq] as usize], o[kq]);
-        let s = b.shifted(self.positions[self.triangles[t2][k2] as usize], s_offset);
-        (r, p, q, s, s_offset)
+    fn quad(&self, t: usize, k: usize, t2: usize, k2: usize) -> [[f64; 2]; 4] {
+        let c = &self.coords[t];
+        let c2 = &self.coords[t2];
+        let (r, p, q) = (c[k], c[next(k)], c[prev(k)]);
+        // p is corner prev(k2) of t2: the frames differ by an exact lattice vector.
+        let p2 = c2[prev(k2)];
+        let s = [c2[k2][0] + (p[0] - p2[0]), c2[k2][1] + (p[1] - p2[1])];
+        [r, p, q, s]
     }
 
     #[inline]
     fn edge_is_illegal(&self, t: usize, k: usize) -> bool {
         let (t2, k2) = unpack(self.adjacency[t][k]);
-        let (r, p, q, s, _) = self.quad(t, k, t2 as usize, k2);
+        let [r, p, q, s] = self.quad(t, k, t2 as usize, k2);
         in_circle_perturbed(r, p, q, s)
     }
 
@@ -755,12 +809,16 @@ impl PeriodicTriangulation {
         {
             return false;
         }
-        let (r, p, q, s, s_offset) = self.quad(t, k, t2, k2);
+        let [r, p, q, s] = self.quad(t, k, t2, k2);
         if !(orient2d(r, p, s) > 0.0 && orient2d(r, s, q) > 0.0) {
             return false;
         }
         let v = self.triangles[t];
         let o = self.offsets[t];
+        let frame = sub_offset(o[next(k)], self.offsets[t2][prev(k2)]);
+        let s_offset = add_offset(self.offsets[t2][k2], frame);
+        self.coords[t] = [r, p, s];
+        self.coords[t2] = [r, s, q];
         let (cr, cp, cq) = (v[k], v[next(k)], v[prev(k)]);
         let cs = self.triangles[t2][k2];
         let (or, op, oq) = (o[k], o[next(k)], o[prev(k)]);
@@ -816,6 +874,14 @@ impl PeriodicTriangulation {
                 self.corner_position(t, 2),
             );
             let o = orient2d(a, b, c);
+            let stored = self.coords[t];
+            for k in 1..3 {
+                let d = [stored[k][0] - stored[0][0], stored[k][1] - stored[0][1]];
+                let e = self.corner_position(t, k);
+                if d != [e[0] - a[0], e[1] - a[1]] {
+                    return Err(format!("triangle {t}: stored coordinates are stale"));
+                }
+            }
             if o <= 0.0 {
                 return Err(format!("triangle {t} is not counter-clockwise ({o})"));
             }

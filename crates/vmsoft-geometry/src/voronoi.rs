@@ -8,6 +8,7 @@
 
 use crate::triangulation::PeriodicTriangulation;
 use crate::{GeometryError, PeriodicBox};
+use rayon::prelude::*;
 
 /// Circumcentre of the triangle `(0, b, c)`: `u = (c_y |b|^2 - b_y |c|^2,
 /// b_x |c|^2 - c_x |b|^2) / (2 (b_x c_y - b_y c_x))`.
@@ -36,6 +37,11 @@ pub struct VoronoiGeometry {
     pub circumcentres: Vec<[f64; 2]>,
     /// Per fan slot: the Voronoi vertex relative to that slot's cell centre.
     pub vertices: Vec<[f64; 2]>,
+    /// Per fan slot: unit vector from this vertex to the next one of the same
+    /// polygon (zero for a zero-length edge).
+    pub edge_units: Vec<[f64; 2]>,
+    /// Per fan slot: length of the Voronoi edge from this vertex to the next.
+    pub edge_lengths: Vec<f64>,
     /// Cell areas.
     pub areas: Vec<f64>,
     /// Cell perimeters.
@@ -51,63 +57,134 @@ impl VoronoiGeometry {
 
     /// Circumcentres and edge vectors of every triangle.
     pub fn compute_circumcentres(&mut self, tri: &PeriodicTriangulation) {
-        let b = tri.periodic_box();
-        let pos = tri.positions();
         let nt = tri.triangles().len();
         self.edge_vectors.resize(nt, [[0.0; 2]; 2]);
         self.circumcentres.resize(nt, [0.0; 2]);
-        for (t, (v, o)) in tri.triangles().iter().zip(tri.offsets()).enumerate() {
-            let (e1, e2) = triangle_edges(b, pos, v, o);
-            self.edge_vectors[t] = [e1, e2];
-            self.circumcentres[t] = circumcentre_from_origin(e1, e2);
+        let coords = tri.triangle_coordinates();
+        let kernel = |(t, (e, u)): (usize, (&mut [[f64; 2]; 2], &mut [f64; 2]))| {
+            let c = &coords[t];
+            let e1 = [c[1][0] - c[0][0], c[1][1] - c[0][1]];
+            let e2 = [c[2][0] - c[0][0], c[2][1] - c[0][1]];
+            *e = [e1, e2];
+            *u = circumcentre_from_origin(e1, e2);
+        };
+        if parallel(nt) {
+            self.edge_vectors
+                .par_iter_mut()
+                .zip(self.circumcentres.par_iter_mut())
+                .enumerate()
+                .with_min_len(PARALLEL_GRAIN)
+                .for_each(kernel);
+        } else {
+            self.edge_vectors
+                .iter_mut()
+                .zip(self.circumcentres.iter_mut())
+                .enumerate()
+                .for_each(kernel);
         }
     }
 
-    /// Polygon vertices, areas and perimeters (needs the circumcentres).
+    /// Polygon vertices, edge directions, areas and perimeters (needs the
+    /// circumcentres). Each pass is a map over slots or cells, so the result
+    /// is the same for any number of threads.
     pub fn compute_cells(&mut self, tri: &PeriodicTriangulation) {
         let fans = tri.fans();
         let n = tri.n_cells();
-        self.vertices.resize(fans.corners.len(), [0.0; 2]);
+        let slots = fans.corners.len();
+        self.vertices.resize(slots, [0.0; 2]);
+        self.edge_units.resize(slots, [0.0; 2]);
+        self.edge_lengths.resize(slots, 0.0);
         self.areas.resize(n, 0.0);
         self.perimeters.resize(n, 0.0);
-        for (slot, &packed) in fans.corners.iter().enumerate() {
-            let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-            let u = self.circumcentres[t];
-            self.vertices[slot] = if k == 0 {
-                u
-            } else {
-                let r = self.edge_vectors[t][k - 1];
-                [u[0] - r[0], u[1] - r[1]]
+        let go_parallel = parallel(slots);
+        {
+            let (circumcentres, edge_vectors) = (&self.circumcentres, &self.edge_vectors);
+            let vertex = |(slot, w): (usize, &mut [f64; 2])| {
+                let (t, k) = PeriodicTriangulation::unpack_corner(fans.corners[slot]);
+                let u = circumcentres[t];
+                *w = if k == 0 {
+                    u
+                } else {
+                    let r = edge_vectors[t][k - 1];
+                    [u[0] - r[0], u[1] - r[1]]
+                };
             };
-        }
-        for i in 0..n {
-            let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
-            let w = &self.vertices[begin..end];
-            let (mut twice_area, mut perimeter) = (0.0, 0.0);
-            let mut last = w[w.len() - 1];
-            for &p in w {
-                twice_area += last[0] * p[1] - last[1] * p[0];
-                perimeter += ((p[0] - last[0]).powi(2) + (p[1] - last[1]).powi(2)).sqrt();
-                last = p;
+            if go_parallel {
+                self.vertices
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(PARALLEL_GRAIN)
+                    .for_each(vertex);
+            } else {
+                self.vertices.iter_mut().enumerate().for_each(vertex);
             }
-            self.areas[i] = 0.5 * twice_area;
-            self.perimeters[i] = perimeter;
+        }
+        {
+            let w = &self.vertices;
+            let edge = |(slot, (unit, length)): (usize, (&mut [f64; 2], &mut f64))| {
+                let (_, after) = fans.neighbours_of_slot(slot);
+                let d = [w[after][0] - w[slot][0], w[after][1] - w[slot][1]];
+                let l = (d[0] * d[0] + d[1] * d[1]).sqrt();
+                *length = l;
+                *unit = if l > 0.0 {
+                    [d[0] / l, d[1] / l]
+                } else {
+                    [0.0, 0.0]
+                };
+            };
+            if go_parallel {
+                self.edge_units
+                    .par_iter_mut()
+                    .zip(self.edge_lengths.par_iter_mut())
+                    .enumerate()
+                    .with_min_len(PARALLEL_GRAIN)
+                    .for_each(edge);
+            } else {
+                self.edge_units
+                    .iter_mut()
+                    .zip(self.edge_lengths.iter_mut())
+                    .enumerate()
+                    .for_each(edge);
+            }
+        }
+        {
+            let (w, lengths) = (&self.vertices, &self.edge_lengths);
+            let cell = |(i, (area, perimeter)): (usize, (&mut f64, &mut f64))| {
+                let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+                let (mut twice_area, mut sum) = (0.0, 0.0);
+                for s in begin..end {
+                    let q = w[if s + 1 == end { begin } else { s + 1 }];
+                    twice_area += w[s][0] * q[1] - w[s][1] * q[0];
+                    sum += lengths[s];
+                }
+                *area = 0.5 * twice_area;
+                *perimeter = sum;
+            };
+            if parallel(n) {
+                self.areas
+                    .par_iter_mut()
+                    .zip(self.perimeters.par_iter_mut())
+                    .enumerate()
+                    .with_min_len(PARALLEL_GRAIN / 8)
+                    .for_each(cell);
+            } else {
+                self.areas
+                    .iter_mut()
+                    .zip(self.perimeters.iter_mut())
+                    .enumerate()
+                    .for_each(cell);
+            }
         }
     }
 }
 
-/// Corners 1 and 2 of a triangle relative to corner 0.
+/// Below this many items a pass runs on the calling thread (same arithmetic).
+pub const PARALLEL_GRAIN: usize = 4096;
+
+/// Whether a pass over `items` elements is worth splitting across threads.
 #[inline]
-pub fn triangle_edges(
-    b: &PeriodicBox,
-    pos: &[[f64; 2]],
-    v: &[u32; 3],
-    o: &[[i32; 2]; 3],
-) -> ([f64; 2], [f64; 2]) {
-    let a = pos[v[0] as usize];
-    let p = b.shifted(pos[v[1] as usize], o[1]);
-    let q = b.shifted(pos[v[2] as usize], o[2]);
-    ([p[0] - a[0], p[1] - a[1]], [q[0] - a[0], q[1] - a[1]])
+pub fn parallel(items: usize) -> bool {
+    items >= 2 * PARALLEL_GRAIN && rayon::current_num_threads() > 1
 }
 
 /// A periodic Voronoi tessellation: the triangulation and its cell geometry,
@@ -196,11 +273,15 @@ impl Tessellation {
             .zip(&self.geometry.circumcentres)
             .map(|(v, u)| {
                 let a = tri.positions()[v[0] as usize];
-                let p = [a[0] + u[0], a[1] + u[1]];
-                [
-                    p[0] - b.lx() * (p[0] / b.lx()).floor(),
-                    p[1] - b.ly() * (p[1] / b.ly()).floor(),
-                ]
+                let wrap = |x: f64, side: f64| {
+                    let w = x - side * (x / side).floor();
+                    if w >= side {
+                        w - side
+                    } else {
+                        w
+                    }
+                };
+                [wrap(a[0] + u[0], b.lx()), wrap(a[1] + u[1], b.ly())]
             })
             .collect()
     }

@@ -64,7 +64,10 @@ fn triangular_lattice(cols: usize, rows: usize, spacing: f64) -> (Vec<[f64; 2]>,
             p.push([x, r as f64 * dy]);
         }
     }
-    (p, PeriodicBox::new(cols as f64 * spacing, rows as f64 * dy).unwrap())
+    (
+        p,
+        PeriodicBox::new(cols as f64 * spacing, rows as f64 * dy).unwrap(),
+    )
 }
 
 /// Honeycomb: the vertices of a hexagonal tiling (6 cocircular points around
@@ -81,7 +84,10 @@ fn honeycomb(cols: usize, rows: usize) -> (Vec<[f64; 2]>, PeriodicBox) {
             p.push([x0, y0 + a]);
         }
     }
-    (p, PeriodicBox::new(cols as f64 * w, rows as f64 * 1.5 * a).unwrap())
+    (
+        p,
+        PeriodicBox::new(cols as f64 * w, rows as f64 * 1.5 * a).unwrap(),
+    )
 }
 
 fn random_points(n: usize, b: &PeriodicBox, seed: u64) -> Vec<[f64; 2]> {
@@ -188,7 +194,10 @@ fn small_point_counts() {
         }
         let m = (n as f64).sqrt().round() as usize;
         if m * m == n {
-            check_invariants(&square_lattice(m, 0.0), PeriodicBox::square(m as f64).unwrap());
+            check_invariants(
+                &square_lattice(m, 0.0),
+                PeriodicBox::square(m as f64).unwrap(),
+            );
         }
     }
 }
@@ -199,14 +208,24 @@ fn bad_inputs_give_clear_errors() {
     let err = Tessellation::new(&[], b).unwrap_err();
     assert_eq!(err, GeometryError::Empty);
     let err = Tessellation::new(&[[0.0, 0.0], [f64::NAN, 1.0]], b).unwrap_err();
-    assert!(matches!(err, GeometryError::NonFinite { index: 1, .. }), "{err}");
+    assert!(
+        matches!(err, GeometryError::NonFinite { index: 1, .. }),
+        "{err}"
+    );
     let err = Tessellation::new(&[[0.0, 0.0], [1.0, f64::INFINITY]], b).unwrap_err();
     assert!(matches!(err, GeometryError::NonFinite { index: 1, .. }));
     let mut p = square_lattice(4, 0.5);
     p[9] = p[3];
     let err = Tessellation::new(&p, b).unwrap_err();
     assert!(
-        matches!(err, GeometryError::CoincidentPoints { first: 3, second: 9, .. }),
+        matches!(
+            err,
+            GeometryError::CoincidentPoints {
+                first: 3,
+                second: 9,
+                ..
+            }
+        ),
         "{err}"
     );
     // Coincident through periodicity.
@@ -248,7 +267,8 @@ fn moving_points_keeps_a_valid_delaunay_triangulation() {
             unwrapped[i][0] += d[i][0];
             unwrapped[i][1] += d[i][1];
         }
-        tri.validate().unwrap_or_else(|e| panic!("step {step}: {e}"));
+        tri.validate()
+            .unwrap_or_else(|e| panic!("step {step}: {e}"));
         // Wrapped position plus image count reproduces the unwrapped path.
         for i in 0..p.len() {
             let q = tri.positions()[i];
@@ -261,7 +281,9 @@ fn moving_points_keeps_a_valid_delaunay_triangulation() {
     // The maintained triangulation equals a fresh build on the same points.
     let fresh = PeriodicTriangulation::new(tri.positions(), b).unwrap();
     let edges = |t: &PeriodicTriangulation| {
-        let mut e: Vec<[u32; 2]> = Tessellation::from_triangulation(t.clone()).neighbor_pairs().0;
+        let mut e: Vec<[u32; 2]> = Tessellation::from_triangulation(t.clone())
+            .neighbor_pairs()
+            .0;
         e.sort();
         e
     };
