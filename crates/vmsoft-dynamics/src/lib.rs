@@ -1,13 +1,18 @@
-//! Voronoi-model mechanics: energy, analytic forces, and (later) the
-//! overdamped integrators that move cells.
+//! Voronoi-model mechanics: energy, analytic forces, and the overdamped
+//! integrators that move cells (thermal, active, FIRE minimisation).
 //!
 //! Second stage of vmsoft's pipeline: a [`vmsoft_geometry::PeriodicTriangulation`]
 //! goes in, the energy `E = sum_i [kA/2 (A_i - A0_i)^2 + kP/2 (P_i - P0_i)^2]` and
 //! the forces `F_i = -dE/dr_i` come out ([`VoronoiModel::compute`]).
 
 mod model;
+pub mod rng;
+mod simulation;
 
 pub use model::{circumcentre_pullback, ForceWorkspace, VoronoiModel};
+pub use simulation::{
+    Dynamics, Integrator, MinimizeReport, Motion, Simulation, SimulationState, T1Event,
+};
 
 use thiserror::Error;
 use vmsoft_geometry::GeometryError;
@@ -18,6 +23,9 @@ pub enum DynamicsError {
     /// A model or integrator parameter is out of range.
     #[error("invalid parameter: {0}")]
     Parameter(String),
+    /// The run diverged (non-finite forces, a step longer than a cell).
+    #[error("the run blew up: {0}")]
+    BlowUp(String),
     /// The geometry could not be built or updated.
     #[error(transparent)]
     Geometry(#[from] GeometryError),

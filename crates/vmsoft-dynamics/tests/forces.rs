@@ -155,3 +155,29 @@ fn hexagonal_tiling_is_force_free_with_exact_energy() {
 fn hexagon_shape_index_constant() {
     assert!((HEXAGON_SHAPE_INDEX - (8.0 * 3f64.sqrt()).sqrt()).abs() < 1e-15);
 }
+
+#[test]
+fn forces_are_bit_identical_for_any_thread_count() {
+    let n = 6000;
+    let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+    let p = random_points(n, &b, 31);
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let run = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| forces(&model, &p, b))
+    };
+    let (e1, f1) = run(1);
+    let (e2, f2) = run(2);
+    let (e3, f3) = run(3);
+    assert_eq!(e1.to_bits(), e2.to_bits());
+    assert_eq!(e1.to_bits(), e3.to_bits());
+    for i in 0..n {
+        for a in 0..2 {
+            assert_eq!(f1[i][a].to_bits(), f2[i][a].to_bits());
+            assert_eq!(f1[i][a].to_bits(), f3[i][a].to_bits());
+        }
+    }
+}

@@ -29,6 +29,7 @@
 mod error;
 mod periodic_box;
 mod planar;
+pub use planar::hilbert_order;
 pub mod predicates;
 mod triangulation;
 mod voronoi;
@@ -36,7 +37,8 @@ mod voronoi;
 pub use error::GeometryError;
 pub use periodic_box::{PeriodicBox, GRID_BITS};
 pub use triangulation::{
-    CellFans, EdgeFlip, PeriodicTriangulation, TopologyCounters, UpdateReport, NO_CELL,
+    CellFans, EdgeFlip, PeriodicTriangulation, TopologyCounters, TriangulationParts, UpdateReport,
+    NO_CELL,
 };
 pub use voronoi::{
     circumcentre_from_origin, parallel, Tessellation, VoronoiGeometry, PARALLEL_GRAIN,

@@ -267,8 +267,9 @@ pub(crate) fn hilbert_index(mut x: u32, mut y: u32) -> u64 {
     d
 }
 
-/// Indices of `points` sorted along a Hilbert curve over their bounding box.
-pub(crate) fn hilbert_order(points: &[[f64; 2]]) -> Vec<u32> {
+/// Indices of `points` sorted along a Hilbert curve over their bounding box
+/// (used for insertion order and for memory locality of cells).
+pub fn hilbert_order(points: &[[f64; 2]]) -> Vec<u32> {
     let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
     for p in points {
         for a in 0..2 {

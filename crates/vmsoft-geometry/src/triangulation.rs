@@ -147,6 +147,25 @@ pub struct PeriodicTriangulation {
     stack: Vec<u32>,
 }
 
+/// The complete state of a triangulation, for exact checkpoints: restoring it
+/// reproduces every later update bit for bit (a fresh build would find the
+/// same triangles, but in another order, which changes rounding downstream).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TriangulationParts {
+    /// Wrapped grid positions.
+    pub positions: Vec<[f64; 2]>,
+    /// Cells of each triangle, counter-clockwise.
+    pub triangles: Vec<[u32; 3]>,
+    /// Image offsets of each corner.
+    pub offsets: Vec<[[i32; 2]; 3]>,
+    /// Packed adjacency (see [`PeriodicTriangulation::adjacency`]).
+    pub adjacency: Vec<[u32; 3]>,
+    /// One packed corner per cell, where its fan starts.
+    pub vertex_corner: Vec<u32>,
+    /// Cumulative counters.
+    pub counters: TopologyCounters,
+}
+
 /// Where the Lawson pass stopped.
 enum FlipOutcome {
     Delaunay,
@@ -287,6 +306,78 @@ impl PeriodicTriangulation {
                 )
             })
             .collect()
+    }
+
+    /// Export the full state (see [`TriangulationParts`]).
+    pub fn to_parts(&self) -> TriangulationParts {
+        TriangulationParts {
+            positions: self.positions.clone(),
+            triangles: self.triangles.clone(),
+            offsets: self.offsets.clone(),
+            adjacency: self.adjacency.clone(),
+            vertex_corner: self.vertex_corner.clone(),
+            counters: self.counters,
+        }
+    }
+
+    /// Restore a state exported by [`Self::to_parts`], checking every invariant
+    /// (a corrupted checkpoint is an error, never a wrong triangulation).
+    pub fn from_parts(
+        periodic_box: PeriodicBox,
+        parts: TriangulationParts,
+    ) -> Result<Self, GeometryError> {
+        let n = parts.positions.len();
+        let nt = parts.triangles.len();
+        let bad =
+            |what: &str| GeometryError::Internal(format!("invalid saved triangulation: {what}"));
+        if n == 0 || nt != 2 * n || parts.offsets.len() != nt || parts.adjacency.len() != nt {
+            return Err(bad("array sizes do not match"));
+        }
+        if parts.vertex_corner.len() != n {
+            return Err(bad("vertex corners do not match the cell count"));
+        }
+        for p in &parts.positions {
+            if !(p[0] >= 0.0 && p[0] < periodic_box.lx() && p[1] >= 0.0 && p[1] < periodic_box.ly())
+                || periodic_box.snap(p[0]) != p[0]
+                || periodic_box.snap(p[1]) != p[1]
+            {
+                return Err(bad("a position is outside the box or off the grid"));
+            }
+        }
+        for (t, (v, a)) in parts.triangles.iter().zip(&parts.adjacency).enumerate() {
+            if v.iter().any(|&c| c as usize >= n)
+                || a.iter().any(|&x| (x >> 2) as usize >= nt || x & 3 == 3)
+            {
+                return Err(bad(&format!("triangle {t} has an index out of range")));
+            }
+        }
+        for (i, &c) in parts.vertex_corner.iter().enumerate() {
+            let (t, k) = unpack(c);
+            if t as usize >= nt || k > 2 || parts.triangles[t as usize][k] as usize != i {
+                return Err(bad(&format!(
+                    "the fan start of cell {i} is not one of its corners"
+                )));
+            }
+        }
+        let mut tri = Self {
+            periodic_box,
+            positions: parts.positions,
+            triangles: parts.triangles,
+            offsets: parts.offsets,
+            coords: Vec::new(),
+            adjacency: parts.adjacency,
+            vertex_corner: parts.vertex_corner,
+            fans: CellFans::default(),
+            counters: parts.counters,
+            flips: Vec::new(),
+            candidate: Vec::new(),
+            remaining: Vec::new(),
+            stack: Vec::new(),
+        };
+        tri.refresh_coordinates();
+        tri.rebuild_fans()?;
+        tri.validate().map_err(|e| bad(&e))?;
+        Ok(tri)
     }
 
     fn rebuild_topology(&mut self) -> Result<(), GeometryError> {

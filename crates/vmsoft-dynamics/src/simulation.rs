@@ -1,0 +1,730 @@
+//! Overdamped Voronoi-model dynamics: thermal Brownian (Euler-Maruyama or
+//! Leimkuhler-Matthews), active self-propulsion, and FIRE minimisation.
+//!
+//! Equations of motion (physics.md sec. 3, paper Methods):
+//! * thermal: `dr = mu F dt + sqrt(2 mu T dt) xi`;
+//!   Leimkuhler-Matthews uses `(xi_n + xi_{n+1}) / 2` in place of `xi_n`
+//!   (same cost, second order for configurational averages);
+//! * active: `dr = (mu F + v0 n) dt [+ sqrt(2 mu T dt) xi]`, `n = (cos th, sin th)`,
+//!   `d th = sqrt(2 Dr dt) eta`; effective temperature `T_eff = v0^2 / (2 mu Dr)`.
+//!
+//! Noise comes from [`crate::rng`], keyed by `(seed, stream, step, user cell
+//! index)`: a run depends only on its seed, whatever the thread count or the
+//! internal cell order. Cells are stored internally in Hilbert-curve order for
+//! memory locality; every input and output uses the caller's order.
+
+use rayon::prelude::*;
+use vmsoft_geometry::{
+    hilbert_order, parallel, PeriodicBox, PeriodicTriangulation, TriangulationParts, NO_CELL,
+    PARALLEL_GRAIN,
+};
+
+use crate::rng::{normal_pair, uniform_pair, Stream};
+use crate::{DynamicsError, ForceWorkspace, VoronoiModel};
+
+/// Stochastic integrator for thermal motion.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Integrator {
+    /// Euler-Maruyama (what cellGPU uses): weak order 1.
+    EulerMaruyama,
+    /// Leimkuhler-Matthews: noise `(xi_n + xi_{n+1})/2`, second order for
+    /// configurational averages at the same cost.
+    LeimkuhlerMatthews,
+}
+
+/// How cells move.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Motion {
+    /// Overdamped Brownian motion at temperature `temperature`.
+    Thermal {
+        /// Temperature `T` (energy units, `k_B = 1`).
+        temperature: f64,
+        /// Integrator.
+        integrator: Integrator,
+    },
+    /// Self-propelled cells with rotational diffusion.
+    Active {
+        /// Self-propulsion speed `v0`.
+        v0: f64,
+        /// Rotational diffusion constant `Dr`.
+        dr: f64,
+        /// Optional translational temperature (0 for the paper's model).
+        temperature: f64,
+    },
+}
+
+/// Integrator settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dynamics {
+    /// The equations of motion.
+    pub motion: Motion,
+    /// Mobility `mu`.
+    pub mu: f64,
+    /// Time step.
+    pub dt: f64,
+    /// Seed of all random numbers of the run.
+    pub seed: u64,
+}
+
+impl Dynamics {
+    /// Check every parameter, naming the bad one.
+    pub fn validate(&self) -> Result<(), DynamicsError> {
+        let positive = |name: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(DynamicsError::Parameter(format!(
+                    "{name} must be finite and > 0, got {v}"
+                )))
+            }
+        };
+        let non_negative = |name: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(DynamicsError::Parameter(format!(
+                    "{name} must be finite and >= 0, got {v}"
+                )))
+            }
+        };
+        positive("dynamics.mu", self.mu)?;
+        positive("dynamics.dt", self.dt)?;
+        match self.motion {
+            Motion::Thermal { temperature, .. } => {
+                non_negative("dynamics.temperature", temperature)
+            }
+            Motion::Active {
+                v0,
+                dr,
+                temperature,
+            } => {
+                non_negative("dynamics.v0", v0)?;
+                positive("dynamics.dr", dr)?;
+                non_negative("dynamics.temperature", temperature)
+            }
+        }
+    }
+
+    /// `T_eff = v0^2 / (2 mu Dr)` for active motion, `T` for thermal motion.
+    pub fn effective_temperature(&self) -> f64 {
+        match self.motion {
+            Motion::Thermal { temperature, .. } => temperature,
+            Motion::Active { v0, dr, .. } => v0 * v0 / (2.0 * self.mu * dr),
+        }
+    }
+}
+
+/// One T1 event: the Delaunay edge `lost` disappeared and `gained` appeared
+/// during step `step` (counted from 0; the event happened between the
+/// configurations at steps `step` and `step + 1`). Cell indices are the
+/// caller's. An unpaired change after a rare full rebuild has `NO_CELL` in
+/// one of the pairs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct T1Event {
+    /// Step during which the flip happened.
+    pub step: u64,
+    /// The pair that stopped being neighbours.
+    pub lost: [u32; 2],
+    /// The pair that became neighbours.
+    pub gained: [u32; 2],
+}
+
+/// What [`Simulation::minimize`] achieved.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MinimizeReport {
+    /// Iterations used.
+    pub iterations: u64,
+    /// Largest force component norm at the end.
+    pub max_force: f64,
+    /// Energy at the end.
+    pub energy: f64,
+    /// Whether `max_force < tolerance` was reached.
+    pub converged: bool,
+}
+
+/// Everything needed to continue a run exactly (see [`Simulation::checkpoint`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimulationState {
+    /// Steps taken so far.
+    pub step: u64,
+    /// Internal cell order: internal index -> caller's index.
+    pub order: Vec<u32>,
+    /// Image counters (internal order).
+    pub images: Vec<[i32; 2]>,
+    /// Polarity angles (internal order; empty for thermal runs).
+    pub angles: Vec<f64>,
+    /// The triangulation, exactly.
+    pub triangulation: TriangulationParts,
+}
+
+/// A Voronoi-model system and its equations of motion.
+#[derive(Debug, Clone)]
+pub struct Simulation {
+    tri: PeriodicTriangulation,
+    model: VoronoiModel,
+    dynamics: Dynamics,
+    order: Vec<u32>,
+    ws: ForceWorkspace,
+    forces: Vec<[f64; 2]>,
+    energy: f64,
+    images: Vec<[i32; 2]>,
+    angles: Vec<f64>,
+    displacement: Vec<[f64; 2]>,
+    step: u64,
+    t1_events: Vec<T1Event>,
+    log_t1: bool,
+    max_step_length: f64,
+    max_displacement: f64,
+}
+
+impl Simulation {
+    /// A system of `points` (caller's order) with per-cell `model` parameters
+    /// in the same order. Active runs start from polarity angles drawn from the seed.
+    pub fn new(
+        points: &[[f64; 2]],
+        periodic_box: PeriodicBox,
+        model: &VoronoiModel,
+        dynamics: Dynamics,
+    ) -> Result<Self, DynamicsError> {
+        dynamics.validate()?;
+        if model.n_cells() != points.len() {
+            return Err(DynamicsError::Parameter(format!(
+                "the model describes {} cells but {} positions were given",
+                model.n_cells(),
+                points.len()
+            )));
+        }
+        for (index, p) in points.iter().enumerate() {
+            if !(p[0].is_finite() && p[1].is_finite()) {
+                return Err(vmsoft_geometry::GeometryError::NonFinite {
+                    index,
+                    x: p[0],
+                    y: p[1],
+                }
+                .into());
+            }
+        }
+        let wrapped: Vec<[f64; 2]> = points.iter().map(|&p| periodic_box.wrap(p).0).collect();
+        let order = hilbert_order(&wrapped);
+        let internal: Vec<[f64; 2]> = order.iter().map(|&u| wrapped[u as usize]).collect();
+        let tri = PeriodicTriangulation::new(&internal, periodic_box)
+            .map_err(|e| remap_error(e, &order))?;
+        let angles = match dynamics.motion {
+            Motion::Active { .. } => order
+                .iter()
+                .map(|&u| {
+                    std::f64::consts::TAU
+                        * uniform_pair(dynamics.seed, Stream::InitialAngle, 0, u)[0]
+                })
+                .collect(),
+            Motion::Thermal { .. } => Vec::new(),
+        };
+        let images = order
+            .iter()
+            .map(|&u| periodic_box.wrap(points[u as usize]).1)
+            .collect();
+        Self::assemble(tri, model, dynamics, order, images, angles, 0)
+    }
+
+    /// Continue from a [`SimulationState`] (bit-identical to never stopping).
+    pub fn resume(
+        periodic_box: PeriodicBox,
+        model: &VoronoiModel,
+        dynamics: Dynamics,
+        state: SimulationState,
+    ) -> Result<Self, DynamicsError> {
+        dynamics.validate()?;
+        let n = state.order.len();
+        let mut seen = vec![false; n];
+        for &u in &state.order {
+            if u as usize >= n || std::mem::replace(&mut seen[u as usize], true) {
+                return Err(DynamicsError::Parameter(
+                    "checkpoint cell order is not a permutation".into(),
+                ));
+            }
+        }
+        if state.images.len() != n || model.n_cells() != n {
+            return Err(DynamicsError::Parameter(
+                "checkpoint arrays do not match the cell count".into(),
+            ));
+        }
+        let active = matches!(dynamics.motion, Motion::Active { .. });
+        if active != (state.angles.len() == n) || (!active && !state.angles.is_empty()) {
+            return Err(DynamicsError::Parameter(
+                "checkpoint polarities do not match the dynamics".into(),
+            ));
+        }
+        let tri = PeriodicTriangulation::from_parts(periodic_box, state.triangulation)?;
+        if tri.n_cells() != n {
+            return Err(DynamicsError::Parameter(
+                "checkpoint triangulation has another cell count".into(),
+            ));
+        }
+        Self::assemble(
+            tri,
+            model,
+            dynamics,
+            state.order,
+            state.images,
+            state.angles,
+            state.step,
+        )
+    }
+
+    fn assemble(
+        tri: PeriodicTriangulation,
+        model: &VoronoiModel,
+        dynamics: Dynamics,
+        order: Vec<u32>,
+        images: Vec<[i32; 2]>,
+        angles: Vec<f64>,
+        step: u64,
+    ) -> Result<Self, DynamicsError> {
+        let n = order.len();
+        let internal_model = VoronoiModel::new(
+            model.ka,
+            model.kp,
+            order.iter().map(|&u| model.a0[u as usize]).collect(),
+            order.iter().map(|&u| model.p0[u as usize]).collect(),
+        )?;
+        let b = tri.periodic_box();
+        let max_displacement = 0.25 * b.lx().min(b.ly());
+        let max_step_length = (b.area() / n as f64).sqrt().min(max_displacement);
+        let mut sim = Self {
+            tri,
+            model: internal_model,
+            dynamics,
+            order,
+            ws: ForceWorkspace::default(),
+            forces: vec![[0.0; 2]; n],
+            energy: 0.0,
+            images,
+            angles,
+            displacement: vec![[0.0; 2]; n],
+            step,
+            t1_events: Vec::new(),
+            log_t1: true,
+            max_step_length,
+            max_displacement,
+        };
+        sim.update_forces()?;
+        Ok(sim)
+    }
+
+    fn update_forces(&mut self) -> Result<(), DynamicsError> {
+        self.energy = self
+            .model
+            .compute(&self.tri, &mut self.ws, &mut self.forces)?;
+        if let Some(i) = self
+            .forces
+            .iter()
+            .position(|f| !(f[0].is_finite() && f[1].is_finite()))
+        {
+            return Err(DynamicsError::BlowUp(format!(
+                "step {}: the force on cell {} is not finite",
+                self.step, self.order[i]
+            )));
+        }
+        Ok(())
+    }
+
+    /// Whether T1 events are logged (on by default; off saves the bookkeeping).
+    pub fn set_t1_logging(&mut self, on: bool) {
+        self.log_t1 = on;
+    }
+
+    /// Advance one time step.
+    pub fn step(&mut self) -> Result<(), DynamicsError> {
+        self.check_drift()?;
+        let Dynamics {
+            motion,
+            mu,
+            dt,
+            seed,
+        } = self.dynamics;
+        let step = self.step;
+        let order = &self.order;
+        let forces = &self.forces;
+        match motion {
+            Motion::Thermal {
+                temperature,
+                integrator,
+            } => {
+                let amplitude = (2.0 * mu * temperature * dt).sqrt();
+                let lm = integrator == Integrator::LeimkuhlerMatthews;
+                let kernel = |(i, d): (usize, &mut [f64; 2])| {
+                    let u = order[i];
+                    let mut xi = normal_pair(seed, Stream::Translation, step, u);
+                    if lm {
+                        let next = normal_pair(seed, Stream::Translation, step + 1, u);
+                        xi = [0.5 * (xi[0] + next[0]), 0.5 * (xi[1] + next[1])];
+                    }
+                    *d = [
+                        mu * forces[i][0] * dt + amplitude * xi[0],
+                        mu * forces[i][1] * dt + amplitude * xi[1],
+                    ];
+                };
+                for_each_indexed(&mut self.displacement, kernel);
+            }
+            Motion::Active {
+                v0,
+                dr,
+                temperature,
+            } => {
+                let amplitude = (2.0 * mu * temperature * dt).sqrt();
+                let rotation = (2.0 * dr * dt).sqrt();
+                let kernel = |(i, (d, theta)): (usize, (&mut [f64; 2], &mut f64))| {
+                    let u = order[i];
+                    let (s, c) = theta.sin_cos();
+                    let mut step_vec = [
+                        (mu * forces[i][0] + v0 * c) * dt,
+                        (mu * forces[i][1] + v0 * s) * dt,
+                    ];
+                    if temperature > 0.0 {
+                        let xi = normal_pair(seed, Stream::Translation, step, u);
+                        step_vec[0] += amplitude * xi[0];
+                        step_vec[1] += amplitude * xi[1];
+                    }
+                    *d = step_vec;
+                    *theta += rotation * normal_pair(seed, Stream::Rotation, step, u)[0];
+                };
+                if parallel(self.displacement.len()) {
+                    self.displacement
+                        .par_iter_mut()
+                        .zip(self.angles.par_iter_mut())
+                        .enumerate()
+                        .with_min_len(PARALLEL_GRAIN)
+                        .for_each(kernel);
+                } else {
+                    self.displacement
+                        .iter_mut()
+                        .zip(self.angles.iter_mut())
+                        .enumerate()
+                        .for_each(kernel);
+                }
+            }
+        }
+        self.apply_displacement()
+    }
+
+    /// Refuse a step whose deterministic drift `mu F dt` exceeds one cell
+    /// spacing: the time step is too large or the forces diverged.
+    fn check_drift(&self) -> Result<(), DynamicsError> {
+        let scale = self.dynamics.mu * self.dynamics.dt;
+        let limit = self.max_step_length;
+        if let Some(i) = self
+            .forces
+            .iter()
+            .position(|f| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit))
+        {
+            let f = self.forces[i];
+            return Err(DynamicsError::BlowUp(format!(
+                "step {}: the drift mu*F*dt of cell {} is ({:.3e}, {:.3e}), more than the cell \
+                 spacing {:.3}; the time step is too large or the forces diverged (a random \
+                 start needs relaxing first, e.g. by minimisation)",
+                self.step,
+                self.order[i],
+                scale * f[0],
+                scale * f[1],
+                limit
+            )));
+        }
+        Ok(())
+    }
+
+    fn apply_displacement(&mut self) -> Result<(), DynamicsError> {
+        let limit = self.max_displacement;
+        if let Some(i) = self
+            .displacement
+            .iter()
+            .position(|d| !(d[0].abs() <= limit && d[1].abs() <= limit))
+        {
+            let d = self.displacement[i];
+            return Err(DynamicsError::BlowUp(format!(
+                "step {}: cell {} would move by ({:.3e}, {:.3e}), more than a quarter box; \
+                 the time step or the temperature is far too large",
+                self.step, self.order[i], d[0], d[1]
+            )));
+        }
+        self.tri
+            .displace(&self.displacement, Some(&mut self.images))?;
+        if self.log_t1 {
+            let order = &self.order;
+            let user = |c: u32| {
+                if c == NO_CELL {
+                    NO_CELL
+                } else {
+                    order[c as usize]
+                }
+            };
+            let step = self.step;
+            self.t1_events.extend(self.tri.last_flips().iter().map(|f| {
+                let lost = [user(f.lost[0]), user(f.lost[1])];
+                let gained = [user(f.gained[0]), user(f.gained[1])];
+                T1Event {
+                    step,
+                    lost: [lost[0].min(lost[1]), lost[0].max(lost[1])],
+                    gained: [gained[0].min(gained[1]), gained[0].max(gained[1])],
+                }
+            }));
+        }
+        self.step += 1;
+        self.update_forces()
+    }
+
+    /// FIRE energy minimisation (Bitzek et al., PRL 97, 170201, 2006) until the
+    /// largest force is below `tolerance`, with the energy never increasing:
+    /// a trial move that raises it is undone and the step halved.
+    pub fn minimize(
+        &mut self,
+        tolerance: f64,
+        max_iterations: u64,
+    ) -> Result<MinimizeReport, DynamicsError> {
+        if !(tolerance.is_finite() && tolerance > 0.0) {
+            return Err(DynamicsError::Parameter(format!(
+                "minimisation tolerance must be > 0, got {tolerance}"
+            )));
+        }
+        let n = self.forces.len();
+        let mut velocity = vec![[0.0f64; 2]; n];
+        let dt_max = 10.0 * self.dynamics.dt;
+        let mut dt = self.dynamics.dt;
+        let (alpha_start, f_alpha, f_inc, f_dec, n_min) = (0.1, 0.99, 1.1, 0.5, 5u32);
+        let mut alpha = alpha_start;
+        let mut since_negative = 0u32;
+        let mut iterations = 0u64;
+        let max_force = |f: &[[f64; 2]]| f.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max);
+        while iterations < max_iterations {
+            let fmax = max_force(&self.forces);
+            if fmax < tolerance {
+                break;
+            }
+            iterations += 1;
+            let mu = self.dynamics.mu;
+            let power: f64 = self
+                .forces
+                .iter()
+                .zip(&velocity)
+                .map(|(f, v)| f[0] * v[0] + f[1] * v[1])
+                .sum();
+            if power > 0.0 {
+                let vnorm = velocity
+                    .iter()
+                    .map(|v| v[0] * v[0] + v[1] * v[1])
+                    .sum::<f64>()
+                    .sqrt();
+                let fnorm = self
+                    .forces
+                    .iter()
+                    .map(|f| f[0] * f[0] + f[1] * f[1])
+                    .sum::<f64>()
+                    .sqrt();
+                for (v, f) in velocity.iter_mut().zip(&self.forces) {
+                    for a in 0..2 {
+                        v[a] = (1.0 - alpha) * v[a] + alpha * vnorm * f[a] / fnorm;
+                    }
+                }
+                since_negative += 1;
+                if since_negative > n_min {
+                    dt = (dt * f_inc).min(dt_max);
+                    alpha *= f_alpha;
+                }
+            } else {
+                velocity.iter_mut().for_each(|v| *v = [0.0, 0.0]);
+                dt *= f_dec;
+                alpha = alpha_start;
+                since_negative = 0;
+            }
+            for ((v, f), d) in velocity
+                .iter_mut()
+                .zip(&self.forces)
+                .zip(self.displacement.iter_mut())
+            {
+                v[0] += mu * f[0] * dt;
+                v[1] += mu * f[1] * dt;
+                *d = [v[0] * dt, v[1] * dt];
+            }
+            // Keep trial moves well inside one cell spacing.
+            let largest = self
+                .displacement
+                .iter()
+                .map(|d| d[0].abs().max(d[1].abs()))
+                .fold(0.0, f64::max);
+            if largest > 0.1 * self.max_step_length {
+                let scale = 0.1 * self.max_step_length / largest;
+                self.displacement
+                    .iter_mut()
+                    .for_each(|d| *d = [d[0] * scale, d[1] * scale]);
+            }
+            let before = self.energy;
+            self.apply_displacement()?;
+            // Energies closer than rounding cannot be ordered; only a real rise is undone.
+            if self.energy > before + 1e-13 * before.abs() {
+                for d in self.displacement.iter_mut() {
+                    *d = [-d[0], -d[1]];
+                }
+                self.apply_displacement()?;
+                velocity.iter_mut().for_each(|v| *v = [0.0, 0.0]);
+                dt *= f_dec;
+                alpha = alpha_start;
+                since_negative = 0;
+                if dt < 1e-12 * self.dynamics.dt {
+                    break;
+                }
+            }
+        }
+        let fmax = max_force(&self.forces);
+        Ok(MinimizeReport {
+            iterations,
+            max_force: fmax,
+            energy: self.energy,
+            converged: fmax < tolerance,
+        })
+    }
+
+    /// Export the exact state for a checkpoint.
+    pub fn checkpoint(&self) -> SimulationState {
+        SimulationState {
+            step: self.step,
+            order: self.order.clone(),
+            images: self.images.clone(),
+            angles: self.angles.clone(),
+            triangulation: self.tri.to_parts(),
+        }
+    }
+
+    /// Steps taken.
+    pub fn step_count(&self) -> u64 {
+        self.step
+    }
+
+    /// Simulated time `step * dt`.
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.dynamics.dt
+    }
+
+    /// The integrator settings.
+    pub fn dynamics(&self) -> &Dynamics {
+        &self.dynamics
+    }
+
+    /// Number of cells.
+    pub fn n_cells(&self) -> usize {
+        self.order.len()
+    }
+
+    /// The periodic box.
+    pub fn periodic_box(&self) -> PeriodicBox {
+        *self.tri.periodic_box()
+    }
+
+    /// Energy of the current configuration.
+    pub fn energy(&self) -> f64 {
+        self.energy
+    }
+
+    /// Cumulative flip / sub-step / rebuild counters of the triangulation.
+    pub fn topology_counters(&self) -> vmsoft_geometry::TopologyCounters {
+        self.tri.counters()
+    }
+
+    /// Take the T1 events logged since the last call.
+    pub fn take_t1_events(&mut self) -> Vec<T1Event> {
+        std::mem::take(&mut self.t1_events)
+    }
+
+    fn to_user<T: Copy + Default>(&self, internal: &[T]) -> Vec<T> {
+        let mut out = vec![T::default(); internal.len()];
+        for (i, &u) in self.order.iter().enumerate() {
+            out[u as usize] = internal[i];
+        }
+        out
+    }
+
+    /// Wrapped positions (caller's order).
+    pub fn positions(&self) -> Vec<[f64; 2]> {
+        self.to_user(self.tri.positions())
+    }
+
+    /// Periodic image counters: unwrapped = wrapped + images * (lx, ly).
+    pub fn images(&self) -> Vec<[i32; 2]> {
+        self.to_user(&self.images)
+    }
+
+    /// Unwrapped positions (exact displacements for MSD and hop indicators).
+    pub fn unwrapped_positions(&self) -> Vec<[f64; 2]> {
+        let b = self.periodic_box();
+        let wrapped = self.tri.positions();
+        let unwrapped: Vec<[f64; 2]> = wrapped
+            .iter()
+            .zip(&self.images)
+            .map(|(p, s)| b.shifted(*p, *s))
+            .collect();
+        self.to_user(&unwrapped)
+    }
+
+    /// Polarity angles (caller's order; empty for thermal runs).
+    pub fn angles(&self) -> Vec<f64> {
+        if self.angles.is_empty() {
+            Vec::new()
+        } else {
+            self.to_user(&self.angles)
+        }
+    }
+
+    /// Forces at the current configuration (caller's order).
+    pub fn forces(&self) -> Vec<[f64; 2]> {
+        self.to_user(&self.forces)
+    }
+
+    /// Cell areas (caller's order).
+    pub fn areas(&self) -> Vec<f64> {
+        self.to_user(&self.ws.geometry.areas)
+    }
+
+    /// Shape indices `p_i = P_i / sqrt(<A>)` (caller's order).
+    pub fn shape_indices(&self) -> Vec<f64> {
+        let scale = 1.0 / (self.periodic_box().area() / self.n_cells() as f64).sqrt();
+        let p: Vec<f64> = self
+            .ws
+            .geometry
+            .perimeters
+            .iter()
+            .map(|x| x * scale)
+            .collect();
+        self.to_user(&p)
+    }
+}
+
+/// Run `kernel` over `(index, &mut item)`, on rayon's pool when it pays.
+fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(data: &mut [T], kernel: F) {
+    if parallel(data.len()) {
+        data.par_iter_mut()
+            .enumerate()
+            .with_min_len(PARALLEL_GRAIN)
+            .for_each(kernel);
+    } else {
+        data.iter_mut().enumerate().for_each(kernel);
+    }
+}
+
+/// Translate internal cell indices in a geometry error back to the caller's.
+fn remap_error(e: vmsoft_geometry::GeometryError, order: &[u32]) -> DynamicsError {
+    use vmsoft_geometry::GeometryError as G;
+    match e {
+        G::CoincidentPoints {
+            first,
+            second,
+            grid,
+        } => {
+            let (a, b) = (order[first] as usize, order[second] as usize);
+            G::CoincidentPoints {
+                first: a.min(b),
+                second: a.max(b),
+                grid,
+            }
+            .into()
+        }
+        other => other.into(),
+    }
+}

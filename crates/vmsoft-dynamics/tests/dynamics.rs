@@ -1,0 +1,313 @@
+//! Physics of the integrators: exact free-particle limits, minimisation,
+//! reproducibility across threads and checkpoints, and hard cases.
+
+use rand::{Rng, SeedableRng};
+use vmsoft_dynamics::{Dynamics, DynamicsError, Integrator, Motion, Simulation, VoronoiModel};
+use vmsoft_geometry::PeriodicBox;
+
+fn random_points(n: usize, b: &PeriodicBox, seed: u64) -> Vec<[f64; 2]> {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| [rng.random::<f64>() * b.lx(), rng.random::<f64>() * b.ly()])
+        .collect()
+}
+
+/// Random points relaxed to a tissue-like state (a raw random start is stiff).
+fn relaxed_points(n: usize, b: &PeriodicBox, seed: u64) -> Vec<[f64; 2]> {
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let mut sim = Simulation::new(
+        &random_points(n, b, seed),
+        *b,
+        &model,
+        thermal(0.0, 0.01, 0),
+    )
+    .unwrap();
+    sim.minimize(1e-2, 3000).unwrap();
+    sim.positions()
+}
+
+fn thermal(temperature: f64, dt: f64, seed: u64) -> Dynamics {
+    Dynamics {
+        motion: Motion::Thermal {
+            temperature,
+            integrator: Integrator::EulerMaruyama,
+        },
+        mu: 1.0,
+        dt,
+        seed,
+    }
+}
+
+fn msd(start: &[[f64; 2]], now: &[[f64; 2]]) -> f64 {
+    start
+        .iter()
+        .zip(now)
+        .map(|(a, b)| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2))
+        .sum::<f64>()
+        / start.len() as f64
+}
+
+#[test]
+fn free_brownian_particles_diffuse_with_4_mu_t() {
+    let n = 10_000;
+    let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+    let free = VoronoiModel::monodisperse(n, 3.8, 1.0, 0.0, 0.0).unwrap();
+    for integrator in [Integrator::EulerMaruyama, Integrator::LeimkuhlerMatthews] {
+        let mut d = thermal(0.02, 0.01, 5);
+        d.motion = Motion::Thermal {
+            temperature: 0.02,
+            integrator,
+        };
+        let mut sim = Simulation::new(&random_points(n, &b, 1), b, &free, d).unwrap();
+        let start = sim.unwrapped_positions();
+        for _ in 0..100 {
+            sim.step().unwrap();
+        }
+        let expected = 4.0 * 1.0 * 0.02 * sim.time();
+        let measured = msd(&start, &sim.unwrapped_positions());
+        assert!(
+            (measured / expected - 1.0).abs() < 0.03,
+            "{integrator:?}: MSD {measured} vs {expected}"
+        );
+        assert!(sim.topology_counters().flips > 1000);
+    }
+}
+
+#[test]
+fn free_active_particles_follow_the_persistent_random_walk() {
+    let n = 10_000;
+    let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+    let free = VoronoiModel::monodisperse(n, 3.8, 1.0, 0.0, 0.0).unwrap();
+    let (v0, dr) = (0.2, 1.0);
+    let d = Dynamics {
+        motion: Motion::Active {
+            v0,
+            dr,
+            temperature: 0.0,
+        },
+        mu: 1.0,
+        dt: 0.005,
+        seed: 9,
+    };
+    assert!((d.effective_temperature() - v0 * v0 / 2.0).abs() < 1e-15);
+    let mut sim = Simulation::new(&random_points(n, &b, 2), b, &free, d).unwrap();
+    let start = sim.unwrapped_positions();
+    for _ in 0..400 {
+        sim.step().unwrap();
+    }
+    let t = sim.time();
+    let expected = 2.0 * v0 * v0 / (dr * dr) * (dr * t - 1.0 + (-dr * t).exp());
+    let measured = msd(&start, &sim.unwrapped_positions());
+    assert!(
+        (measured / expected - 1.0).abs() < 0.03,
+        "MSD {measured} vs {expected}"
+    );
+}
+
+#[test]
+fn minimisation_reaches_a_true_local_minimum_monotonically() {
+    for (n, p0, seed) in [(64usize, 3.7, 1u64), (100, 3.85, 2)] {
+        let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+        let model = VoronoiModel::monodisperse(n, p0, 1.0, 1.0, 1.0).unwrap();
+        let start = random_points(n, &b, seed);
+        let mut sim = Simulation::new(&start, b, &model, thermal(0.0, 0.05, 0)).unwrap();
+        let mut last = sim.energy();
+        let mut converged = false;
+        for _ in 0..400 {
+            let report = sim.minimize(1e-10, 50).unwrap();
+            assert!(
+                report.energy <= last + 1e-12 * last.abs().max(1.0),
+                "energy rose"
+            );
+            last = report.energy;
+            if report.converged {
+                converged = true;
+                break;
+            }
+        }
+        assert!(converged, "N={n}: not converged, E={last}");
+        // Small random perturbations raise the energy.
+        let minimum = sim.positions();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed + 50);
+        for _ in 0..5 {
+            let perturbed: Vec<[f64; 2]> = minimum
+                .iter()
+                .map(|p| {
+                    [
+                        p[0] + 1e-4 * (rng.random::<f64>() - 0.5),
+                        p[1] + 1e-4 * (rng.random::<f64>() - 0.5),
+                    ]
+                })
+                .collect();
+            let probe = Simulation::new(&perturbed, b, &model, thermal(0.0, 0.05, 0)).unwrap();
+            assert!(
+                probe.energy() > last,
+                "a perturbation lowered E: {} < {last}",
+                probe.energy()
+            );
+        }
+    }
+}
+
+fn run_steps(threads: usize, steps: usize) -> (Vec<[f64; 2]>, Vec<vmsoft_dynamics::T1Event>) {
+    let n = 3000;
+    let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap()
+        .install(|| {
+            let mut sim =
+                Simulation::new(&relaxed_points(n, &b, 3), b, &model, thermal(0.01, 0.01, 4))
+                    .unwrap();
+            for _ in 0..steps {
+                sim.step().unwrap();
+            }
+            (sim.unwrapped_positions(), sim.take_t1_events())
+        })
+}
+
+#[test]
+fn trajectories_are_bit_identical_for_any_thread_count() {
+    let (p1, e1) = run_steps(1, 60);
+    let (p2, e2) = run_steps(2, 60);
+    assert!(!e1.is_empty());
+    assert_eq!(e1, e2);
+    for (a, b) in p1.iter().zip(&p2) {
+        assert_eq!(a[0].to_bits(), b[0].to_bits());
+        assert_eq!(a[1].to_bits(), b[1].to_bits());
+    }
+}
+
+#[test]
+fn resuming_from_a_checkpoint_is_bit_identical() {
+    let n = 500;
+    let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.75, 1.0, 1.0, 1.0).unwrap();
+    for motion in [
+        Motion::Thermal {
+            temperature: 0.01,
+            integrator: Integrator::LeimkuhlerMatthews,
+        },
+        Motion::Active {
+            v0: 0.3,
+            dr: 1.0,
+            temperature: 0.0,
+        },
+    ] {
+        let d = Dynamics {
+            motion,
+            mu: 1.0,
+            dt: 0.01,
+            seed: 77,
+        };
+        let mut straight = Simulation::new(&relaxed_points(n, &b, 8), b, &model, d).unwrap();
+        let mut first = straight.clone();
+        for _ in 0..80 {
+            straight.step().unwrap();
+        }
+        for _ in 0..30 {
+            first.step().unwrap();
+        }
+        let state = first.checkpoint();
+        drop(first);
+        let mut resumed = Simulation::resume(b, &model, d, state).unwrap();
+        for _ in 0..50 {
+            resumed.step().unwrap();
+        }
+        assert_eq!(straight.step_count(), resumed.step_count());
+        assert_eq!(straight.energy().to_bits(), resumed.energy().to_bits());
+        let (a, c) = (
+            straight.unwrapped_positions(),
+            resumed.unwrapped_positions(),
+        );
+        assert!(a.iter().zip(&c).all(|(x, y)| x == y));
+        assert_eq!(straight.angles(), resumed.angles());
+    }
+}
+
+#[test]
+fn very_high_temperature_keeps_a_valid_triangulation() {
+    let n = 400;
+    let b = PeriodicBox::square(20.0).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let mut sim = Simulation::new(
+        &relaxed_points(n, &b, 12),
+        b,
+        &model,
+        thermal(1.0, 0.0005, 1),
+    )
+    .unwrap();
+    for _ in 0..1000 {
+        sim.step().unwrap();
+    }
+    let c = sim.topology_counters();
+    assert!(c.flips > 10_000, "{c:?}");
+    assert!(
+        c.substeps > 0,
+        "expected some inverted-triangle repairs: {c:?}"
+    );
+    let total: f64 = sim.areas().iter().sum();
+    assert!((total - b.area()).abs() < 1e-9 * b.area());
+}
+
+#[test]
+fn too_large_a_time_step_is_a_clear_error() {
+    let n = 256;
+    let b = PeriodicBox::square(16.0).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let mut sim = Simulation::new(
+        &relaxed_points(n, &b, 13),
+        b,
+        &model,
+        thermal(0.01, 50.0, 1),
+    )
+    .unwrap();
+    let mut outcome = Ok(());
+    for _ in 0..10 {
+        outcome = sim.step();
+        if outcome.is_err() {
+            break;
+        }
+    }
+    match outcome {
+        Err(DynamicsError::BlowUp(msg)) => assert!(msg.contains("time step"), "{msg}"),
+        other => panic!("expected a blow-up error, got {other:?}"),
+    }
+}
+
+#[test]
+fn extreme_target_shape_indices_run() {
+    for p0 in [3.0, 5.0] {
+        let n = 256;
+        let b = PeriodicBox::square(16.0).unwrap();
+        let model = VoronoiModel::monodisperse(n, p0, 1.0, 1.0, 1.0).unwrap();
+        let mut sim = Simulation::new(
+            &relaxed_points(n, &b, 14),
+            b,
+            &model,
+            thermal(0.002, 0.01, 2),
+        )
+        .unwrap();
+        for _ in 0..500 {
+            sim.step().unwrap();
+        }
+        assert!(sim.energy().is_finite());
+    }
+}
+
+#[test]
+fn invalid_parameters_are_named() {
+    let b = PeriodicBox::square(4.0).unwrap();
+    let model = VoronoiModel::monodisperse(16, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let pts = random_points(16, &b, 1);
+    for (d, key) in [
+        (thermal(-1.0, 0.01, 0), "temperature"),
+        (thermal(0.1, 0.0, 0), "dt"),
+        (thermal(f64::NAN, 0.01, 0), "temperature"),
+    ] {
+        let err = Simulation::new(&pts, b, &model, d).unwrap_err().to_string();
+        assert!(err.contains(key), "{err}");
+    }
+}

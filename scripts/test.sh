@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Set up (scripts/setup.sh) and run every check and test of vmsoft:
+# formatting, lints, Rust unit/integration/doc tests, the Python extension
+# build and the Python test suite. This is exactly what CI runs.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+
+export VIRTUAL_ENV="$PWD/.venv"
+export PATH="$VIRTUAL_ENV/bin:$PATH"
+
+echo "== cargo fmt";    cargo fmt --all -- --check
+echo "== cargo clippy"; cargo clippy --workspace --all-targets --quiet -- -D warnings
+echo "== cargo test";   cargo test --workspace --quiet
+echo "== python build"; maturin develop --release --quiet
+echo "== ruff";         ruff check python tests/python && ruff format --check python tests/python
+echo "== pytest";       pytest -q tests/python
