@@ -582,6 +582,13 @@ impl Simulation {
         })
     }
 
+    /// Start the step counter (and the T1 log) afresh after a preparation
+    /// phase such as relaxing a random start: the run proper begins at step 0.
+    pub fn restart_clock(&mut self) {
+        self.step = 0;
+        self.t1_events.clear();
+    }
+
     /// Export the exact state for a checkpoint.
     pub fn checkpoint(&self) -> SimulationState {
         SimulationState {

@@ -1,0 +1,207 @@
+//! `vmsoft`: the command line over the vmsoft library crates.
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use vmsoft_run::{example, run_scene, Progress, RunOptions, Scene};
+
+#[derive(Parser)]
+#[command(
+    name = "vmsoft",
+    version,
+    about = "Exact, fast simulation of the 2D Voronoi model of tissue"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene (thermal, active or minimisation) into an HDF5 trajectory.
+    Simulate(SimulateArgs),
+}
+
+#[derive(clap::Args)]
+struct SimulateArgs {
+    /// Scene file (TOML). See `vmsoft simulate --example thermal`.
+    scene: Option<PathBuf>,
+    /// Output trajectory (HDF5); its checkpoint is OUTPUT.ckpt.
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Override a scene key, e.g. --set dynamics.temperature=0.004 (TOML value; bare words are strings).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
+    /// Worker threads (default: all cores). Results are identical for any count.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Continue a killed run from its checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Overwrite an existing output file.
+    #[arg(long)]
+    force: bool,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    quiet: bool,
+    /// Print a commented example scene (thermal, active or minimize) and exit.
+    #[arg(long, value_name = "KIND")]
+    example: Option<String>,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Simulate(args) => simulate(args),
+    };
+    if let Err(e) = result {
+        eprintln!("vmsoft: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn simulate(args: SimulateArgs) -> Result<()> {
+    if let Some(kind) = &args.example {
+        match example(kind) {
+            Some(text) => {
+                print!("{text}");
+                return Ok(());
+            }
+            None => bail!("unknown example {kind:?}: choose thermal, active or minimize"),
+        }
+    }
+    let Some(scene_path) = args.scene else {
+        bail!("no scene file given (try `vmsoft simulate --example thermal > scene.toml`)");
+    };
+    let Some(output) = args.output else {
+        bail!("no output file given (-o RUN.h5)");
+    };
+    let text = std::fs::read_to_string(&scene_path)
+        .with_context(|| format!("cannot read scene {}", scene_path.display()))?;
+    let scene = Scene::parse(&text, &args.overrides)
+        .with_context(|| format!("in {}", scene_path.display()))?;
+    if let Some(t) = args.threads {
+        if t == 0 {
+            bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .context("cannot start the thread pool")?;
+    }
+
+    let mut display = ProgressDisplay::new(args.quiet);
+    let mut callback = |p: &Progress| display.update(p);
+    let summary = run_scene(
+        &scene,
+        RunOptions {
+            output: output.clone(),
+            force: args.force,
+            resume: args.resume,
+            progress: Some(&mut callback),
+        },
+    );
+    display.finish();
+    let summary = summary?;
+    if !args.quiet {
+        if let Some(m) = summary.minimize {
+            eprintln!(
+                "minimised in {} iterations: E = {:.12e}, max |F| = {:.3e} ({})",
+                m.iterations,
+                m.energy,
+                m.max_force,
+                if m.converged {
+                    "converged"
+                } else {
+                    "NOT converged: raise run.steps"
+                }
+            );
+        } else if summary.steps_taken == 0 {
+            eprintln!("{}: the run was already complete", output.display());
+        }
+        eprintln!(
+            "{}: {} frames, {} T1 events, {} steps in {:.1} s ({:.3e} cell-steps/s); flips {}, sub-steps {}, rebuilds {}",
+            output.display(),
+            summary.frames,
+            summary.t1_events,
+            summary.steps_taken,
+            summary.seconds,
+            summary.cell_steps_per_second,
+            summary.topology.flips,
+            summary.topology.substeps,
+            summary.topology.rebuilds
+        );
+    }
+    Ok(())
+}
+
+/// A progress bar on a terminal, a plain line every few seconds when piped,
+/// nothing when quiet.
+struct ProgressDisplay {
+    bar: Option<ProgressBar>,
+    plain: bool,
+    started: Instant,
+    last_line: Instant,
+    last_step: u64,
+}
+
+impl ProgressDisplay {
+    fn new(quiet: bool) -> Self {
+        let terminal = std::io::stderr().is_terminal();
+        let bar = (!quiet && terminal).then(|| {
+            let bar = ProgressBar::new(0);
+            bar.set_style(
+                ProgressStyle::with_template(
+                    "{prefix:>11} [{bar:30}] {pos}/{len} steps  {msg}  ETA {eta}",
+                )
+                .expect("valid template")
+                .progress_chars("=> "),
+            );
+            bar.enable_steady_tick(Duration::from_millis(250));
+            bar
+        });
+        Self {
+            bar,
+            plain: !quiet && !terminal,
+            started: Instant::now(),
+            last_line: Instant::now(),
+            last_step: 0,
+        }
+    }
+
+    fn update(&mut self, p: &Progress) {
+        let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
+        let rate = p.step as f64 / elapsed;
+        let cell_rate = rate * p.n_cells as f64;
+        if let Some(bar) = &self.bar {
+            bar.set_length(p.total);
+            bar.set_position(p.step);
+            bar.set_prefix(p.phase);
+            bar.set_message(format!(
+                "{rate:.0} steps/s  {cell_rate:.2e} cell-steps/s  T1 {}",
+                p.t1_events
+            ));
+        } else if self.plain
+            && (self.last_line.elapsed() >= Duration::from_secs(5)
+                || p.step == p.total
+                || self.last_step == 0)
+        {
+            eprintln!(
+                "{}: step {}/{} ({:.0} steps/s, {:.2e} cell-steps/s, T1 {})",
+                p.phase, p.step, p.total, rate, cell_rate, p.t1_events
+            );
+            self.last_line = Instant::now();
+        }
+        self.last_step = p.step.max(1);
+    }
+
+    fn finish(&mut self) {
+        if let Some(bar) = self.bar.take() {
+            bar.finish_and_clear();
+        }
+    }
+}

@@ -1,0 +1,275 @@
+//! `vmsoft simulate` as a user runs it: reproducibility across thread counts,
+//! kill-and-resume bit identity, refusal to overwrite, clear errors.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use vmsoft_io::Trajectory;
+
+fn vmsoft() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vmsoft"))
+}
+
+const SCENE: &str = r#"
+[system]
+n = 400
+p0 = 3.75
+ka = 2.0
+kp = 2.0
+[dynamics]
+kind = "thermal"
+temperature = 0.004
+dt = 0.01
+[run]
+steps = 3000
+equilibrate = 100
+seed = 7
+[output]
+every = 100
+record = ["positions", "energy", "shape_index", "t1"]
+[checkpoint]
+every = 250
+"#;
+
+fn setup(dir: &Path, scene: &str) -> PathBuf {
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, scene).unwrap();
+    p
+}
+
+/// Every dataset of a trajectory, as comparable numbers.
+fn contents(path: &Path) -> Vec<(String, Vec<f64>)> {
+    let t = Trajectory::open(path).unwrap();
+    let mut out = vec![
+        (
+            "steps".into(),
+            t.steps().unwrap().iter().map(|&x| x as f64).collect(),
+        ),
+        ("times".into(), t.times().unwrap()),
+    ];
+    for k in 0..t.n_frames() as isize {
+        out.push((
+            format!("positions {k}"),
+            t.positions(k).unwrap().iter().flatten().copied().collect(),
+        ));
+        out.push((
+            format!("images {k}"),
+            t.images(k)
+                .unwrap()
+                .iter()
+                .flatten()
+                .map(|&x| x as f64)
+                .collect(),
+        ));
+    }
+    if t.record.energy {
+        out.push(("energy".into(), t.energies().unwrap()));
+    }
+    if t.record.t1 {
+        let e = t.t1().unwrap();
+        out.push(("t1 step".into(), e.step.iter().map(|&x| x as f64).collect()));
+        out.push((
+            "t1 cells".into(),
+            e.cells.iter().flatten().map(|&x| x as f64).collect(),
+        ));
+    }
+    out.push(("scene".into(), t.scene.bytes().map(f64::from).collect()));
+    out
+}
+
+fn assert_same(a: &Path, b: &Path) {
+    let (ca, cb) = (contents(a), contents(b));
+    assert_eq!(ca.len(), cb.len(), "different dataset counts");
+    for ((na, va), (nb, vb)) in ca.iter().zip(&cb) {
+        assert_eq!(na, nb);
+        assert_eq!(va.len(), vb.len(), "{na}: lengths differ");
+        for (x, y) in va.iter().zip(vb) {
+            assert_eq!(x.to_bits(), y.to_bits(), "{na} differs");
+        }
+    }
+}
+
+fn run(args: &[&str]) -> std::process::Output {
+    vmsoft().args(args).output().unwrap()
+}
+
+#[test]
+fn thread_counts_give_identical_files_and_overwrite_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(dir.path(), SCENE);
+    let s = scene.to_str().unwrap();
+    let one = dir.path().join("one.h5");
+    let two = dir.path().join("two.h5");
+    let o = run(&[
+        "simulate",
+        s,
+        "-o",
+        one.to_str().unwrap(),
+        "--threads",
+        "1",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = run(&[
+        "simulate",
+        s,
+        "-o",
+        two.to_str().unwrap(),
+        "--threads",
+        "2",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_same(&one, &two);
+    let t = Trajectory::open(&one).unwrap();
+    assert_eq!(t.n_frames(), 31);
+    assert!(t.t1_len() > 10);
+    drop(t);
+    // A second run into the same file is refused without --force, and the file survives.
+    let o = run(&["simulate", s, "-o", one.to_str().unwrap(), "--quiet"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--force"));
+    assert_same(&one, &two);
+    let o = run(&[
+        "simulate",
+        s,
+        "-o",
+        one.to_str().unwrap(),
+        "--quiet",
+        "--force",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_same(&one, &two);
+}
+
+#[test]
+fn killed_runs_resume_bit_identically() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(dir.path(), &SCENE.replace("steps = 3000", "steps = 12000"));
+    let s = scene.to_str().unwrap();
+    let reference = dir.path().join("reference.h5");
+    let o = run(&["simulate", s, "-o", reference.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let killed = dir.path().join("killed.h5");
+    let k = killed.to_str().unwrap();
+    let mut child = vmsoft()
+        .args(["simulate", s, "-o", k, "--quiet"])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(700));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Kill the resumed runs too, at different moments, then finish.
+    for delay in [400u64, 900, 250] {
+        let mut child = vmsoft()
+            .args(["simulate", s, "-o", k, "--quiet", "--resume"])
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(Duration::from_millis(delay));
+        child.kill().unwrap();
+        child.wait().unwrap();
+    }
+    let o = run(&["simulate", s, "-o", k, "--quiet", "--resume"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_same(&reference, &killed);
+}
+
+#[test]
+fn bad_scenes_and_resumes_fail_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(dir.path(), SCENE);
+    let s = scene.to_str().unwrap();
+    let out = dir.path().join("x.h5");
+    let x = out.to_str().unwrap();
+    for (set, needle) in [
+        ("system.colour=3", "system.colour: unknown key"),
+        ("dynamics.dt=0", "dynamics.dt"),
+        ("dynamics.temperature=-1", "dynamics.temperature"),
+        ("system.n=1", "system.n"),
+        ("dynamics.kind=quantum", "dynamics.kind"),
+        ("output.record=[\"velocity\"]", "output.record"),
+        ("run.steps=-5", "run.steps"),
+    ] {
+        let o = run(&["simulate", s, "-o", x, "--set", set]);
+        assert!(!o.status.success(), "{set} was accepted");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{set}: {err}");
+        assert!(!out.exists(), "{set}: an output file was created");
+    }
+    let o = run(&["simulate", s, "-o", x, "--resume"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot resume"));
+    std::fs::write(dir.path().join("bad.toml"), "[system\nn = 4").unwrap();
+    let o = run(&[
+        "simulate",
+        dir.path().join("bad.toml").to_str().unwrap(),
+        "-o",
+        x,
+    ]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("malformed TOML"));
+    // A truncated trajectory as initial state.
+    let good = dir.path().join("good.h5");
+    assert!(run(&[
+        "simulate",
+        s,
+        "-o",
+        good.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "run.steps=200"
+    ])
+    .status
+    .success());
+    let bytes = std::fs::read(&good).unwrap();
+    let cut = dir.path().join("cut.h5");
+    std::fs::write(&cut, &bytes[..bytes.len() / 3]).unwrap();
+    let o = run(&[
+        "simulate",
+        s,
+        "-o",
+        x,
+        "--set",
+        &format!("system.init={:?}", cut.to_str().unwrap()),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cut.h5"), "{err}");
+}
+
+#[test]
+fn examples_parse_and_lattice_starts_run() {
+    for kind in ["thermal", "active", "minimize"] {
+        let o = run(&["simulate", "--example", kind]);
+        assert!(o.status.success());
+        let dir = tempfile::tempdir().unwrap();
+        let scene = setup(dir.path(), &String::from_utf8(o.stdout).unwrap());
+        let out = dir.path().join("e.h5");
+        let o = run(&[
+            "simulate",
+            scene.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--quiet",
+            "--set",
+            "system.n=64",
+            "--set",
+            "run.steps=300",
+            "--set",
+            "run.equilibrate=10",
+            "--set",
+            "system.init=hexagonal",
+        ]);
+        assert!(
+            o.status.success(),
+            "{kind}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let t = Trajectory::open(&out).unwrap();
+        assert!(t.n_frames() >= 2);
+        if kind == "active" {
+            assert_eq!(t.polarization(-1).unwrap().len(), 64);
+        }
+    }
+}

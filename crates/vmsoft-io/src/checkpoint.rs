@@ -1,0 +1,155 @@
+//! Exact checkpoints: the simulation state plus how much of the trajectory
+//! it corresponds to, written to a temporary file and renamed into place so
+//! a kill at any moment leaves either the old or the new checkpoint.
+
+use std::path::Path;
+
+use hdf5::types::VarLenUnicode;
+use hdf5::File;
+use vmsoft_dynamics::SimulationState;
+use vmsoft_geometry::{TopologyCounters, TriangulationParts};
+
+use crate::trajectory::write_text_attr;
+use crate::{format_err, h5err, IoError};
+
+/// A checkpoint of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checkpoint {
+    /// The resolved scene text of the run (resuming another scene is refused).
+    pub scene: String,
+    /// The exact simulation state.
+    pub state: SimulationState,
+    /// Frames in the trajectory at the time of the checkpoint.
+    pub frames_written: usize,
+    /// T1 events in the trajectory at the time of the checkpoint.
+    pub events_written: usize,
+}
+
+/// Write `checkpoint` atomically to `path`.
+pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoError> {
+    let tmp = path.with_extension("ckpt-tmp");
+    {
+        let e = |what: &str| h5err(&tmp, what);
+        let file = File::create(&tmp).map_err(e("cannot create checkpoint"))?;
+        let s = &checkpoint.state;
+        let t = &s.triangulation;
+        write_text_attr(&file, &tmp, "scene", &checkpoint.scene)?;
+        let scalars: [(&str, u64); 6] = [
+            ("step", s.step),
+            ("frames_written", checkpoint.frames_written as u64),
+            ("events_written", checkpoint.events_written as u64),
+            ("flips", t.counters.flips),
+            ("substeps", t.counters.substeps),
+            ("rebuilds", t.counters.rebuilds),
+        ];
+        for (name, value) in scalars {
+            file.new_attr::<u64>()
+                .create(name)
+                .and_then(|a| a.write_scalar(&value))
+                .map_err(e(name))?;
+        }
+        let put_f64 = |name: &str, data: &[f64]| {
+            file.new_dataset::<f64>()
+                .shape(data.len())
+                .create(name)
+                .and_then(|d| d.write_raw(data))
+                .map_err(e(name))
+        };
+        let put_i32 = |name: &str, data: &[i32]| {
+            file.new_dataset::<i32>()
+                .shape(data.len())
+                .create(name)
+                .and_then(|d| d.write_raw(data))
+                .map_err(e(name))
+        };
+        let put_u32 = |name: &str, data: &[u32]| {
+            file.new_dataset::<u32>()
+                .shape(data.len())
+                .create(name)
+                .and_then(|d| d.write_raw(data))
+                .map_err(e(name))
+        };
+        put_u32("order", &s.order)?;
+        put_i32("images", s.images.as_flattened())?;
+        put_f64("angles", &s.angles)?;
+        put_f64("positions", t.positions.as_flattened())?;
+        put_u32("triangles", t.triangles.as_flattened())?;
+        let offsets: Vec<i32> = t.offsets.iter().flatten().flatten().copied().collect();
+        put_i32("offsets", &offsets)?;
+        put_u32("adjacency", t.adjacency.as_flattened())?;
+        put_u32("vertex_corner", &t.vertex_corner)?;
+        file.flush().map_err(e("flush"))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|source| IoError::File {
+        path: path.display().to_string(),
+        source,
+    })
+}
+
+/// Read a checkpoint written by [`write_checkpoint`].
+pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
+    if !path.exists() {
+        return Err(format_err(path, "no checkpoint file"));
+    }
+    let file = File::open(path).map_err(h5err(path, "cannot open checkpoint (truncated?)"))?;
+    let scalar = |name: &str| -> Result<u64, IoError> {
+        file.attr(name)
+            .and_then(|a| a.read_scalar::<u64>())
+            .map_err(h5err(path, &format!("checkpoint attribute {name}")))
+    };
+    let scene = file
+        .attr("scene")
+        .and_then(|a| a.read_scalar::<VarLenUnicode>())
+        .map_err(h5err(path, "checkpoint attribute scene"))?
+        .to_string();
+    let get_f64 = |name: &str| {
+        file.dataset(name)
+            .and_then(|d| d.read_raw::<f64>())
+            .map_err(h5err(path, name))
+    };
+    let get_i32 = |name: &str| {
+        file.dataset(name)
+            .and_then(|d| d.read_raw::<i32>())
+            .map_err(h5err(path, name))
+    };
+    let get_u32 = |name: &str| {
+        file.dataset(name)
+            .and_then(|d| d.read_raw::<u32>())
+            .map_err(h5err(path, name))
+    };
+    let pairs_f = |v: Vec<f64>| v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
+    let pairs_i = |v: Vec<i32>| v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
+    let triples = |v: Vec<u32>| {
+        v.chunks_exact(3)
+            .map(|c| [c[0], c[1], c[2]])
+            .collect::<Vec<_>>()
+    };
+    let offsets: Vec<[[i32; 2]; 3]> = get_i32("offsets")?
+        .chunks_exact(6)
+        .map(|c| [[c[0], c[1]], [c[2], c[3]], [c[4], c[5]]])
+        .collect();
+    let triangulation = TriangulationParts {
+        positions: pairs_f(get_f64("positions")?),
+        triangles: triples(get_u32("triangles")?),
+        offsets,
+        adjacency: triples(get_u32("adjacency")?),
+        vertex_corner: get_u32("vertex_corner")?,
+        counters: TopologyCounters {
+            flips: scalar("flips")?,
+            substeps: scalar("substeps")?,
+            rebuilds: scalar("rebuilds")?,
+        },
+    };
+    Ok(Checkpoint {
+        scene,
+        state: SimulationState {
+            step: scalar("step")?,
+            order: get_u32("order")?,
+            images: pairs_i(get_i32("images")?),
+            angles: get_f64("angles")?,
+            triangulation,
+        },
+        frames_written: scalar("frames_written")? as usize,
+        events_written: scalar("events_written")? as usize,
+    })
+}

@@ -1,0 +1,593 @@
+//! The HDF5 trajectory: root attributes, `/frames/*`, `/t1/*`.
+
+use std::path::{Path, PathBuf};
+
+use hdf5::types::VarLenUnicode;
+use hdf5::{Dataset, File};
+use ndarray::{ArrayView1, ArrayView2, ArrayView3};
+use vmsoft_dynamics::T1Event;
+
+use crate::{format_err, h5err, IoError, VMSOFT_VERSION};
+
+/// Which per-frame quantities a run stores (positions and images always go together).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Record {
+    /// Wrapped positions and image counters.
+    pub positions: bool,
+    /// Polarity angles (active runs only).
+    pub polarization: bool,
+    /// Total energy.
+    pub energy: bool,
+    /// Shape index per cell.
+    pub shape_index: bool,
+    /// The T1 log.
+    pub t1: bool,
+}
+
+/// Root attributes of a trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Header {
+    /// The full resolved scene, as TOML text.
+    pub scene: String,
+    /// Number of cells.
+    pub n: usize,
+    /// Box sides.
+    pub box_size: [f64; 2],
+    /// Time step (to convert T1 steps into times).
+    pub dt: f64,
+    /// Effective temperature `T` or `v0^2 / (2 mu Dr)`.
+    pub effective_temperature: f64,
+}
+
+/// One frame handed to the writer.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    /// Step number (counted from the start of the run, equilibration included).
+    pub step: u64,
+    /// Simulated time.
+    pub time: f64,
+    /// Wrapped positions, `(N, 2)`.
+    pub positions: &'a [[f64; 2]],
+    /// Image counters, `(N, 2)`.
+    pub images: &'a [[i32; 2]],
+    /// Polarity angles, if recorded.
+    pub polarization: Option<&'a [f64]>,
+    /// Energy, if recorded.
+    pub energy: Option<f64>,
+    /// Shape indices, if recorded.
+    pub shape_index: Option<&'a [f64]>,
+}
+
+/// Appends frames and T1 events to an HDF5 trajectory.
+pub struct TrajectoryWriter {
+    path: PathBuf,
+    file: File,
+    n: usize,
+    record: Record,
+    frames: usize,
+    events: usize,
+    dt: f64,
+}
+
+const CHUNK_FRAMES: usize = 1;
+const CHUNK_EVENTS: usize = 4096;
+
+fn flatten2<T: Copy>(v: &[[T; 2]]) -> &[T] {
+    v.as_flattened()
+}
+
+pub(crate) fn write_text_attr(
+    location: &hdf5::Location,
+    path: &Path,
+    name: &str,
+    value: &str,
+) -> Result<(), IoError> {
+    let text = value
+        .parse::<VarLenUnicode>()
+        .map_err(|x| format_err(path, format!("attribute {name}: {x}")))?;
+    location
+        .new_attr::<VarLenUnicode>()
+        .create(name)
+        .and_then(|a| a.write_scalar(&text))
+        .map_err(h5err(path, &format!("attribute {name}")))
+}
+
+impl TrajectoryWriter {
+    /// Create a new trajectory (the caller has checked it may overwrite `path`).
+    pub fn create(path: &Path, header: &Header, record: Record) -> Result<Self, IoError> {
+        let e = |what: &str| h5err(path, what);
+        let file = File::create(path).map_err(|x| {
+            let hint = if x.to_string().contains("lock") {
+                " (is the file open in another program?)"
+            } else {
+                ""
+            };
+            h5err(path, &format!("cannot create the trajectory{hint}"))(x)
+        })?;
+        let n = header.n;
+        write_text_attr(&file, path, "vmsoft_version", VMSOFT_VERSION)?;
+        write_text_attr(&file, path, "scene", &header.scene)?;
+        file.new_attr::<u64>()
+            .create("n")
+            .map_err(e("attribute n"))?
+            .write_scalar(&(n as u64))
+            .map_err(e("attribute n"))?;
+        file.new_attr::<f64>()
+            .shape(2)
+            .create("box")
+            .map_err(e("attribute box"))?
+            .write_raw(&header.box_size)
+            .map_err(e("attribute box"))?;
+        file.new_attr::<f64>()
+            .create("dt")
+            .map_err(e("attribute dt"))?
+            .write_scalar(&header.dt)
+            .map_err(e("attribute dt"))?;
+        file.new_attr::<f64>()
+            .create("effective_temperature")
+            .map_err(e("attribute effective_temperature"))?
+            .write_scalar(&header.effective_temperature)
+            .map_err(e("attribute effective_temperature"))?;
+        let frames = file.create_group("frames").map_err(e("group frames"))?;
+        let mk = |name: &str, tail: &[usize], elem: &str| -> Result<(), IoError> {
+            let mut chunk = vec![CHUNK_FRAMES];
+            chunk.extend_from_slice(tail);
+            let mut shape: Vec<hdf5::Extent> = vec![hdf5::Extent::resizable(0)];
+            shape.extend(tail.iter().map(|&t| hdf5::Extent::fixed(t)));
+            let builder = frames.new_dataset_builder().chunk(chunk).deflate(4);
+            match elem {
+                "f64" => builder.empty::<f64>().shape(shape).create(name).map(|_| ()),
+                "i32" => builder.empty::<i32>().shape(shape).create(name).map(|_| ()),
+                _ => builder.empty::<i64>().shape(shape).create(name).map(|_| ()),
+            }
+            .map_err(h5err(path, &format!("dataset frames/{name}")))
+        };
+        mk("step", &[], "i64")?;
+        mk("time", &[], "f64")?;
+        if record.positions {
+            mk("positions", &[n, 2], "f64")?;
+            mk("images", &[n, 2], "i32")?;
+        }
+        if record.polarization {
+            mk("polarization", &[n], "f64")?;
+        }
+        if record.energy {
+            mk("energy", &[], "f64")?;
+        }
+        if record.shape_index {
+            mk("shape_index", &[n], "f64")?;
+        }
+        if record.t1 {
+            let t1 = file.create_group("t1").map_err(e("group t1"))?;
+            let ev = |name: &str, width: Option<usize>| -> Result<(), IoError> {
+                let b = t1.new_dataset_builder().deflate(4);
+                match width {
+                    Some(w) => b
+                        .chunk((CHUNK_EVENTS, w))
+                        .empty::<i32>()
+                        .shape((hdf5::Extent::resizable(0), hdf5::Extent::fixed(w)))
+                        .create(name)
+                        .map(|_| ()),
+                    None if name == "time" => b
+                        .chunk(CHUNK_EVENTS)
+                        .empty::<f64>()
+                        .shape(hdf5::Extent::resizable(0))
+                        .create(name)
+                        .map(|_| ()),
+                    None => b
+                        .chunk(CHUNK_EVENTS)
+                        .empty::<i64>()
+                        .shape(hdf5::Extent::resizable(0))
+                        .create(name)
+                        .map(|_| ()),
+                }
+                .map_err(h5err(path, &format!("dataset t1/{name}")))
+            };
+            ev("step", None)?;
+            ev("time", None)?;
+            ev("cells", Some(4))?;
+        }
+        file.flush().map_err(e("flush"))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+            n,
+            record,
+            frames: 0,
+            events: 0,
+            dt: header.dt,
+        })
+    }
+
+    /// Reopen a trajectory to continue it after a checkpoint, dropping any
+    /// frame and event written after the checkpoint was taken.
+    pub fn reopen(path: &Path, frames: usize, events: usize) -> Result<Self, IoError> {
+        let reader = Trajectory::open(path)?;
+        if reader.n_frames() < frames || reader.t1_len() < events {
+            return Err(format_err(
+                path,
+                format!(
+                    "holds {} frames and {} T1 events, fewer than the checkpoint's {frames} and {events}",
+                    reader.n_frames(),
+                    reader.t1_len()
+                ),
+            ));
+        }
+        let (n, record, dt) = (reader.n, reader.record, reader.dt);
+        drop(reader);
+        let file = File::open_rw(path).map_err(h5err(path, "cannot reopen the trajectory"))?;
+        let writer = Self {
+            path: path.to_path_buf(),
+            file,
+            n,
+            record,
+            frames,
+            events,
+            dt,
+        };
+        writer.truncate()?;
+        Ok(writer)
+    }
+
+    fn frame_datasets(&self) -> Vec<&'static str> {
+        let mut names = vec!["step", "time"];
+        if self.record.positions {
+            names.extend(["positions", "images"]);
+        }
+        if self.record.polarization {
+            names.push("polarization");
+        }
+        if self.record.energy {
+            names.push("energy");
+        }
+        if self.record.shape_index {
+            names.push("shape_index");
+        }
+        names
+    }
+
+    fn dataset(&self, name: &str) -> Result<Dataset, IoError> {
+        self.file
+            .dataset(name)
+            .map_err(h5err(&self.path, &format!("dataset {name}")))
+    }
+
+    fn truncate(&self) -> Result<(), IoError> {
+        for name in self.frame_datasets() {
+            let ds = self.dataset(&format!("frames/{name}"))?;
+            let mut shape = ds.shape();
+            shape[0] = self.frames;
+            ds.resize(shape)
+                .map_err(h5err(&self.path, "truncate frames"))?;
+        }
+        if self.record.t1 {
+            for name in ["step", "time", "cells"] {
+                let ds = self.dataset(&format!("t1/{name}"))?;
+                let mut shape = ds.shape();
+                shape[0] = self.events;
+                ds.resize(shape).map_err(h5err(&self.path, "truncate t1"))?;
+            }
+        }
+        self.file.flush().map_err(h5err(&self.path, "flush"))
+    }
+
+    /// Frames written so far.
+    pub fn frames_written(&self) -> usize {
+        self.frames
+    }
+
+    /// T1 events written so far.
+    pub fn events_written(&self) -> usize {
+        self.events
+    }
+
+    /// Append one frame and flush.
+    pub fn write_frame(&mut self, frame: &Frame) -> Result<(), IoError> {
+        let f = self.frames;
+        let n = self.n;
+        let err = |what: &str| h5err(&self.path, what);
+        let grow = |name: &str| -> Result<Dataset, IoError> {
+            let ds = self.dataset(&format!("frames/{name}"))?;
+            let mut shape = ds.shape();
+            shape[0] = f + 1;
+            ds.resize(shape)
+                .map_err(h5err(&self.path, &format!("grow frames/{name}")))?;
+            Ok(ds)
+        };
+        grow("step")?
+            .write_slice(ArrayView1::from(&[frame.step as i64]), f..f + 1)
+            .map_err(err("write frames/step"))?;
+        grow("time")?
+            .write_slice(ArrayView1::from(&[frame.time]), f..f + 1)
+            .map_err(err("write frames/time"))?;
+        if self.record.positions {
+            if frame.positions.len() != n || frame.images.len() != n {
+                return Err(format_err(
+                    &self.path,
+                    "frame has the wrong number of cells",
+                ));
+            }
+            let p = ArrayView3::from_shape((1, n, 2), flatten2(frame.positions)).expect("shape");
+            grow("positions")?
+                .write_slice(p, (f..f + 1, .., ..))
+                .map_err(err("write frames/positions"))?;
+            let im = ArrayView3::from_shape((1, n, 2), flatten2(frame.images)).expect("shape");
+            grow("images")?
+                .write_slice(im, (f..f + 1, .., ..))
+                .map_err(err("write frames/images"))?;
+        }
+        if self.record.polarization {
+            let a = frame
+                .polarization
+                .ok_or_else(|| format_err(&self.path, "frame lacks polarization"))?;
+            let v = ArrayView2::from_shape((1, n), a).expect("shape");
+            grow("polarization")?
+                .write_slice(v, (f..f + 1, ..))
+                .map_err(err("write frames/polarization"))?;
+        }
+        if self.record.energy {
+            let e = frame
+                .energy
+                .ok_or_else(|| format_err(&self.path, "frame lacks energy"))?;
+            grow("energy")?
+                .write_slice(ArrayView1::from(&[e]), f..f + 1)
+                .map_err(err("write frames/energy"))?;
+        }
+        if self.record.shape_index {
+            let q = frame
+                .shape_index
+                .ok_or_else(|| format_err(&self.path, "frame lacks shape_index"))?;
+            let v = ArrayView2::from_shape((1, n), q).expect("shape");
+            grow("shape_index")?
+                .write_slice(v, (f..f + 1, ..))
+                .map_err(err("write frames/shape_index"))?;
+        }
+        self.frames += 1;
+        self.file.flush().map_err(err("flush"))
+    }
+
+    /// Append T1 events (no-op if the run does not record them) and flush.
+    pub fn write_t1(&mut self, events: &[T1Event]) -> Result<(), IoError> {
+        if !self.record.t1 || events.is_empty() {
+            return Ok(());
+        }
+        let (e0, e1) = (self.events, self.events + events.len());
+        let err = |what: &str| h5err(&self.path, what);
+        let steps: Vec<i64> = events.iter().map(|e| e.step as i64).collect();
+        // An event of step s happens between the configurations at s and s + 1.
+        let times: Vec<f64> = events
+            .iter()
+            .map(|e| (e.step + 1) as f64 * self.dt)
+            .collect();
+        let cells: Vec<i32> = events
+            .iter()
+            .flat_map(|e| [e.lost[0], e.lost[1], e.gained[0], e.gained[1]])
+            .map(|c| if c == u32::MAX { -1 } else { c as i32 })
+            .collect();
+        let ds = self.dataset("t1/step")?;
+        ds.resize(e1).map_err(err("grow t1/step"))?;
+        ds.write_slice(ArrayView1::from(&steps[..]), e0..e1)
+            .map_err(err("write t1/step"))?;
+        let ds = self.dataset("t1/time")?;
+        ds.resize(e1).map_err(err("grow t1/time"))?;
+        ds.write_slice(ArrayView1::from(&times[..]), e0..e1)
+            .map_err(err("write t1/time"))?;
+        let ds = self.dataset("t1/cells")?;
+        ds.resize((e1, 4)).map_err(err("grow t1/cells"))?;
+        let v = ArrayView2::from_shape((events.len(), 4), &cells[..]).expect("shape");
+        ds.write_slice(v, (e0..e1, ..))
+            .map_err(err("write t1/cells"))?;
+        self.events = e1;
+        self.file.flush().map_err(err("flush"))
+    }
+}
+
+/// The T1 log of a run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct T1Table {
+    /// Step of each event.
+    pub step: Vec<i64>,
+    /// Time of each event (`(step + 1) dt`).
+    pub time: Vec<f64>,
+    /// `[i, j, k, l]`: edge i-j lost, k-l gained (-1 for an unpaired change).
+    pub cells: Vec<[i32; 4]>,
+}
+
+/// A trajectory opened for reading.
+pub struct Trajectory {
+    path: PathBuf,
+    file: File,
+    /// Number of cells.
+    pub n: usize,
+    /// Box sides.
+    pub box_size: [f64; 2],
+    /// The resolved scene text.
+    pub scene: String,
+    /// Time step.
+    pub dt: f64,
+    /// What the file records.
+    pub record: Record,
+    frames: usize,
+    events: usize,
+}
+
+impl Trajectory {
+    /// Open a trajectory, checking its layout.
+    pub fn open(path: &Path) -> Result<Self, IoError> {
+        if !path.exists() {
+            return Err(format_err(path, "no such file"));
+        }
+        let file = File::open(path).map_err(h5err(
+            path,
+            "cannot open as HDF5 (truncated or not an HDF5 file?)",
+        ))?;
+        let attr = |name: &str| {
+            file.attr(name).map_err(|_| {
+                format_err(
+                    path,
+                    format!("not a vmsoft trajectory: no attribute `{name}`"),
+                )
+            })
+        };
+        let n = attr("n")?
+            .read_scalar::<u64>()
+            .map_err(h5err(path, "attribute n"))? as usize;
+        let box_raw = attr("box")?
+            .read_raw::<f64>()
+            .map_err(h5err(path, "attribute box"))?;
+        let scene = attr("scene")?
+            .read_scalar::<VarLenUnicode>()
+            .map_err(h5err(path, "attribute scene"))?
+            .to_string();
+        let dt = attr("dt")?
+            .read_scalar::<f64>()
+            .map_err(h5err(path, "attribute dt"))?;
+        if box_raw.len() != 2 {
+            return Err(format_err(path, "attribute `box` must hold two numbers"));
+        }
+        let exists = |name: &str| file.link_exists(name);
+        if !exists("frames") || !exists("frames/step") {
+            return Err(format_err(path, "not a vmsoft trajectory: no /frames/step"));
+        }
+        let record = Record {
+            positions: exists("frames/positions") && exists("frames/images"),
+            polarization: exists("frames/polarization"),
+            energy: exists("frames/energy"),
+            shape_index: exists("frames/shape_index"),
+            t1: exists("t1") && exists("t1/step") && exists("t1/cells") && exists("t1/time"),
+        };
+        let len = |name: &str| -> Result<usize, IoError> {
+            Ok(file.dataset(name).map_err(h5err(path, name))?.shape()[0])
+        };
+        let frames = len("frames/step")?;
+        let events = if record.t1 { len("t1/step")? } else { 0 };
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+            n,
+            box_size: [box_raw[0], box_raw[1]],
+            scene,
+            dt,
+            record,
+            frames,
+            events,
+        })
+    }
+
+    /// Number of frames.
+    pub fn n_frames(&self) -> usize {
+        self.frames
+    }
+
+    /// Number of T1 events.
+    pub fn t1_len(&self) -> usize {
+        self.events
+    }
+
+    fn read<T: hdf5::H5Type>(&self, name: &str) -> Result<Vec<T>, IoError> {
+        self.file
+            .dataset(name)
+            .and_then(|d| d.read_raw::<T>())
+            .map_err(h5err(&self.path, &format!("read {name}")))
+    }
+
+    /// Step of every frame.
+    pub fn steps(&self) -> Result<Vec<i64>, IoError> {
+        self.read("frames/step")
+    }
+
+    /// Time of every frame.
+    pub fn times(&self) -> Result<Vec<f64>, IoError> {
+        self.read("frames/time")
+    }
+
+    fn require(&self, what: bool, name: &str) -> Result<(), IoError> {
+        if what {
+            Ok(())
+        } else {
+            Err(format_err(
+                &self.path,
+                format!("this trajectory does not record {name}"),
+            ))
+        }
+    }
+
+    fn frame_index(&self, frame: isize) -> Result<usize, IoError> {
+        let k = if frame < 0 {
+            self.frames as isize + frame
+        } else {
+            frame
+        };
+        if k < 0 || k as usize >= self.frames {
+            return Err(format_err(
+                &self.path,
+                format!(
+                    "frame {frame} out of range: the file has {} frames",
+                    self.frames
+                ),
+            ));
+        }
+        Ok(k as usize)
+    }
+
+    /// Wrapped positions of one frame (negative indices count from the end).
+    pub fn positions(&self, frame: isize) -> Result<Vec<[f64; 2]>, IoError> {
+        self.require(self.record.positions, "positions")?;
+        let k = self.frame_index(frame)?;
+        let a = self
+            .file
+            .dataset("frames/positions")
+            .and_then(|d| d.read_slice::<f64, _, ndarray::Ix3>((k..k + 1, .., ..)))
+            .map_err(h5err(&self.path, "read frames/positions"))?;
+        Ok(a.as_slice()
+            .expect("contiguous")
+            .chunks(2)
+            .map(|c| [c[0], c[1]])
+            .collect())
+    }
+
+    /// Image counters of one frame.
+    pub fn images(&self, frame: isize) -> Result<Vec<[i32; 2]>, IoError> {
+        self.require(self.record.positions, "images")?;
+        let k = self.frame_index(frame)?;
+        let a = self
+            .file
+            .dataset("frames/images")
+            .and_then(|d| d.read_slice::<i32, _, ndarray::Ix3>((k..k + 1, .., ..)))
+            .map_err(h5err(&self.path, "read frames/images"))?;
+        Ok(a.as_slice()
+            .expect("contiguous")
+            .chunks(2)
+            .map(|c| [c[0], c[1]])
+            .collect())
+    }
+
+    /// Polarity angles of one frame.
+    pub fn polarization(&self, frame: isize) -> Result<Vec<f64>, IoError> {
+        self.require(self.record.polarization, "polarization")?;
+        let k = self.frame_index(frame)?;
+        let a = self
+            .file
+            .dataset("frames/polarization")
+            .and_then(|d| d.read_slice::<f64, _, ndarray::Ix2>((k..k + 1, ..)))
+            .map_err(h5err(&self.path, "read frames/polarization"))?;
+        Ok(a.iter().copied().collect())
+    }
+
+    /// Energy of every frame.
+    pub fn energies(&self) -> Result<Vec<f64>, IoError> {
+        self.require(self.record.energy, "energy")?;
+        self.read("frames/energy")
+    }
+
+    /// The whole T1 log.
+    pub fn t1(&self) -> Result<T1Table, IoError> {
+        self.require(self.record.t1, "the T1 log")?;
+        let cells: Vec<i32> = self.read("t1/cells")?;
+        Ok(T1Table {
+            step: self.read("t1/step")?,
+            time: self.read("t1/time")?,
+            cells: cells.chunks(4).map(|c| [c[0], c[1], c[2], c[3]]).collect(),
+        })
+    }
+}

@@ -1,0 +1,299 @@
+//! The checkpointed run loop behind `vmsoft simulate`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use vmsoft_dynamics::{Dynamics, Integrator, MinimizeReport, Motion, Simulation, T1Event};
+use vmsoft_geometry::TopologyCounters;
+use vmsoft_io::{read_checkpoint, write_checkpoint, Checkpoint, Frame, Header, TrajectoryWriter};
+
+use crate::scene::{Kind, Scene};
+use crate::{checkpoint_path, initial_state, RunError};
+
+/// Where a run is, for progress displays.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    /// Steps done.
+    pub step: u64,
+    /// Steps in the whole run (equilibration included).
+    pub total: u64,
+    /// T1 events logged so far (recorded part of the run).
+    pub t1_events: u64,
+    /// Cells in the system.
+    pub n_cells: usize,
+    /// "relax", "equilibrate", "record" or "minimize".
+    pub phase: &'static str,
+}
+
+/// How to run.
+pub struct RunOptions<'a> {
+    /// The trajectory file.
+    pub output: PathBuf,
+    /// Overwrite an existing trajectory.
+    pub force: bool,
+    /// Continue from the trajectory's checkpoint.
+    pub resume: bool,
+    /// Called every few steps.
+    pub progress: Option<&'a mut dyn FnMut(&Progress)>,
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunSummary {
+    /// Steps taken in this call.
+    pub steps_taken: u64,
+    /// Frames in the trajectory.
+    pub frames: usize,
+    /// T1 events in the trajectory.
+    pub t1_events: usize,
+    /// Wall-clock seconds of this call.
+    pub seconds: f64,
+    /// Cell-steps per second of this call's time stepping.
+    pub cell_steps_per_second: f64,
+    /// Triangulation counters at the end.
+    pub topology: TopologyCounters,
+    /// `T` or `T_eff = v0^2 / (2 mu Dr)`.
+    pub effective_temperature: f64,
+    /// The minimisation result, for `kind = "minimize"`.
+    pub minimize: Option<MinimizeReport>,
+}
+
+fn dynamics_of(scene: &Scene) -> Dynamics {
+    let d = &scene.dynamics;
+    let motion = match d.kind {
+        Kind::Thermal => Motion::Thermal {
+            temperature: d.temperature,
+            integrator: d.integrator,
+        },
+        Kind::Active => Motion::Active {
+            v0: d.v0,
+            dr: d.dr,
+            temperature: d.temperature,
+        },
+        Kind::Minimize => Motion::Thermal {
+            temperature: 0.0,
+            integrator: Integrator::EulerMaruyama,
+        },
+    };
+    Dynamics {
+        motion,
+        mu: d.mu,
+        dt: d.dt,
+        seed: scene.run.seed,
+    }
+}
+
+/// Run `scene`, writing its trajectory (and checkpoints) to `options.output`.
+pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, RunError> {
+    let started = Instant::now();
+    let output = options.output.clone();
+    let ckpt_path = checkpoint_path(&output);
+    let scene_text = scene.to_toml();
+    let dynamics = dynamics_of(scene);
+    let record = scene.output.record;
+    let init = initial_state(scene)?;
+    let n = scene.system.n;
+
+    let (mut sim, mut writer) = if options.resume {
+        if !output.exists() {
+            return Err(RunError::Resume(format!(
+                "{} does not exist",
+                output.display()
+            )));
+        }
+        let c = read_checkpoint(&ckpt_path).map_err(|e| RunError::Resume(e.to_string()))?;
+        if c.scene != scene_text {
+            return Err(RunError::Resume(format!(
+                "{} belongs to another scene (resume with the same scene and --set values)",
+                ckpt_path.display()
+            )));
+        }
+        let sim = Simulation::resume(init.periodic_box, &init.model, dynamics, c.state)?;
+        let writer = TrajectoryWriter::reopen(&output, c.frames_written, c.events_written)?;
+        (sim, writer)
+    } else {
+        if output.exists() && !options.force {
+            return Err(RunError::OutputExists(output.display().to_string()));
+        }
+        let mut sim = Simulation::new(&init.positions, init.periodic_box, &init.model, dynamics)?;
+        if init.needs_relaxing && scene.dynamics.kind != Kind::Minimize {
+            if let Some(cb) = options.progress.as_deref_mut() {
+                cb(&Progress {
+                    step: 0,
+                    total: scene.run.equilibrate + scene.run.steps,
+                    t1_events: 0,
+                    n_cells: n,
+                    phase: "relax",
+                });
+            }
+            let spacing = (init.periodic_box.area() / n as f64).sqrt();
+            let tolerance = 0.1 * spacing / (scene.dynamics.mu * scene.dynamics.dt);
+            sim.minimize(tolerance, 100_000)?;
+            sim.restart_clock();
+        }
+        let b = init.periodic_box;
+        let header = Header {
+            scene: scene_text.clone(),
+            n,
+            box_size: [b.lx(), b.ly()],
+            dt: scene.dynamics.dt,
+            effective_temperature: dynamics.effective_temperature(),
+        };
+        if ckpt_path.exists() {
+            std::fs::remove_file(&ckpt_path).map_err(|source| vmsoft_io::IoError::File {
+                path: ckpt_path.display().to_string(),
+                source,
+            })?;
+        }
+        let writer = TrajectoryWriter::create(&output, &header, record)?;
+        (sim, writer)
+    };
+    sim.set_t1_logging(record.t1);
+
+    let equilibrate = scene.run.equilibrate;
+    let total = equilibrate + scene.run.steps;
+    let frame_steps: Vec<u64> = scene
+        .frame_offsets()
+        .iter()
+        .map(|s| s + equilibrate)
+        .collect();
+    let mut next_frame = writer.frames_written();
+    let first_step = sim.step_count();
+    let write_frame = |sim: &Simulation, writer: &mut TrajectoryWriter| -> Result<(), RunError> {
+        let positions = sim.positions();
+        let images = sim.images();
+        let angles = if record.polarization {
+            sim.angles()
+        } else {
+            Vec::new()
+        };
+        let shape = if record.shape_index {
+            sim.shape_indices()
+        } else {
+            Vec::new()
+        };
+        writer.write_frame(&Frame {
+            step: sim.step_count(),
+            time: sim.time(),
+            positions: &positions,
+            images: &images,
+            polarization: record.polarization.then_some(&angles[..]),
+            energy: record.energy.then_some(sim.energy()),
+            shape_index: record.shape_index.then_some(&shape[..]),
+        })?;
+        Ok(())
+    };
+    let flush_events =
+        |sim: &mut Simulation, writer: &mut TrajectoryWriter| -> Result<(), RunError> {
+            let events: Vec<T1Event> = sim
+                .take_t1_events()
+                .into_iter()
+                .filter(|e| e.step >= equilibrate)
+                .collect();
+            writer.write_t1(&events)?;
+            Ok(())
+        };
+    let checkpoint = |sim: &Simulation, writer: &TrajectoryWriter| -> Result<(), RunError> {
+        write_checkpoint(
+            &ckpt_path,
+            &Checkpoint {
+                scene: scene_text.clone(),
+                state: sim.checkpoint(),
+                frames_written: writer.frames_written(),
+                events_written: writer.events_written(),
+            },
+        )?;
+        Ok(())
+    };
+
+    if scene.dynamics.kind == Kind::Minimize {
+        if writer.frames_written() == 0 {
+            write_frame(&sim, &mut writer)?;
+        }
+        if let Some(cb) = options.progress.as_deref_mut() {
+            cb(&Progress {
+                step: 0,
+                total: scene.run.steps,
+                t1_events: 0,
+                n_cells: n,
+                phase: "minimize",
+            });
+        }
+        let report = sim.minimize(scene.dynamics.tolerance, scene.run.steps)?;
+        flush_events(&mut sim, &mut writer)?;
+        write_frame(&sim, &mut writer)?;
+        checkpoint(&sim, &writer)?;
+        return Ok(RunSummary {
+            steps_taken: report.iterations,
+            frames: writer.frames_written(),
+            t1_events: writer.events_written(),
+            seconds: started.elapsed().as_secs_f64(),
+            cell_steps_per_second: report.iterations as f64 * n as f64
+                / started.elapsed().as_secs_f64(),
+            topology: sim.topology_counters(),
+            effective_temperature: 0.0,
+            minimize: Some(report),
+        });
+    }
+
+    if first_step == 0 && !options.resume {
+        checkpoint(&sim, &writer)?;
+    }
+    let stepping = Instant::now();
+    let mut t1_count = writer.events_written() as u64;
+    loop {
+        let s = sim.step_count();
+        if next_frame < frame_steps.len() && frame_steps[next_frame] == s {
+            flush_events(&mut sim, &mut writer)?;
+            write_frame(&sim, &mut writer)?;
+            next_frame += 1;
+        }
+        if s >= total {
+            break;
+        }
+        if scene.checkpoint_every > 0 && s > first_step && s % scene.checkpoint_every == 0 {
+            flush_events(&mut sim, &mut writer)?;
+            checkpoint(&sim, &writer)?;
+        }
+        if let Err(e) = sim.step() {
+            // Keep every frame and event written so far; the error says why it stopped.
+            flush_events(&mut sim, &mut writer)?;
+            return Err(e.into());
+        }
+        if s % 64 == 0 {
+            if let Some(cb) = options.progress.as_deref_mut() {
+                t1_count = writer.events_written() as u64;
+                cb(&Progress {
+                    step: s + 1,
+                    total,
+                    t1_events: t1_count,
+                    n_cells: n,
+                    phase: if s + 1 < equilibrate {
+                        "equilibrate"
+                    } else {
+                        "record"
+                    },
+                });
+            }
+        }
+    }
+    flush_events(&mut sim, &mut writer)?;
+    checkpoint(&sim, &writer)?;
+    let _ = t1_count;
+    let taken = sim.step_count() - first_step;
+    let stepping_seconds = stepping.elapsed().as_secs_f64();
+    Ok(RunSummary {
+        steps_taken: taken,
+        frames: writer.frames_written(),
+        t1_events: writer.events_written(),
+        seconds: started.elapsed().as_secs_f64(),
+        cell_steps_per_second: if stepping_seconds > 0.0 {
+            taken as f64 * n as f64 / stepping_seconds
+        } else {
+            0.0
+        },
+        topology: sim.topology_counters(),
+        effective_temperature: dynamics.effective_temperature(),
+        minimize: None,
+    })
+}

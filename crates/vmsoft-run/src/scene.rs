@@ -1,0 +1,649 @@
+//! Scene files: the TOML description of one run, with `--set key=value`
+//! overrides, strict validation (unknown keys, wrong types and out-of-range
+//! values are rejected with the key named) and a fully resolved form that is
+//! stored in every trajectory.
+
+use std::collections::BTreeSet;
+use std::path::PathBuf;
+
+use toml::{Table, Value};
+use vmsoft_io::Record;
+
+use crate::RunError;
+
+/// Smallest number of cells a scene may ask for.
+pub const MIN_CELLS: usize = 3;
+
+/// How the initial positions are made.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Init {
+    /// Uniform random positions, then FIRE-relaxed until the largest drift
+    /// per step is below a tenth of the cell spacing.
+    Random,
+    /// A triangular lattice (hexagonal cells) in its own rectangular box.
+    Hexagonal,
+    /// A square lattice (needs a square number of cells).
+    Square,
+    /// Positions from a file: `.npy` (float64, shape (N, 2)), text with two
+    /// columns, or a frame of an earlier vmsoft trajectory (`.h5`).
+    File(PathBuf),
+}
+
+/// The optional second cell type of a bidisperse tissue.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Species {
+    /// Fraction of cells of the second type.
+    pub fraction: f64,
+    /// Their preferred area.
+    pub a0: f64,
+    /// Their target shape index.
+    pub p0: f64,
+}
+
+/// `[system]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SystemSpec {
+    /// Number of cells.
+    pub n: usize,
+    /// Target shape index.
+    pub p0: f64,
+    /// Preferred area.
+    pub a0: f64,
+    /// Area stiffness.
+    pub ka: f64,
+    /// Perimeter stiffness.
+    pub kp: f64,
+    /// Box sides (default: square of area sum A0).
+    pub box_size: Option<[f64; 2]>,
+    /// Initial state.
+    pub init: Init,
+    /// Frame of an `.h5` initial state (negative from the end).
+    pub init_frame: i64,
+    /// Uniform random displacement amplitude added to the initial positions.
+    pub jitter: f64,
+    /// Second cell type, if any.
+    pub species: Option<Species>,
+}
+
+/// `dynamics.kind`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kind {
+    /// Brownian dynamics at a temperature.
+    Thermal,
+    /// Self-propelled cells.
+    Active,
+    /// FIRE energy minimisation.
+    Minimize,
+}
+
+/// `[dynamics]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DynamicsSpec {
+    /// Kind of motion.
+    pub kind: Kind,
+    /// Temperature (thermal; optional translational noise for active).
+    pub temperature: f64,
+    /// Self-propulsion speed.
+    pub v0: f64,
+    /// Rotational diffusion.
+    pub dr: f64,
+    /// Mobility.
+    pub mu: f64,
+    /// Time step (initial step for FIRE).
+    pub dt: f64,
+    /// "euler" or "lm".
+    pub integrator: vmsoft_dynamics::Integrator,
+    /// Force tolerance of minimisation.
+    pub tolerance: f64,
+}
+
+/// `[run]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    /// Recorded steps (iterations for minimisation).
+    pub steps: u64,
+    /// Steps before recording starts.
+    pub equilibrate: u64,
+    /// Seed of every random number.
+    pub seed: u64,
+}
+
+/// When frames are written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Schedule {
+    /// Every `k` recorded steps.
+    Every(u64),
+    /// `k` frames per decade of recorded steps, log-spaced.
+    PerDecade(u32),
+}
+
+/// `[output]`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutputSpec {
+    /// Frame schedule.
+    pub schedule: Schedule,
+    /// Quantities recorded.
+    pub record: Record,
+}
+
+/// A whole validated scene.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    /// `[system]`.
+    pub system: SystemSpec,
+    /// `[dynamics]`.
+    pub dynamics: DynamicsSpec,
+    /// `[run]`.
+    pub run: RunSpec,
+    /// `[output]`.
+    pub output: OutputSpec,
+    /// `checkpoint.every` (0: no checkpoints).
+    pub checkpoint_every: u64,
+}
+
+fn bad(key: &str, message: impl std::fmt::Display) -> RunError {
+    RunError::Scene(format!("{key}: {message}"))
+}
+
+/// Parse a `--set` value: TOML syntax, or a bare word taken as a string.
+fn parse_value(text: &str) -> Value {
+    match format!("v = {text}").parse::<Table>() {
+        Ok(mut t) => t
+            .remove("v")
+            .unwrap_or_else(|| Value::String(text.to_string())),
+        Err(_) => Value::String(text.to_string()),
+    }
+}
+
+/// Apply `key.path=value` overrides to a table.
+pub fn apply_overrides(table: &mut Table, overrides: &[String]) -> Result<(), RunError> {
+    for item in overrides {
+        let (key, value) = item
+            .split_once('=')
+            .ok_or_else(|| RunError::Scene(format!("--set {item}: expected key=value")))?;
+        let key = key.trim();
+        let parts: Vec<&str> = key.split('.').collect();
+        if parts.iter().any(|p| p.is_empty()) {
+            return Err(RunError::Scene(format!("--set {item}: malformed key")));
+        }
+        let mut current = &mut *table;
+        for part in &parts[..parts.len() - 1] {
+            let entry = current
+                .entry(part.to_string())
+                .or_insert_with(|| Value::Table(Table::new()));
+            current = match entry {
+                Value::Table(t) => t,
+                _ => return Err(bad(key, format!("`{part}` is not a table"))),
+            };
+        }
+        current.insert(
+            parts[parts.len() - 1].to_string(),
+            parse_value(value.trim()),
+        );
+    }
+    Ok(())
+}
+
+/// Reads one section, remembering which keys were used.
+struct Section<'a> {
+    name: String,
+    table: Option<&'a Table>,
+    used: BTreeSet<String>,
+}
+
+impl<'a> Section<'a> {
+    fn new(root: &'a Table, name: &str) -> Result<Self, RunError> {
+        let table = match root.get(name) {
+            None => None,
+            Some(Value::Table(t)) => Some(t),
+            Some(_) => return Err(bad(name, "must be a table")),
+        };
+        Ok(Self {
+            name: name.to_string(),
+            table,
+            used: BTreeSet::new(),
+        })
+    }
+
+    fn key(&self, key: &str) -> String {
+        format!("{}.{key}", self.name)
+    }
+
+    fn get(&mut self, key: &str) -> Option<&'a Value> {
+        self.used.insert(key.to_string());
+        self.table.and_then(|t| t.get(key))
+    }
+
+    fn float(&mut self, key: &str, default: f64) -> Result<f64, RunError> {
+        let full = self.key(key);
+        match self.get(key) {
+            None => Ok(default),
+            Some(Value::Float(x)) => Ok(*x),
+            Some(Value::Integer(i)) => Ok(*i as f64),
+            Some(other) => Err(bad(
+                &full,
+                format!("expected a number, got {}", other.type_str()),
+            )),
+        }
+    }
+
+    fn int(&mut self, key: &str, default: i64) -> Result<i64, RunError> {
+        let full = self.key(key);
+        match self.get(key) {
+            None => Ok(default),
+            Some(Value::Integer(i)) => Ok(*i),
+            Some(Value::Float(x)) if x.fract() == 0.0 && x.abs() < 9e15 => Ok(*x as i64),
+            Some(other) => Err(bad(&full, format!("expected an integer, got {other}"))),
+        }
+    }
+
+    fn uint(&mut self, key: &str, default: u64) -> Result<u64, RunError> {
+        let full = self.key(key);
+        let v = self.int(key, default as i64)?;
+        u64::try_from(v).map_err(|_| bad(&full, format!("must be >= 0, got {v}")))
+    }
+
+    fn string(&mut self, key: &str, default: &str) -> Result<String, RunError> {
+        let full = self.key(key);
+        match self.get(key) {
+            None => Ok(default.to_string()),
+            Some(Value::String(s)) => Ok(s.clone()),
+            Some(other) => Err(bad(
+                &full,
+                format!("expected a string, got {}", other.type_str()),
+            )),
+        }
+    }
+
+    fn finish(self) -> Result<(), RunError> {
+        if let Some(t) = self.table {
+            for key in t.keys() {
+                if !self.used.contains(key) {
+                    let known: Vec<&str> = self.used.iter().map(String::as_str).collect();
+                    return Err(bad(
+                        &format!("{}.{key}", self.name),
+                        format!("unknown key (known keys: {})", known.join(", ")),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+fn finite(key: &str, v: f64) -> Result<f64, RunError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(bad(key, format!("must be finite, got {v}")))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<f64, RunError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(bad(key, format!("must be > 0, got {v}")))
+    }
+}
+
+fn non_negative(key: &str, v: f64) -> Result<f64, RunError> {
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(bad(key, format!("must be >= 0, got {v}")))
+    }
+}
+
+impl Scene {
+    /// Parse and validate a scene from TOML text plus `--set` overrides.
+    pub fn parse(text: &str, overrides: &[String]) -> Result<Self, RunError> {
+        let mut root: Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| RunError::Scene(format!("malformed TOML: {e}")))?;
+        apply_overrides(&mut root, overrides)?;
+        Self::from_table(&root)
+    }
+
+    /// Validate a parsed table.
+    pub fn from_table(root: &Table) -> Result<Self, RunError> {
+        for key in root.keys() {
+            if !["system", "dynamics", "run", "output", "checkpoint"].contains(&key.as_str()) {
+                return Err(bad(
+                    key,
+                    "unknown section (known: system, dynamics, run, output, checkpoint)",
+                ));
+            }
+        }
+        let mut sys = Section::new(root, "system")?;
+        let n_raw = sys.int("n", 1024)?;
+        if n_raw < MIN_CELLS as i64 {
+            return Err(bad(
+                "system.n",
+                format!("must be >= {MIN_CELLS} (a tissue needs cells with distinct neighbours), got {n_raw}"),
+            ));
+        }
+        let n = n_raw as usize;
+        let p0 = positive("system.p0", sys.float("p0", 3.75)?)?;
+        let a0 = positive("system.a0", sys.float("a0", 1.0)?)?;
+        let ka = non_negative("system.ka", sys.float("ka", 1.0)?)?;
+        let kp = non_negative("system.kp", sys.float("kp", 1.0)?)?;
+        let box_size = match sys.get("box") {
+            None => None,
+            Some(Value::Array(a)) if a.len() == 2 => {
+                let mut out = [0.0; 2];
+                for (k, v) in a.iter().enumerate() {
+                    out[k] = match v {
+                        Value::Float(x) => *x,
+                        Value::Integer(i) => *i as f64,
+                        _ => return Err(bad("system.box", "expected two numbers [lx, ly]")),
+                    };
+                    positive("system.box", out[k])?;
+                }
+                Some(out)
+            }
+            Some(Value::Float(x)) => Some([positive("system.box", *x)?; 2]),
+            Some(Value::Integer(i)) => Some([positive("system.box", *i as f64)?; 2]),
+            Some(_) => return Err(bad("system.box", "expected [lx, ly] or a number")),
+        };
+        let init_text = sys.string("init", "random")?;
+        let init = match init_text.as_str() {
+            "random" => Init::Random,
+            "hexagonal" => Init::Hexagonal,
+            "square" => Init::Square,
+            "" => return Err(bad("system.init", "must not be empty")),
+            path => Init::File(PathBuf::from(path)),
+        };
+        let init_frame = sys.int("init_frame", -1)?;
+        let jitter = non_negative("system.jitter", sys.float("jitter", 0.0)?)?;
+        let species = match sys.get("species") {
+            None => None,
+            Some(Value::Table(t)) => {
+                let mut wrapper = Table::new();
+                wrapper.insert("system.species".into(), Value::Table(t.clone()));
+                let mut sp = Section::new(&wrapper, "system.species")?;
+                let fraction = sp.float("fraction", 0.5)?;
+                if !(0.0..=1.0).contains(&fraction) {
+                    return Err(bad(
+                        "system.species.fraction",
+                        format!("must be in [0, 1], got {fraction}"),
+                    ));
+                }
+                let s = Species {
+                    fraction,
+                    a0: positive("system.species.a0", sp.float("a0", a0)?)?,
+                    p0: positive("system.species.p0", sp.float("p0", p0)?)?,
+                };
+                sp.finish()?;
+                Some(s)
+            }
+            Some(_) => return Err(bad("system.species", "must be a table")),
+        };
+        sys.finish()?;
+
+        let mut dy = Section::new(root, "dynamics")?;
+        let kind = match dy.string("kind", "thermal")?.as_str() {
+            "thermal" => Kind::Thermal,
+            "active" => Kind::Active,
+            "minimize" | "minimise" => Kind::Minimize,
+            other => {
+                return Err(bad(
+                    "dynamics.kind",
+                    format!("expected thermal, active or minimize, got {other:?}"),
+                ))
+            }
+        };
+        let temperature = non_negative(
+            "dynamics.temperature",
+            dy.float(
+                "temperature",
+                if kind == Kind::Thermal { 0.002 } else { 0.0 },
+            )?,
+        )?;
+        let v0 = non_negative(
+            "dynamics.v0",
+            dy.float("v0", if kind == Kind::Active { 0.1 } else { 0.0 })?,
+        )?;
+        let dr = positive("dynamics.dr", dy.float("dr", 1.0)?)?;
+        let mu = positive("dynamics.mu", dy.float("mu", 1.0)?)?;
+        let dt = positive("dynamics.dt", dy.float("dt", 0.01)?)?;
+        let integrator = match dy.string("integrator", "euler")?.as_str() {
+            "euler" | "em" => vmsoft_dynamics::Integrator::EulerMaruyama,
+            "lm" | "leimkuhler-matthews" => vmsoft_dynamics::Integrator::LeimkuhlerMatthews,
+            other => {
+                return Err(bad(
+                    "dynamics.integrator",
+                    format!("expected \"euler\" or \"lm\", got {other:?}"),
+                ))
+            }
+        };
+        let tolerance = positive("dynamics.tolerance", dy.float("tolerance", 1e-10)?)?;
+        dy.finish()?;
+
+        let mut run = Section::new(root, "run")?;
+        let steps = run.uint("steps", 10_000)?;
+        let equilibrate = run.uint("equilibrate", 0)?;
+        let seed = run.uint("seed", 1)?;
+        run.finish()?;
+
+        let mut out = Section::new(root, "output")?;
+        let every = out.uint("every", 0)?;
+        let per_decade = out.uint("per_decade", 0)?;
+        let schedule = match (every, per_decade) {
+            (0, 0) => Schedule::Every((steps / 100).max(1)),
+            (e, 0) => Schedule::Every(e),
+            (0, d) => Schedule::PerDecade(
+                u32::try_from(d).map_err(|_| bad("output.per_decade", "too large"))?,
+            ),
+            _ => {
+                return Err(bad(
+                    "output",
+                    "set either `every` or `per_decade`, not both",
+                ))
+            }
+        };
+        let mut record = Record::default();
+        let names: Vec<String> = match out.get("record") {
+            None => vec!["positions".into(), "energy".into(), "t1".into()],
+            Some(Value::Array(items)) => items
+                .iter()
+                .map(|v| match v {
+                    Value::String(s) => Ok(s.clone()),
+                    other => Err(bad(
+                        "output.record",
+                        format!("expected strings, got {other}"),
+                    )),
+                })
+                .collect::<Result<_, _>>()?,
+            Some(Value::String(s)) => vec![s.clone()],
+            Some(other) => {
+                return Err(bad(
+                    "output.record",
+                    format!("expected a list of names, got {other}"),
+                ))
+            }
+        };
+        for name in &names {
+            match name.as_str() {
+                "positions" => record.positions = true,
+                "polarization" => record.polarization = true,
+                "energy" => record.energy = true,
+                "shape_index" => record.shape_index = true,
+                "t1" => record.t1 = true,
+                other => {
+                    return Err(bad(
+                        "output.record",
+                        format!("unknown quantity {other:?} (known: positions, polarization, energy, shape_index, t1)"),
+                    ))
+                }
+            }
+        }
+        if record.polarization && kind != Kind::Active {
+            return Err(bad(
+                "output.record",
+                "polarization exists only for dynamics.kind = \"active\"",
+            ));
+        }
+        out.finish()?;
+
+        let mut ck = Section::new(root, "checkpoint")?;
+        let checkpoint_every = ck.uint("every", ((steps + equilibrate) / 10).max(1000))?;
+        ck.finish()?;
+
+        finite("system.p0", p0)?;
+        Ok(Self {
+            system: SystemSpec {
+                n,
+                p0,
+                a0,
+                ka,
+                kp,
+                box_size,
+                init,
+                init_frame,
+                jitter,
+                species,
+            },
+            dynamics: DynamicsSpec {
+                kind,
+                temperature,
+                v0,
+                dr,
+                mu,
+                dt,
+                integrator,
+                tolerance,
+            },
+            run: RunSpec {
+                steps,
+                equilibrate,
+                seed,
+            },
+            output: OutputSpec { schedule, record },
+            checkpoint_every,
+        })
+    }
+
+    /// The resolved scene as TOML, every key explicit (stored in trajectories;
+    /// parsing it gives back the same scene).
+    pub fn to_toml(&self) -> String {
+        let s = &self.system;
+        let d = &self.dynamics;
+        let mut system = Table::new();
+        system.insert("n".into(), Value::Integer(s.n as i64));
+        system.insert("p0".into(), Value::Float(s.p0));
+        system.insert("a0".into(), Value::Float(s.a0));
+        system.insert("ka".into(), Value::Float(s.ka));
+        system.insert("kp".into(), Value::Float(s.kp));
+        if let Some(b) = s.box_size {
+            system.insert(
+                "box".into(),
+                Value::Array(vec![Value::Float(b[0]), Value::Float(b[1])]),
+            );
+        }
+        let init = match &s.init {
+            Init::Random => "random".to_string(),
+            Init::Hexagonal => "hexagonal".to_string(),
+            Init::Square => "square".to_string(),
+            Init::File(p) => p.display().to_string(),
+        };
+        system.insert("init".into(), Value::String(init));
+        system.insert("init_frame".into(), Value::Integer(s.init_frame));
+        system.insert("jitter".into(), Value::Float(s.jitter));
+        if let Some(sp) = &s.species {
+            let mut t = Table::new();
+            t.insert("fraction".into(), Value::Float(sp.fraction));
+            t.insert("a0".into(), Value::Float(sp.a0));
+            t.insert("p0".into(), Value::Float(sp.p0));
+            system.insert("species".into(), Value::Table(t));
+        }
+        let mut dynamics = Table::new();
+        let kind = match d.kind {
+            Kind::Thermal => "thermal",
+            Kind::Active => "active",
+            Kind::Minimize => "minimize",
+        };
+        dynamics.insert("kind".into(), Value::String(kind.into()));
+        dynamics.insert("temperature".into(), Value::Float(d.temperature));
+        dynamics.insert("v0".into(), Value::Float(d.v0));
+        dynamics.insert("dr".into(), Value::Float(d.dr));
+        dynamics.insert("mu".into(), Value::Float(d.mu));
+        dynamics.insert("dt".into(), Value::Float(d.dt));
+        let integrator = match d.integrator {
+            vmsoft_dynamics::Integrator::EulerMaruyama => "euler",
+            vmsoft_dynamics::Integrator::LeimkuhlerMatthews => "lm",
+        };
+        dynamics.insert("integrator".into(), Value::String(integrator.into()));
+        dynamics.insert("tolerance".into(), Value::Float(d.tolerance));
+        let mut run = Table::new();
+        run.insert("steps".into(), Value::Integer(self.run.steps as i64));
+        run.insert(
+            "equilibrate".into(),
+            Value::Integer(self.run.equilibrate as i64),
+        );
+        run.insert("seed".into(), Value::Integer(self.run.seed as i64));
+        let mut output = Table::new();
+        match self.output.schedule {
+            Schedule::Every(k) => output.insert("every".into(), Value::Integer(k as i64)),
+            Schedule::PerDecade(k) => output.insert("per_decade".into(), Value::Integer(k as i64)),
+        };
+        let r = self.output.record;
+        let names: Vec<Value> = [
+            (r.positions, "positions"),
+            (r.polarization, "polarization"),
+            (r.energy, "energy"),
+            (r.shape_index, "shape_index"),
+            (r.t1, "t1"),
+        ]
+        .iter()
+        .filter(|(on, _)| *on)
+        .map(|(_, name)| Value::String((*name).into()))
+        .collect();
+        output.insert("record".into(), Value::Array(names));
+        let mut checkpoint = Table::new();
+        checkpoint.insert("every".into(), Value::Integer(self.checkpoint_every as i64));
+        let mut root = Table::new();
+        root.insert("system".into(), Value::Table(system));
+        root.insert("dynamics".into(), Value::Table(dynamics));
+        root.insert("run".into(), Value::Table(run));
+        root.insert("output".into(), Value::Table(output));
+        root.insert("checkpoint".into(), Value::Table(checkpoint));
+        toml::to_string(&root).expect("a TOML table always serialises")
+    }
+
+    /// Recorded-step offsets (from the end of equilibration) at which frames are written.
+    pub fn frame_offsets(&self) -> Vec<u64> {
+        let steps = self.run.steps;
+        match self.output.schedule {
+            Schedule::Every(k) => (0..=steps).step_by(k as usize).collect(),
+            Schedule::PerDecade(per) => {
+                let mut out = vec![0u64];
+                let mut j = 0u32;
+                loop {
+                    let s = 10f64.powf(j as f64 / per as f64).round() as u64;
+                    if s > steps {
+                        break;
+                    }
+                    if *out.last().unwrap() != s {
+                        out.push(s);
+                    }
+                    j += 1;
+                }
+                if *out.last().unwrap() != steps {
+                    out.push(steps);
+                }
+                out
+            }
+        }
+    }
+}
+
+/// A commented example scene for `vmsoft simulate --example KIND`.
+pub fn example(kind: &str) -> Option<&'static str> {
+    match kind {
+        "thermal" => Some(include_str!("../examples/thermal.toml")),
+        "active" => Some(include_str!("../examples/active.toml")),
+        "minimize" => Some(include_str!("../examples/minimize.toml")),
+        _ => None,
+    }
+}
