@@ -17,7 +17,9 @@
 //! quotient rule; corner 0 gets `I - du/db - du/dc` (translation invariance).
 
 use rayon::prelude::*;
-use vmsoft_geometry::{parallel, PeriodicTriangulation, VoronoiGeometry, PARALLEL_GRAIN};
+use vmsoft_geometry::{
+    parallel, DisjointSlices, PeriodicTriangulation, VoronoiGeometry, PARALLEL_GRAIN,
+};
 
 use crate::DynamicsError;
 
@@ -104,7 +106,7 @@ impl VoronoiModel {
 pub struct ForceWorkspace {
     /// Cell geometry of the last evaluation.
     pub geometry: VoronoiGeometry,
-    coefficients: Vec<[f64; 2]>,
+    cell_energy: Vec<f64>,
     vertex_gradient: Vec<[f64; 2]>,
     corner_gradient: Vec<[[f64; 2]; 3]>,
 }
@@ -131,43 +133,49 @@ impl VoronoiModel {
         let fans = tri.fans();
         let slots = fans.corners.len();
         let nt = tri.triangles().len();
-        ws.coefficients.resize(n, [0.0; 2]);
+        ws.cell_energy.resize(n, 0.0);
         ws.vertex_gradient.resize(slots, [0.0; 2]);
         ws.corner_gradient.resize(nt, [[0.0; 2]; 3]);
 
-        // Per cell: kA (A - A0) / 2 and kP (P - P0); the energy summed in cell order.
-        let mut energy = 0.0;
-        for i in 0..n {
-            let da = geometry.areas[i] - self.a0[i];
-            let dp = geometry.perimeters[i] - self.p0[i];
-            energy += 0.5 * (self.ka * da * da + self.kp * dp * dp);
-            ws.coefficients[i] = [0.5 * self.ka * da, self.kp * dp];
-        }
-
-        // dE/dh at every polygon vertex: dA/dh_s = (y_+ - y_-, x_- - x_+)/2 and
+        // Per cell: the energy, and dE/dh at every vertex of its polygon:
+        // dA/dh_s = (y_+ - y_-, x_- - x_+)/2 and
         // dP/dh_s = unit(h_s - h_-) + unit(h_s - h_+) = units[s-1] - units[s].
         {
-            let coefficients = &ws.coefficients;
             let (w, units) = (&geometry.vertices, &geometry.edge_units);
-            let kernel = |(s, g): (usize, &mut [f64; 2])| {
-                let (before, after) = fans.neighbours_of_slot(s);
-                let [ca, cp] = coefficients[fans.cell_of_slot[s] as usize];
-                let (prev, next) = (w[before], w[after]);
-                *g = [
-                    ca * (next[1] - prev[1]) + cp * (units[before][0] - units[s][0]),
-                    ca * (prev[0] - next[0]) + cp * (units[before][1] - units[s][1]),
-                ];
+            let gradient = DisjointSlices::new(&mut ws.vertex_gradient);
+            let model = self;
+            let kernel = |(i, e): (usize, &mut f64)| {
+                let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+                let da = geometry.areas[i] - model.a0[i];
+                let dp = geometry.perimeters[i] - model.p0[i];
+                *e = 0.5 * (model.ka * da * da + model.kp * dp * dp);
+                let (ca, cp) = (0.5 * model.ka * da, model.kp * dp);
+                // SAFETY: cells own disjoint slot ranges.
+                let g = unsafe { gradient.range(begin, end) };
+                let (w, units) = (&w[begin..end], &units[begin..end]);
+                let m = w.len();
+                for s in 0..m {
+                    let before = if s == 0 { m - 1 } else { s - 1 };
+                    let after = if s + 1 == m { 0 } else { s + 1 };
+                    let (prev, next) = (w[before], w[after]);
+                    g[s] = [
+                        ca * (next[1] - prev[1]) + cp * (units[before][0] - units[s][0]),
+                        ca * (prev[0] - next[0]) + cp * (units[before][1] - units[s][1]),
+                    ];
+                }
             };
-            if parallel(slots) {
-                ws.vertex_gradient
+            if parallel(n) {
+                ws.cell_energy
                     .par_iter_mut()
                     .enumerate()
-                    .with_min_len(PARALLEL_GRAIN)
+                    .with_min_len(PARALLEL_GRAIN / 8)
                     .for_each(kernel);
             } else {
-                ws.vertex_gradient.iter_mut().enumerate().for_each(kernel);
+                ws.cell_energy.iter_mut().enumerate().for_each(kernel);
             }
         }
+        // Summed in cell order: the same total whatever the thread count.
+        let energy: f64 = ws.cell_energy.iter().sum();
 
         // Through the circumcentre Jacobians onto the three corners of each triangle.
         {

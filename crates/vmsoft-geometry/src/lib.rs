@@ -41,5 +41,6 @@ pub use triangulation::{
     NO_CELL,
 };
 pub use voronoi::{
-    circumcentre_from_origin, parallel, Tessellation, VoronoiGeometry, PARALLEL_GRAIN,
+    circumcentre_from_origin, parallel, DisjointSlices, Tessellation, VoronoiGeometry,
+    PARALLEL_GRAIN,
 };

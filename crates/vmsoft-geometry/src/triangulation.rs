@@ -145,6 +145,7 @@ pub struct PeriodicTriangulation {
     candidate: Vec<[f64; 2]>,
     remaining: Vec<[f64; 2]>,
     stack: Vec<u32>,
+    edge_list: Vec<u32>,
 }
 
 /// The complete state of a triangulation, for exact checkpoints: restoring it
@@ -207,6 +208,7 @@ impl PeriodicTriangulation {
             candidate: Vec::new(),
             remaining: Vec::new(),
             stack: Vec::new(),
+            edge_list: Vec::new(),
         };
         tri.rebuild_topology()?;
         Ok(tri)
@@ -373,6 +375,7 @@ impl PeriodicTriangulation {
             candidate: Vec::new(),
             remaining: Vec::new(),
             stack: Vec::new(),
+            edge_list: Vec::new(),
         };
         tri.refresh_coordinates();
         tri.rebuild_fans()?;
@@ -854,16 +857,23 @@ impl PeriodicTriangulation {
         let cap = 20 * nt + 1000;
         let mut made = 0usize;
         self.stack.clear();
-        for t in 0..nt {
-            for k in 0..3 {
-                let (t2, k2) = unpack(self.adjacency[t][k]);
-                // Visit each edge once, from its lower (triangle, corner) side.
-                if (t2 as usize, k2) < (t, k) {
-                    continue;
-                }
-                if self.edge_is_illegal(t, k) && !self.flip_edge(t, k, &mut made) {
-                    return FlipOutcome::NeedsRebuild;
-                }
+        // Each edge once, from its lower (triangle, corner) side; the packed
+        // corner orders like (triangle, corner), and the list is compacted
+        // without branches (the comparison is unpredictable).
+        self.edge_list.clear();
+        self.edge_list.resize(3 * nt, 0);
+        let mut count = 0;
+        for (t, adjacent) in self.adjacency.iter().enumerate() {
+            for (k, &twin) in adjacent.iter().enumerate() {
+                let me = pack(t as u32, k);
+                self.edge_list[count] = me;
+                count += usize::from(twin > me);
+            }
+        }
+        for e in 0..count {
+            let (t, k) = unpack(self.edge_list[e]);
+            if self.edge_is_illegal(t as usize, k) && !self.flip_edge(t as usize, k, &mut made) {
+                return FlipOutcome::NeedsRebuild;
             }
         }
         while let Some(packed) = self.stack.pop() {

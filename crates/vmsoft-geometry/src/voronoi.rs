@@ -120,42 +120,31 @@ impl VoronoiGeometry {
             }
         }
         {
+            // One pass per cell: edge directions and lengths of its polygon
+            // (written to the cell's own slot range) and its area and perimeter.
             let w = &self.vertices;
-            let edge = |(slot, (unit, length)): (usize, (&mut [f64; 2], &mut f64))| {
-                let (_, after) = fans.neighbours_of_slot(slot);
-                let d = [w[after][0] - w[slot][0], w[after][1] - w[slot][1]];
-                let l = (d[0] * d[0] + d[1] * d[1]).sqrt();
-                *length = l;
-                *unit = if l > 0.0 {
-                    [d[0] / l, d[1] / l]
-                } else {
-                    [0.0, 0.0]
-                };
-            };
-            if go_parallel {
-                self.edge_units
-                    .par_iter_mut()
-                    .zip(self.edge_lengths.par_iter_mut())
-                    .enumerate()
-                    .with_min_len(PARALLEL_GRAIN)
-                    .for_each(edge);
-            } else {
-                self.edge_units
-                    .iter_mut()
-                    .zip(self.edge_lengths.iter_mut())
-                    .enumerate()
-                    .for_each(edge);
-            }
-        }
-        {
-            let (w, lengths) = (&self.vertices, &self.edge_lengths);
+            let units = DisjointSlices::new(&mut self.edge_units);
+            let lengths = DisjointSlices::new(&mut self.edge_lengths);
             let cell = |(i, (area, perimeter)): (usize, (&mut f64, &mut f64))| {
                 let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+                // SAFETY: cells own disjoint slot ranges `start[i]..start[i + 1]`.
+                let (units, lengths) =
+                    unsafe { (units.range(begin, end), lengths.range(begin, end)) };
+                let w = &w[begin..end];
+                let m = w.len();
                 let (mut twice_area, mut sum) = (0.0, 0.0);
-                for s in begin..end {
-                    let q = w[if s + 1 == end { begin } else { s + 1 }];
-                    twice_area += w[s][0] * q[1] - w[s][1] * q[0];
-                    sum += lengths[s];
+                for s in 0..m {
+                    let (p, q) = (w[s], w[if s + 1 == m { 0 } else { s + 1 }]);
+                    twice_area += p[0] * q[1] - p[1] * q[0];
+                    let d = [q[0] - p[0], q[1] - p[1]];
+                    let l = (d[0] * d[0] + d[1] * d[1]).sqrt();
+                    sum += l;
+                    lengths[s] = l;
+                    units[s] = if l > 0.0 {
+                        [d[0] / l, d[1] / l]
+                    } else {
+                        [0.0, 0.0]
+                    };
                 }
                 *area = 0.5 * twice_area;
                 *perimeter = sum;
@@ -175,6 +164,40 @@ impl VoronoiGeometry {
                     .for_each(cell);
             }
         }
+    }
+}
+
+/// Shared mutable access to a slice for tasks that write disjoint ranges of
+/// it (each cell writes only its own fan slots).
+pub struct DisjointSlices<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    _borrow: std::marker::PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: access goes through `range`, whose callers guarantee disjointness.
+unsafe impl<T: Send> Sync for DisjointSlices<'_, T> {}
+unsafe impl<T: Send> Send for DisjointSlices<'_, T> {}
+
+impl<'a, T> DisjointSlices<'a, T> {
+    /// Borrow `data` mutably for the lifetime of the splitter.
+    pub fn new(data: &'a mut [T]) -> Self {
+        Self {
+            ptr: data.as_mut_ptr(),
+            len: data.len(),
+            _borrow: std::marker::PhantomData,
+        }
+    }
+
+    /// The sub-slice `begin..end`.
+    ///
+    /// # Safety
+    /// No two live sub-slices may overlap.
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn range(&self, begin: usize, end: usize) -> &mut [T] {
+        assert!(begin <= end && end <= self.len, "range out of bounds");
+        // SAFETY: in bounds (checked) and disjoint (the caller's contract).
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(begin), end - begin) }
     }
 }
 
