@@ -42,7 +42,8 @@ pub const NO_CELL: u32 = u32::MAX;
 pub struct UpdateReport {
     /// Edge flips made (each one a T1 event).
     pub flips: usize,
-    /// Extra sub-steps taken because a full move would have inverted a triangle.
+    /// Local repair rounds: each halves the remaining move of the cells of
+    /// the triangles that the move would invert.
     pub substeps: usize,
     /// Whether the update fell back to rebuilding the triangulation from scratch.
     pub rebuilt: bool,
@@ -53,7 +54,8 @@ pub struct UpdateReport {
 pub struct TopologyCounters {
     /// Total edge flips.
     pub flips: u64,
-    /// Total extra sub-steps (moves split because a triangle would invert).
+    /// Total local repair rounds (moves of cells around a triangle that
+    /// would invert, split in half).
     pub substeps: u64,
     /// Total full rebuilds after the initial build.
     pub rebuilds: u64,
@@ -146,6 +148,12 @@ pub struct PeriodicTriangulation {
     remaining: Vec<[f64; 2]>,
     stack: Vec<u32>,
     edge_list: Vec<u32>,
+    inverted: Vec<u32>,
+    marked: Vec<u32>,
+    level: Vec<u8>,
+    cell_stamp: Vec<u32>,
+    triangle_stamp: Vec<u32>,
+    stamp: u32,
 }
 
 /// The complete state of a triangulation, for exact checkpoints: restoring it
@@ -209,6 +217,12 @@ impl PeriodicTriangulation {
             remaining: Vec::new(),
             stack: Vec::new(),
             edge_list: Vec::new(),
+            inverted: Vec::new(),
+            marked: Vec::new(),
+            level: Vec::new(),
+            cell_stamp: Vec::new(),
+            triangle_stamp: Vec::new(),
+            stamp: 0,
         };
         tri.rebuild_topology()?;
         Ok(tri)
@@ -376,6 +390,12 @@ impl PeriodicTriangulation {
             remaining: Vec::new(),
             stack: Vec::new(),
             edge_list: Vec::new(),
+            inverted: Vec::new(),
+            marked: Vec::new(),
+            level: Vec::new(),
+            cell_stamp: Vec::new(),
+            triangle_stamp: Vec::new(),
+            stamp: 0,
         };
         tri.refresh_coordinates();
         tri.rebuild_fans()?;
@@ -657,21 +677,73 @@ impl PeriodicTriangulation {
         let mut report = UpdateReport::default();
         self.remaining.clear();
         self.remaining.extend_from_slice(displacements);
-        let mut level = 0u32;
-        let mut attempts = 0usize;
+        let n_triangles = self.triangles.len();
+        self.cell_stamp.resize(n, 0);
+        self.triangle_stamp.resize(n_triangles, 0);
+        let mut rounds = 0usize;
         loop {
-            attempts += 1;
-            if attempts > 256 || level > 48 {
+            rounds += 1;
+            if rounds > 64 {
                 self.rebuild_at_remaining(&mut image_shifts)?;
                 report.rebuilt = true;
                 break;
             }
-            let fraction = 0.5f64.powi(level as i32);
-            self.fill_candidate(fraction);
-            if !self.all_positive_with_candidate() {
-                level += 1;
+            self.level.clear();
+            self.level.resize(n, 0);
+            self.fill_candidate();
+            self.orient_all_with_candidate();
+            // Local repair: a cell of an inverted triangle takes only half of its
+            // remaining move (then a quarter, ...) until every triangle is
+            // positive; only triangles around those cells are re-checked.
+            let deferred = !self.inverted.is_empty();
+            let mut give_up = false;
+            while !self.inverted.is_empty() && !give_up {
                 report.substeps += 1;
-                continue;
+                self.stamp = self.stamp.wrapping_add(1);
+                let stamp = self.stamp;
+                self.marked.clear();
+                for &t in &self.inverted {
+                    for &c in &self.triangles[t as usize] {
+                        let c = c as usize;
+                        if self.cell_stamp[c] != stamp {
+                            self.cell_stamp[c] = stamp;
+                            self.level[c] += 1;
+                            give_up |= self.level[c] > 48;
+                            let f = 0.5f64.powi(self.level[c] as i32);
+                            let (p, d) = (self.positions[c], self.remaining[c]);
+                            self.candidate[c] = [
+                                self.periodic_box.snap(p[0] + d[0] * f),
+                                self.periodic_box.snap(p[1] + d[1] * f),
+                            ];
+                            self.marked.push(c as u32);
+                        }
+                    }
+                }
+                self.inverted.clear();
+                for m in 0..self.marked.len() {
+                    let c = self.marked[m] as usize;
+                    let first = self.vertex_corner[c];
+                    let mut current = first;
+                    loop {
+                        let (t, k) = unpack(current);
+                        if self.triangle_stamp[t as usize] != stamp {
+                            self.triangle_stamp[t as usize] = stamp;
+                            if !self.orient_with_candidate(t as usize) {
+                                self.inverted.push(t);
+                            }
+                        }
+                        let (t2, k2) = unpack(self.adjacency[t as usize][next(k)]);
+                        current = pack(t2, next(k2));
+                        if current == first {
+                            break;
+                        }
+                    }
+                }
+            }
+            if give_up {
+                self.rebuild_at_remaining(&mut image_shifts)?;
+                report.rebuilt = true;
+                break;
             }
             self.commit_candidate(&mut image_shifts);
             match self.restore_delaunay(&mut report.flips) {
@@ -682,10 +754,9 @@ impl PeriodicTriangulation {
                     break;
                 }
             }
-            if level == 0 {
+            if !deferred {
                 break;
             }
-            level -= 1;
         }
         if report.flips > 0 && !report.rebuilt {
             self.rebuild_fans()?;
@@ -696,36 +767,49 @@ impl PeriodicTriangulation {
         Ok(report)
     }
 
-    fn fill_candidate(&mut self, fraction: f64) {
+    fn fill_candidate(&mut self) {
         let b = self.periodic_box;
         self.candidate.clear();
-        self.candidate
-            .extend(self.positions.iter().zip(&self.remaining).map(|(p, d)| {
-                [
-                    b.snap(p[0] + d[0] * fraction),
-                    b.snap(p[1] + d[1] * fraction),
-                ]
-            }));
+        self.candidate.extend(
+            self.positions
+                .iter()
+                .zip(&self.remaining)
+                .map(|(p, d)| [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])]),
+        );
     }
 
-    /// Store every triangle's corner coordinates at the candidate positions and
-    /// report whether all triangles stay strictly counter-clockwise.
-    fn all_positive_with_candidate(&mut self) -> bool {
+    /// Store every triangle's corner coordinates at the candidate positions
+    /// and list the triangles that are not strictly counter-clockwise.
+    fn orient_all_with_candidate(&mut self) {
         let b = self.periodic_box;
-        let mut all = true;
-        for ((v, o), c) in self
+        self.inverted.clear();
+        for (t, ((v, o), c)) in self
             .triangles
             .iter()
             .zip(&self.offsets)
             .zip(self.coords.iter_mut())
+            .enumerate()
         {
             let a = self.candidate[v[0] as usize];
             let p = b.shifted(self.candidate[v[1] as usize], o[1]);
             let q = b.shifted(self.candidate[v[2] as usize], o[2]);
             *c = [a, p, q];
-            all &= orient2d(a, p, q) > 0.0;
+            if orient2d(a, p, q) <= 0.0 {
+                self.inverted.push(t as u32);
+            }
         }
-        all
+    }
+
+    /// Refresh triangle `t`'s coordinates at the candidate positions; whether
+    /// it is strictly counter-clockwise.
+    fn orient_with_candidate(&mut self, t: usize) -> bool {
+        let b = self.periodic_box;
+        let (v, o) = (self.triangles[t], self.offsets[t]);
+        let a = self.candidate[v[0] as usize];
+        let p = b.shifted(self.candidate[v[1] as usize], o[1]);
+        let q = b.shifted(self.candidate[v[2] as usize], o[2]);
+        self.coords[t] = [a, p, q];
+        orient2d(a, p, q) > 0.0
     }
 
     fn refresh_coordinates(&mut self) {
