@@ -412,10 +412,10 @@ impl PeriodicTriangulation {
         let limit = 4.0 * lx.max(ly) + 4.0 * spacing;
         loop {
             if let Some(found) = self.try_build(pad)? {
-                let (triangles, offsets) = found;
+                let (triangles, offsets, known) = found;
                 self.triangles = triangles;
                 self.offsets = offsets;
-                if self.link_adjacency() {
+                if self.link_adjacency(known) {
                     self.refresh_coordinates();
                     self.rebuild_fans()?;
                     return Ok(());
@@ -436,7 +436,7 @@ impl PeriodicTriangulation {
     fn try_build(
         &self,
         pad: f64,
-    ) -> Result<Option<(Vec<[u32; 3]>, Vec<[[i32; 2]; 3]>)>, GeometryError> {
+    ) -> Result<Option<(Vec<[u32; 3]>, Vec<[[i32; 2]; 3]>, Vec<[u32; 3]>)>, GeometryError> {
         let n = self.positions.len();
         let b = self.periodic_box;
         let (lx, ly) = (b.lx(), b.ly());
@@ -482,7 +482,9 @@ impl PeriodicTriangulation {
         );
         let mut triangles = Vec::with_capacity(2 * n);
         let mut offsets = Vec::with_capacity(2 * n);
-        for v in &planar.triangles {
+        let mut kept_planar = Vec::with_capacity(2 * n);
+        let mut torus_of_planar = vec![NONE; planar.triangles.len()];
+        for (p, v) in planar.triangles.iter().enumerate() {
             if v.iter().any(|&x| x >= real) {
                 continue;
             }
@@ -510,6 +512,8 @@ impl PeriodicTriangulation {
                 return Ok(None);
             }
             let base = origin[v[0] as usize].1;
+            torus_of_planar[p] = triangles.len() as u32;
+            kept_planar.push(p as u32);
             triangles.push([
                 origin[v[0] as usize].0,
                 origin[v[1] as usize].0,
@@ -524,12 +528,32 @@ impl PeriodicTriangulation {
         if triangles.len() != 2 * n {
             return Ok(None);
         }
-        Ok(Some((triangles, offsets)))
+        // Neighbours that are themselves kept are read off the planar
+        // adjacency; the rest (along the box boundary, O(sqrt N)) are left
+        // for `link_adjacency` to find through the periodic images.
+        let known = kept_planar
+            .iter()
+            .map(|&p| {
+                let mut row = [NONE; 3];
+                for (k, slot) in row.iter_mut().enumerate() {
+                    let q = planar.adjacency[p as usize][k];
+                    if q != NONE && torus_of_planar[q as usize] != NONE {
+                        let j = (0..3)
+                            .find(|&j| planar.adjacency[q as usize][j] == p)
+                            .expect("planar adjacency is symmetric");
+                        *slot = pack(torus_of_planar[q as usize], j);
+                    }
+                }
+                row
+            })
+            .collect();
+        Ok(Some((triangles, offsets, known)))
     }
 
-    /// Pair every half-edge with its twin through a per-cell list of corners.
-    /// Returns false if some edge has no unique twin (the band was too thin).
-    fn link_adjacency(&mut self) -> bool {
+    /// Complete the adjacency `known` (entries `NONE` are unknown) by pairing
+    /// the remaining half-edges with their twins through a per-cell list of
+    /// corners. Returns false if some edge has no unique twin.
+    fn link_adjacency(&mut self, known: Vec<[u32; 3]>) -> bool {
         let n = self.positions.len();
         let nt = self.triangles.len();
         let mut start = vec![0u32; n + 1];
@@ -549,9 +573,12 @@ impl PeriodicTriangulation {
                 fill[c as usize] += 1;
             }
         }
-        self.adjacency = vec![[NONE; 3]; nt];
+        self.adjacency = known;
         for t in 0..nt {
             for k in 0..3 {
+                if self.adjacency[t][k] != NONE {
+                    continue;
+                }
                 let (ka, kb) = (next(k), prev(k));
                 let a = self.triangles[t][ka];
                 let b = self.triangles[t][kb];
