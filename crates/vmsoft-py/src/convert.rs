@@ -4,10 +4,12 @@ use numpy::ndarray::{Array2, Ix2};
 use numpy::{
     Element, IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyFileExistsError, PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use vmsoft_dynamics::DynamicsError;
 use vmsoft_geometry::GeometryError;
+use vmsoft_io::IoError;
+use vmsoft_run::RunError;
 
 use crate::errors;
 
@@ -16,11 +18,51 @@ pub fn geometry_error(e: GeometryError) -> PyErr {
     errors::GeometryError::new_err(e.to_string())
 }
 
-/// A dynamics error: geometry failures as `vmsoft.GeometryError`, the rest as `ValueError`.
+/// A dynamics error: geometry failures as `vmsoft.GeometryError`, a blown-up
+/// run as `RuntimeError`, bad parameters as `ValueError`.
 pub fn dynamics_error(e: DynamicsError) -> PyErr {
     match e {
         DynamicsError::Geometry(g) => geometry_error(g),
-        other => PyValueError::new_err(other.to_string()),
+        DynamicsError::BlowUp(_) => PyRuntimeError::new_err(e.to_string()),
+        DynamicsError::Parameter(_) => PyValueError::new_err(e.to_string()),
+    }
+}
+
+/// An operating-system error as the matching `OSError` subclass
+/// (`FileNotFoundError`, `PermissionError`...), carrying `message`.
+pub fn os_error(source: &std::io::Error, message: String) -> PyErr {
+    match source.raw_os_error() {
+        // OSError(errno, strerror) picks the subclass from errno.
+        Some(errno) => PyOSError::new_err((errno, message)),
+        None => PyOSError::new_err(message),
+    }
+}
+
+/// A file error: HDF5 and file-system failures as `OSError`, a file that is
+/// not a valid vmsoft file (or lacks the requested quantity) as `ValueError`.
+/// The message names the file.
+pub fn io_error(e: IoError) -> PyErr {
+    match &e {
+        IoError::Hdf5 { .. } => PyOSError::new_err(e.to_string()),
+        IoError::Format { .. } => PyValueError::new_err(e.to_string()),
+        IoError::File { source, .. } => os_error(source, e.to_string()),
+    }
+}
+
+/// A run error. Scene and initial-state errors raise `ValueError` (the
+/// message names the key or file), an existing output `FileExistsError`,
+/// refused resumes and blown-up runs `RuntimeError`, file failures as in
+/// [`io_error`].
+pub fn run_error(e: RunError) -> PyErr {
+    match e {
+        RunError::Scene(_) | RunError::InitialState { .. } => PyValueError::new_err(e.to_string()),
+        // The library's message names the CLI flags; name the keyword arguments instead.
+        RunError::OutputExists(path) => PyFileExistsError::new_err(format!(
+            "{path} exists: pass force=True to overwrite it or resume=True to continue it"
+        )),
+        RunError::Resume(_) | RunError::Interrupted(_) => PyRuntimeError::new_err(e.to_string()),
+        RunError::Dynamics(d) => dynamics_error(d),
+        RunError::Io(io) => io_error(io),
     }
 }
 

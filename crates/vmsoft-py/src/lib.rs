@@ -1,23 +1,34 @@
 //! Python bindings of vmsoft: the extension module `vmsoft._vmsoft`.
 //!
-//! Three classes wrap the Rust pipeline, freud-style:
+//! Classes wrap the Rust pipeline, freud-style:
 //!
 //! * `Box` ([`periodic_box`]): the rectangular torus and its exact coordinate grid;
 //! * `Tessellation` ([`tessellation`]): the exact periodic Voronoi tessellation of a
 //!   point set, with its cell areas, perimeters, neighbours and polygons;
 //! * `VoronoiModel` ([`model`]): the energy
-//!   `E = sum_i [kA/2 (A_i - A0_i)^2 + kP/2 (P_i - P0_i)^2]` and forces `F_i = -dE/dr_i`.
+//!   `E = sum_i [kA/2 (A_i - A0_i)^2 + kP/2 (P_i - P0_i)^2]` and forces `F_i = -dE/dr_i`;
+//! * `Simulation` ([`simulation`]): thermal or active overdamped dynamics and
+//!   FIRE minimisation of a system, stepped in place;
+//! * `Trajectory` ([`trajectory`]): reader of the HDF5 trajectory of a run.
+//!
+//! and functions run whole scenes like `vmsoft simulate` ([`run`]):
+//! `simulate`, `resolve_scene`, `example_scene` (returning a `RunSummary`).
 //!
 //! Every computation runs with the GIL released. Errors of the Rust crates
 //! become Python exceptions carrying the Rust message: geometry errors raise
-//! `vmsoft.GeometryError` (a `ValueError`), parameter errors raise `ValueError`.
+//! `vmsoft.GeometryError` (a `ValueError`), parameter and scene errors raise
+//! `ValueError` (naming the key), an existing run output `FileExistsError`,
+//! unreadable files `OSError`, blown-up runs `RuntimeError` ([`convert`]).
 
 use pyo3::prelude::*;
 
 mod convert;
 mod model;
 mod periodic_box;
+mod run;
+mod simulation;
 mod tessellation;
+mod trajectory;
 
 /// Python exception types defined by the module.
 pub mod errors {
@@ -38,6 +49,12 @@ fn _vmsoft(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<periodic_box::PyBox>()?;
     m.add_class::<tessellation::PyTessellation>()?;
     m.add_class::<model::PyVoronoiModel>()?;
+    m.add_class::<simulation::PySimulation>()?;
+    m.add_class::<trajectory::PyTrajectory>()?;
+    m.add_class::<run::PyRunSummary>()?;
+    m.add_function(wrap_pyfunction!(run::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(run::resolve_scene, m)?)?;
+    m.add_function(wrap_pyfunction!(run::example_scene, m)?)?;
     m.add("GeometryError", py.get_type::<errors::GeometryError>())?;
     m.add("HEXAGON_SHAPE_INDEX", vmsoft_dynamics::HEXAGON_SHAPE_INDEX)?;
     m.add("GRID_BITS", vmsoft_geometry::GRID_BITS)?;

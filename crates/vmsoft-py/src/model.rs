@@ -43,7 +43,7 @@ use crate::periodic_box::PyBox;
 ///     different lengths.
 #[pyclass(name = "VoronoiModel", module = "vmsoft", frozen)]
 pub struct PyVoronoiModel {
-    periodic_box: PyBox,
+    pub(crate) periodic_box: PyBox,
     p0: PerCell,
     a0: PerCell,
     ka: f64,
@@ -53,8 +53,9 @@ pub struct PyVoronoiModel {
 }
 
 impl PyVoronoiModel {
-    /// The Rust model for `n` cells.
-    fn model_for(&self, n: usize) -> PyResult<VoronoiModel> {
+    /// The Rust model for `n` cells (per-cell target perimeters
+    /// `P0_i = p0_i sqrt(A0_i)`); `ValueError` if per-cell parameters fix another `N`.
+    pub(crate) fn model_for(&self, n: usize) -> PyResult<VoronoiModel> {
         if let Some(model) = &self.fixed {
             if model.n_cells() != n {
                 return Err(PyValueError::new_err(format!(
@@ -117,7 +118,7 @@ impl PyVoronoiModel {
         signature = (r#box, p0 = None, a0 = None, ka = 1.0, kp = 1.0),
         text_signature = "(box, p0=3.75, a0=1.0, ka=1.0, kp=1.0)"
     )]
-    fn new(
+    pub(crate) fn new(
         r#box: PyBox,
         p0: Option<&Bound<'_, PyAny>>,
         a0: Option<&Bound<'_, PyAny>>,

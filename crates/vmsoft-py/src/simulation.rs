@@ -1,0 +1,478 @@
+//! `vmsoft.Simulation`: step a Voronoi-model system from Python.
+
+use std::time::{Duration, Instant};
+
+use numpy::{PyArray1, PyArray2};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use vmsoft_dynamics::{DynamicsError, Integrator, Motion, Simulation};
+use vmsoft_geometry::NO_CELL;
+
+use crate::convert::{dynamics_error, points_arg, rows_to_array};
+use crate::model::PyVoronoiModel;
+use crate::periodic_box::PyBox;
+use crate::run::{minimize_dict, topology_dict};
+
+/// How often a long `step(n)` looks for Ctrl-C.
+const SIGNAL_CHECK: Duration = Duration::from_millis(100);
+
+/// An overdamped Voronoi-model system, stepped in place.
+///
+/// Equations of motion, with forces ``F_i = -dE/dr_i`` of the
+/// :class:`VoronoiModel` energy ``E = sum_i [ka/2 (A_i - A0_i)**2 + kp/2 (P_i - P0_i)**2]``:
+///
+/// * ``kind="thermal"``: ``dr_i = mu F_i dt + sqrt(2 mu T dt) xi_i`` with
+///   Gaussian ``xi_i``; ``integrator="lm"`` (Leimkuhler-Matthews) uses
+///   ``(xi_n + xi_{n+1}) / 2`` instead of ``xi_n``, second order for
+///   configurational averages at the same cost;
+/// * ``kind="active"``: ``dr_i = (mu F_i + v0 n_i) dt [+ sqrt(2 mu T dt) xi_i]``,
+///   ``n_i = (cos th_i, sin th_i)``, ``dth_i = sqrt(2 Dr dt) eta_i``;
+///   effective temperature ``T_eff = v0**2 / (2 mu Dr)``.
+///
+/// Every random number is keyed by ``(seed, step, cell)``: results depend
+/// only on the seed, not on the thread count. Cell indices are those of
+/// ``points`` throughout. Each Delaunay edge flip is logged as a T1 event
+/// (see :meth:`take_t1_events`).
+///
+/// Parameters
+/// ----------
+/// points : (N, 2) array_like of float
+///     Initial positions (wrapped into the box; the image counters start
+///     from the wrapping, so unwrapped positions continue ``points``).
+/// box : Box
+/// model : VoronoiModel, optional
+///     Default ``VoronoiModel(box)`` (``p0 = 3.75``, ``a0 = ka = kp = 1``).
+///     Its box must be ``box``.
+/// kind : {"thermal", "active"}, default "thermal"
+/// temperature : float, optional
+///     ``T >= 0``; default 0.002 (thermal), 0 (active).
+/// v0 : float, optional
+///     Self-propulsion speed (active only); default 0.1.
+/// dr : float, optional
+///     Rotational diffusion ``Dr > 0`` (active only); default 1.0.
+/// mu : float, default 1.0
+///     Mobility.
+/// dt : float, default 0.01
+///     Time step.
+/// integrator : {"euler", "lm"}, optional
+///     Thermal integrator (thermal only); default "euler" (Euler-Maruyama).
+/// seed : int, default 0
+/// log_t1 : bool, default True
+///     Log T1 events (they accumulate until :meth:`take_t1_events`).
+///
+/// Raises
+/// ------
+/// ValueError
+///     for a bad parameter, a parameter that does not apply to ``kind``, or
+///     a model of another box or cell count.
+/// GeometryError
+///     for non-finite or coinciding points.
+#[pyclass(name = "Simulation", module = "vmsoft")]
+pub struct PySimulation {
+    inner: Simulation,
+    periodic_box: PyBox,
+    model: Py<PyVoronoiModel>,
+    log_t1: bool,
+}
+
+/// Why `step(n)` stopped early.
+enum StepStop {
+    Dynamics(DynamicsError),
+    Signal(PyErr),
+}
+
+fn kind_name(motion: &Motion) -> &'static str {
+    match motion {
+        Motion::Thermal { .. } => "thermal",
+        Motion::Active { .. } => "active",
+    }
+}
+
+#[pymethods]
+impl PySimulation {
+    #[new]
+    #[pyo3(signature = (
+        points, r#box, model = None, *, kind = "thermal", temperature = None, v0 = None,
+        dr = None, mu = 1.0, dt = 0.01, integrator = None, seed = 0, log_t1 = true
+    ))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        points: &Bound<'_, PyAny>,
+        r#box: PyBox,
+        model: Option<Bound<'_, PyVoronoiModel>>,
+        kind: &str,
+        temperature: Option<f64>,
+        v0: Option<f64>,
+        dr: Option<f64>,
+        mu: f64,
+        dt: f64,
+        integrator: Option<&str>,
+        seed: u64,
+        log_t1: bool,
+    ) -> PyResult<Self> {
+        let not_for = |name: &str| {
+            PyValueError::new_err(format!(
+                "{name} does not apply to kind={kind:?} (only to kind=\"active\")"
+            ))
+        };
+        let motion = match kind {
+            "thermal" => {
+                if v0.is_some() {
+                    return Err(not_for("v0"));
+                }
+                if dr.is_some() {
+                    return Err(not_for("dr"));
+                }
+                let integrator = match integrator.unwrap_or("euler") {
+                    "euler" | "em" => Integrator::EulerMaruyama,
+                    "lm" | "leimkuhler-matthews" => Integrator::LeimkuhlerMatthews,
+                    other => {
+                        return Err(PyValueError::new_err(format!(
+                            "integrator must be \"euler\" or \"lm\", got {other:?}"
+                        )))
+                    }
+                };
+                Motion::Thermal {
+                    temperature: temperature.unwrap_or(0.002),
+                    integrator,
+                }
+            }
+            "active" => {
+                if integrator.is_some() {
+                    return Err(PyValueError::new_err(
+                        "integrator does not apply to kind=\"active\" (only to kind=\"thermal\")",
+                    ));
+                }
+                Motion::Active {
+                    v0: v0.unwrap_or(0.1),
+                    dr: dr.unwrap_or(1.0),
+                    temperature: temperature.unwrap_or(0.0),
+                }
+            }
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "kind must be \"thermal\" or \"active\", got {other:?} \
+                     (minimise with Simulation.minimize)"
+                )))
+            }
+        };
+        let dynamics = vmsoft_dynamics::Dynamics {
+            motion,
+            mu,
+            dt,
+            seed,
+        };
+        let points = points_arg("points", points)?;
+        let model = match model {
+            Some(m) => m.unbind(),
+            None => Py::new(py, PyVoronoiModel::new(r#box, None, None, 1.0, 1.0)?)?,
+        };
+        let py_model = model.get();
+        if py_model.periodic_box != r#box {
+            return Err(PyValueError::new_err(format!(
+                "the model's box {} differs from the simulation's {}",
+                py_model.periodic_box.__repr__(),
+                r#box.__repr__()
+            )));
+        }
+        let rust_model = py_model.model_for(points.len())?;
+        let b = r#box.inner;
+        let mut inner = py
+            .detach(move || Simulation::new(&points, b, &rust_model, dynamics))
+            .map_err(dynamics_error)?;
+        inner.set_t1_logging(log_t1);
+        Ok(Self {
+            inner,
+            periodic_box: r#box,
+            model,
+            log_t1,
+        })
+    }
+
+    /// Advance ``n`` time steps (the GIL is released; Ctrl-C stops between steps).
+    ///
+    /// Parameters
+    /// ----------
+    /// n : int, default 1
+    ///
+    /// Raises
+    /// ------
+    /// RuntimeError
+    ///     if the run blew up (non-finite forces, a step longer than a cell);
+    ///     the system stays at the last good step.
+    #[pyo3(signature = (n = 1))]
+    fn step(&mut self, py: Python<'_>, n: u64) -> PyResult<()> {
+        let sim = &mut self.inner;
+        let result = py.detach(move || {
+            let mut last_check = Instant::now();
+            for _ in 0..n {
+                sim.step().map_err(StepStop::Dynamics)?;
+                if last_check.elapsed() >= SIGNAL_CHECK {
+                    last_check = Instant::now();
+                    Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
+                }
+            }
+            Ok(())
+        });
+        match result {
+            Ok(()) => Ok(()),
+            Err(StepStop::Dynamics(e)) => Err(dynamics_error(e)),
+            Err(StepStop::Signal(e)) => Err(e),
+        }
+    }
+
+    /// FIRE energy minimisation (Bitzek et al., PRL 97, 170201, 2006) until
+    /// ``max_i |F_i| < tolerance``; the energy never increases (a trial move
+    /// that raises it is undone and the FIRE step halved). The GIL is released.
+    ///
+    /// Every trial move, and every undone one, advances :attr:`step_count`
+    /// (and T1 events are logged with those steps); call :meth:`restart_clock`
+    /// afterwards to count the dynamics from 0.
+    ///
+    /// Parameters
+    /// ----------
+    /// tolerance : float, default 1e-10
+    /// max_iterations : int, default 100000
+    ///
+    /// Returns
+    /// -------
+    /// dict
+    ///     ``{"iterations": int, "max_force": float, "energy": float, "converged": bool}``.
+    #[pyo3(signature = (tolerance = 1e-10, max_iterations = 100_000))]
+    fn minimize<'py>(
+        &mut self,
+        py: Python<'py>,
+        tolerance: f64,
+        max_iterations: u64,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let sim = &mut self.inner;
+        let report = py
+            .detach(move || sim.minimize(tolerance, max_iterations))
+            .map_err(dynamics_error)?;
+        minimize_dict(py, &report)
+    }
+
+    /// The T1 events logged since the last call, as an (E, 5) int64 array of
+    /// rows ``[step, i, j, k, l]``: during step ``step`` (between the
+    /// configurations at ``step`` and ``step + 1``) edge ``i-j`` was lost and
+    /// ``k-l`` gained; ``-1`` pairs mark unpaired changes after a rare full rebuild.
+    ///
+    /// Returns
+    /// -------
+    /// (E, 5) numpy.ndarray of int64
+    fn take_t1_events<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        let cell = |c: u32| if c == NO_CELL { -1 } else { i64::from(c) };
+        let rows: Vec<[i64; 5]> = self
+            .inner
+            .take_t1_events()
+            .into_iter()
+            .map(|e| {
+                [
+                    e.step as i64,
+                    cell(e.lost[0]),
+                    cell(e.lost[1]),
+                    cell(e.gained[0]),
+                    cell(e.gained[1]),
+                ]
+            })
+            .collect();
+        rows_to_array(py, rows)
+    }
+
+    /// Reset the step counter and clock to 0 and drop pending T1 events
+    /// (e.g. after an equilibration or a minimisation).
+    fn restart_clock(&mut self) {
+        self.inner.restart_clock();
+    }
+
+    /// Whether T1 events are logged.
+    #[getter]
+    fn log_t1(&self) -> bool {
+        self.log_t1
+    }
+
+    #[setter]
+    fn set_log_t1(&mut self, on: bool) {
+        self.inner.set_t1_logging(on);
+        self.log_t1 = on;
+    }
+
+    /// (N, 2) float64: positions wrapped into ``[0, lx) x [0, ly)``.
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        rows_to_array(py, self.inner.positions())
+    }
+
+    /// (N, 2) float64: unwrapped positions ``r_i + s_i * (lx, ly)`` (exact
+    /// displacements for mean-square displacements).
+    #[getter]
+    fn unwrapped_positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        rows_to_array(py, self.inner.unwrapped_positions())
+    }
+
+    /// (N, 2) int32: periodic image counters ``s_i``.
+    #[getter]
+    fn images<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<i32>>> {
+        rows_to_array(py, self.inner.images())
+    }
+
+    /// (N,) float64: self-propulsion angles ``th_i`` (``kind="active"`` only;
+    /// ``ValueError`` otherwise).
+    #[getter]
+    fn angles<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        if !matches!(self.inner.dynamics().motion, Motion::Active { .. }) {
+            return Err(PyValueError::new_err(
+                "angles exist only for kind=\"active\"",
+            ));
+        }
+        Ok(PyArray1::from_vec(py, self.inner.angles()))
+    }
+
+    /// (N, 2) float64: forces ``F_i = -dE/dr_i`` at the current configuration.
+    #[getter]
+    fn forces<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        rows_to_array(py, self.inner.forces())
+    }
+
+    /// Energy ``E = sum_i [ka/2 (A_i - A0_i)**2 + kp/2 (P_i - P0_i)**2]``.
+    #[getter]
+    fn energy(&self) -> f64 {
+        self.inner.energy()
+    }
+
+    /// (N,) float64: cell areas ``A_i``.
+    #[getter]
+    fn areas<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.areas())
+    }
+
+    /// (N,) float64: shape indices ``p_i = P_i / sqrt(<A>)``, ``<A> = lx ly / N``.
+    #[getter]
+    fn shape_indices<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_vec(py, self.inner.shape_indices())
+    }
+
+    /// Steps taken.
+    #[getter]
+    fn step_count(&self) -> u64 {
+        self.inner.step_count()
+    }
+
+    /// Simulated time ``step_count * dt``.
+    #[getter]
+    fn time(&self) -> f64 {
+        self.inner.time()
+    }
+
+    /// Number of cells ``N``.
+    #[getter]
+    fn n_cells(&self) -> usize {
+        self.inner.n_cells()
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.n_cells()
+    }
+
+    /// The periodic box.
+    #[getter]
+    fn r#box(&self) -> PyBox {
+        self.periodic_box
+    }
+
+    /// The :class:`VoronoiModel`.
+    #[getter]
+    fn model(&self, py: Python<'_>) -> Py<PyVoronoiModel> {
+        self.model.clone_ref(py)
+    }
+
+    /// ``"thermal"`` or ``"active"``.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        kind_name(&self.inner.dynamics().motion)
+    }
+
+    /// Temperature ``T``.
+    #[getter]
+    fn temperature(&self) -> f64 {
+        match self.inner.dynamics().motion {
+            Motion::Thermal { temperature, .. } | Motion::Active { temperature, .. } => temperature,
+        }
+    }
+
+    /// Self-propulsion speed ``v0`` (``None`` for thermal motion).
+    #[getter]
+    fn v0(&self) -> Option<f64> {
+        match self.inner.dynamics().motion {
+            Motion::Active { v0, .. } => Some(v0),
+            Motion::Thermal { .. } => None,
+        }
+    }
+
+    /// Rotational diffusion ``Dr`` (``None`` for thermal motion).
+    #[getter]
+    fn dr(&self) -> Option<f64> {
+        match self.inner.dynamics().motion {
+            Motion::Active { dr, .. } => Some(dr),
+            Motion::Thermal { .. } => None,
+        }
+    }
+
+    /// ``"euler"`` or ``"lm"`` (``None`` for active motion).
+    #[getter]
+    fn integrator(&self) -> Option<&'static str> {
+        match self.inner.dynamics().motion {
+            Motion::Thermal {
+                integrator: Integrator::EulerMaruyama,
+                ..
+            } => Some("euler"),
+            Motion::Thermal {
+                integrator: Integrator::LeimkuhlerMatthews,
+                ..
+            } => Some("lm"),
+            Motion::Active { .. } => None,
+        }
+    }
+
+    /// Mobility ``mu``.
+    #[getter]
+    fn mu(&self) -> f64 {
+        self.inner.dynamics().mu
+    }
+
+    /// Time step ``dt``.
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.inner.dynamics().dt
+    }
+
+    /// Seed of every random number.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.inner.dynamics().seed
+    }
+
+    /// ``T`` (thermal) or ``T_eff = v0**2 / (2 mu Dr)`` (active).
+    #[getter]
+    fn effective_temperature(&self) -> f64 {
+        self.inner.dynamics().effective_temperature()
+    }
+
+    /// ``{"flips", "substeps", "rebuilds"}``: cumulative triangulation counters.
+    #[getter]
+    fn topology<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        topology_dict(py, &self.inner.topology_counters())
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Simulation(<{} cells>, kind={:?}, step={}, box={})",
+            self.inner.n_cells(),
+            self.kind(),
+            self.inner.step_count(),
+            self.periodic_box.__repr__()
+        )
+    }
+}
