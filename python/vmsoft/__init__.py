@@ -1,7 +1,7 @@
 """vmsoft: exact periodic Voronoi tessellations and the Voronoi model of dense tissue.
 
-The classes are implemented in Rust (:mod:`vmsoft._vmsoft`) and release the GIL
-while they compute:
+Everything is implemented in Rust (:mod:`vmsoft._vmsoft`) and releases the GIL
+while it computes. Geometry and mechanics:
 
 * :class:`Box`: the rectangular periodic domain ``[0, lx) x [0, ly)`` and its exact
   coordinate grid;
@@ -13,9 +13,24 @@ while they compute:
 
 :mod:`vmsoft.lattice` builds lattice configurations (e.g. the hexagonal ground state).
 
+Dynamics, runs and trajectories:
+
+* :class:`Simulation`: overdamped dynamics stepped in place, thermal
+  ``dr_i = mu F_i dt + sqrt(2 mu T dt) xi_i`` or active
+  ``dr_i = (mu F_i + v0 n_i) dt`` with rotational diffusion ``Dr``, and FIRE
+  minimisation;
+* :func:`simulate`: run a whole scene (a dict shaped like the TOML scene file,
+  TOML text or a path) into an HDF5 trajectory, exactly like ``vmsoft simulate``;
+  :func:`resolve_scene` validates a scene and returns its fully resolved TOML,
+  :func:`example_scene` returns a commented example;
+* :class:`Trajectory`: read a trajectory (frames, image counters, energies,
+  the T1 log) as NumPy arrays.
+
 Geometry failures (bad box, non-finite or coinciding points) raise
-:class:`GeometryError`, a subclass of ``ValueError``; bad parameters and array
-shapes raise ``ValueError``.
+:class:`GeometryError`, a subclass of ``ValueError``; bad parameters, array
+shapes and scene keys raise ``ValueError`` (naming the key); an existing run
+output ``FileExistsError``; unreadable files ``OSError``; a blown-up run
+``RuntimeError``.
 
 Example
 -------
@@ -28,6 +43,11 @@ True
 >>> model = vmsoft.VoronoiModel(box, p0=3.75)
 >>> model.forces(points).shape
 (64, 2)
+>>> summary = vmsoft.simulate(  # doctest: +SKIP
+...     vmsoft.example_scene("thermal"), "run.h5", system={"n": 256}, run={"steps": 1000}
+... )
+>>> vmsoft.Trajectory("run.h5").frames.shape  # doctest: +SKIP
+(101, 256, 2)
 """
 
 from . import lattice
@@ -36,9 +56,15 @@ from ._vmsoft import (
     HEXAGON_SHAPE_INDEX,
     Box,
     GeometryError,
+    RunSummary,
+    Simulation,
     Tessellation,
+    Trajectory,
     VoronoiModel,
     __version__,
+    example_scene,
+    resolve_scene,
+    simulate,
 )
 
 __all__ = [
@@ -46,8 +72,14 @@ __all__ = [
     "HEXAGON_SHAPE_INDEX",
     "Box",
     "GeometryError",
+    "RunSummary",
+    "Simulation",
     "Tessellation",
+    "Trajectory",
     "VoronoiModel",
     "__version__",
+    "example_scene",
     "lattice",
+    "resolve_scene",
+    "simulate",
 ]
