@@ -582,6 +582,47 @@ impl Simulation {
         })
     }
 
+    /// Relax a stiff start (such as uniform random points) by steepest descent
+    /// with a backtracking step, until the largest drift `mu |F| dt` of one
+    /// time step is below `target_drift` or `max_iterations` moves were made.
+    /// The energy decreases at every accepted move and no cell moves more than
+    /// `target_drift` per move. Returns the largest drift left: the Voronoi
+    /// energy has kinks where edges vanish (|edge length| terms), where the
+    /// one-sided forces stay finite but need not fall below the target.
+    pub fn relax(&mut self, target_drift: f64, max_iterations: u64) -> Result<f64, DynamicsError> {
+        if !(target_drift.is_finite() && target_drift > 0.0) {
+            return Err(DynamicsError::Parameter(format!(
+                "relaxation target must be > 0, got {target_drift}"
+            )));
+        }
+        let scale = self.dynamics.mu * self.dynamics.dt;
+        let largest = |f: &[[f64; 2]]| f.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max);
+        // Step length as a multiple of mu dt, adapted by backtracking.
+        let mut alpha = 1.0f64;
+        for _ in 0..max_iterations {
+            let fmax = largest(&self.forces);
+            if scale * fmax < target_drift {
+                break;
+            }
+            let step = (alpha * scale).min(target_drift / fmax);
+            for (d, f) in self.displacement.iter_mut().zip(&self.forces) {
+                *d = [step * f[0], step * f[1]];
+            }
+            let before = self.energy;
+            self.apply_displacement()?;
+            if self.energy > before {
+                for d in self.displacement.iter_mut() {
+                    *d = [-d[0], -d[1]];
+                }
+                self.apply_displacement()?;
+                alpha = 0.5 * step / scale;
+            } else {
+                alpha = (1.5 * step / scale).min(1e3);
+            }
+        }
+        Ok(scale * largest(&self.forces))
+    }
+
     /// Start the step counter (and the T1 log) afresh after a preparation
     /// phase such as relaxing a random start: the run proper begins at step 0.
     pub fn restart_clock(&mut self) {

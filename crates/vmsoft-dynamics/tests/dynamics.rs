@@ -311,3 +311,35 @@ fn invalid_parameters_are_named() {
         assert!(err.contains(key), "{err}");
     }
 }
+
+#[test]
+fn random_starts_relax_below_the_drift_target() {
+    // Random starts that FIRE failed to relax (reported on N = 64..256, seeds 0-19).
+    for (n, seed) in [(64usize, 0u64), (128, 3), (256, 7), (128, 11), (64, 19)] {
+        let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+        for (p0, k) in [(3.75, 1.0), (3.85, 2.0)] {
+            let model = VoronoiModel::monodisperse(n, p0, 1.0, k, k).unwrap();
+            let mut sim = Simulation::new(
+                &random_points(n, &b, seed),
+                b,
+                &model,
+                thermal(0.002, 0.01, 1),
+            )
+            .unwrap();
+            let e0 = sim.energy();
+            let drift = sim.relax(0.1, 20_000).unwrap();
+            assert!(sim.energy() <= e0);
+            let fmax = sim
+                .forces()
+                .iter()
+                .map(|f| f[0].hypot(f[1]))
+                .fold(0.0, f64::max);
+            assert_eq!(drift, 0.01 * fmax);
+            assert!(drift < 0.5, "N={n} seed={seed} p0={p0}: drift {drift}");
+            sim.restart_clock();
+            for _ in 0..50 {
+                sim.step().unwrap();
+            }
+        }
+    }
+}

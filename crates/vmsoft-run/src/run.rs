@@ -127,8 +127,17 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 });
             }
             let spacing = (init.periodic_box.area() / n as f64).sqrt();
-            let tolerance = 0.1 * spacing / (scene.dynamics.mu * scene.dynamics.dt);
-            sim.minimize(tolerance, 100_000)?;
+            let drift = sim.relax(0.1 * spacing, 20_000)?;
+            if drift > 0.5 * spacing {
+                return Err(RunError::Dynamics(vmsoft_dynamics::DynamicsError::BlowUp(
+                    format!(
+                    "the random start could not be relaxed: after 20000 steepest-descent moves \
+                     the largest drift per step is {drift:.3e}, above half the cell spacing \
+                     {:.3e}; use a smaller dynamics.dt or a lattice start",
+                    0.5 * spacing
+                ),
+                )));
+            }
             sim.restart_clock();
         }
         let b = init.periodic_box;

@@ -17,7 +17,7 @@ pub const MIN_CELLS: usize = 3;
 /// How the initial positions are made.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Init {
-    /// Uniform random positions, then FIRE-relaxed until the largest drift
+    /// Uniform random positions, then relaxed by steepest descent until the largest drift
     /// per step is below a tenth of the cell spacing.
     Random,
     /// A triangular lattice (hexagonal cells) in its own rectangular box.
