@@ -9,7 +9,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Through
 use rand::{Rng, SeedableRng};
 use std::time::Duration;
 use vmsoft::dynamics::{ForceWorkspace, VoronoiModel};
-use vmsoft::geometry::{PeriodicBox, PeriodicTriangulation};
+use vmsoft::geometry::{hilbert_order, PeriodicBox, PeriodicTriangulation};
 
 fn update_and_forces(c: &mut Criterion) {
     let mut group = c.benchmark_group("step_geometry_forces");
@@ -20,8 +20,13 @@ fn update_and_forces(c: &mut Criterion) {
         let l = (n as f64).sqrt();
         let b = PeriodicBox::square(l).unwrap();
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
-        let pts: Vec<[f64; 2]> = (0..n)
+        let random: Vec<[f64; 2]> = (0..n)
             .map(|_| [rng.random::<f64>() * l, rng.random::<f64>() * l])
+            .collect();
+        // Cells in Hilbert-curve memory order, as `Simulation` stores them.
+        let pts: Vec<[f64; 2]> = hilbert_order(&random)
+            .iter()
+            .map(|&i| random[i as usize])
             .collect();
         let mut tri = PeriodicTriangulation::new(&pts, b).unwrap();
         let model = VoronoiModel::monodisperse(n, 3.75, 1.0, 1.0, 1.0).unwrap();

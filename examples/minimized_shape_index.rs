@@ -14,7 +14,9 @@ fn main() {
     let n: usize = args.get(1).map(|s| s.parse().unwrap()).unwrap_or(256);
     let seeds: u64 = args.get(2).map(|s| s.parse().unwrap()).unwrap_or(4);
     let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
-    println!("N = {n}, {seeds} random starts per p0, FIRE to max|F| < 1e-10");
+    println!(
+        "N = {n}, {seeds} random starts per p0, FIRE to max|F| < 1e-10 (at most 2e5 iterations)"
+    );
     println!();
     println!("| p0 | <q> (mean shape index) | spread over starts | E/N | converged |");
     println!("| --- | --- | --- | --- | --- |");
@@ -40,7 +42,7 @@ fn main() {
             };
             let mut sim = Simulation::new(&pts, b, &model, d).unwrap();
             sim.set_t1_logging(false);
-            let report = sim.minimize(1e-10, 2_000_000).unwrap();
+            let report = sim.minimize(1e-10, 200_000).unwrap();
             ok += usize::from(report.converged);
             qs.push(sim.shape_indices().iter().sum::<f64>() / n as f64);
             es.push(report.energy / n as f64);

@@ -95,7 +95,10 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     }
 
     let mut display = ProgressDisplay::new(args.quiet);
-    let mut callback = |p: &Progress| display.update(p);
+    let mut callback = |p: &Progress| {
+        display.update(p);
+        true
+    };
     let summary = run_scene(
         &scene,
         RunOptions {

@@ -544,13 +544,17 @@ pub fn simulate(
     let summary = py
         .detach(move || {
             let run = || {
+                // Ctrl-C reaches Python as a signal: check it every few steps.
+                let mut keep_going = |_: &vmsoft_run::Progress| {
+                    Python::attach(|py| py.check_signals().is_ok())
+                };
                 run_scene(
                     &scene,
                     RunOptions {
                         output,
                         force,
                         resume,
-                        progress: None,
+                        progress: Some(&mut keep_going),
                     },
                 )
             };
@@ -567,6 +571,9 @@ pub fn simulate(
                     "{path}: {message} (close the vmsoft.Trajectory or h5py.File reading it first)"
                 ))
             }
+            vmsoft_run::RunError::Interrupted(step) => pyo3::exceptions::PyKeyboardInterrupt::new_err(
+                format!("interrupted at step {step}; a checkpoint was written: call simulate(..., resume=True) to continue"),
+            ),
             e => run_error(e),
         })?;
     Ok(PyRunSummary {

@@ -39,7 +39,7 @@ pub enum RunError {
     #[error(transparent)]
     Io(#[from] vmsoft_io::IoError),
     /// The run was interrupted by the caller (the checkpoint allows resuming).
-    #[error("interrupted at step {0}")]
+    #[error("interrupted at step {0}; resume it to continue")]
     Interrupted(u64),
 }
 

@@ -33,8 +33,10 @@ pub struct RunOptions<'a> {
     pub force: bool,
     /// Continue from the trajectory's checkpoint.
     pub resume: bool,
-    /// Called every few steps.
-    pub progress: Option<&'a mut dyn FnMut(&Progress)>,
+    /// Called every few steps; returning `false` stops the run after writing
+    /// a checkpoint (the run then ends with [`RunError::Interrupted`] and can
+    /// be resumed).
+    pub progress: Option<&'a mut dyn FnMut(&Progress) -> bool>,
 }
 
 /// What a run did.
@@ -118,13 +120,15 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         let mut sim = Simulation::new(&init.positions, init.periodic_box, &init.model, dynamics)?;
         if init.needs_relaxing && scene.dynamics.kind != Kind::Minimize {
             if let Some(cb) = options.progress.as_deref_mut() {
-                cb(&Progress {
+                if !cb(&Progress {
                     step: 0,
                     total: scene.run.equilibrate + scene.run.steps,
                     t1_events: 0,
                     n_cells: n,
                     phase: "relax",
-                });
+                }) {
+                    return Err(RunError::Interrupted(0));
+                }
             }
             let spacing = (init.periodic_box.area() / n as f64).sqrt();
             let drift = sim.relax(0.1 * spacing, 20_000)?;
@@ -220,13 +224,15 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
             write_frame(&sim, &mut writer)?;
         }
         if let Some(cb) = options.progress.as_deref_mut() {
-            cb(&Progress {
+            if !cb(&Progress {
                 step: 0,
                 total: scene.run.steps,
                 t1_events: 0,
                 n_cells: n,
                 phase: "minimize",
-            });
+            }) {
+                return Err(RunError::Interrupted(0));
+            }
         }
         let report = sim.minimize(scene.dynamics.tolerance, scene.run.steps)?;
         flush_events(&mut sim, &mut writer)?;
