@@ -7,9 +7,8 @@ Run: .venv/bin/python benches/scipy_reference.py
 import time
 
 import numpy as np
-from scipy.spatial import Delaunay
-
 import vmsoft
+from scipy.spatial import Delaunay
 
 
 def padded(points: np.ndarray, side: float, band: float) -> np.ndarray:
@@ -41,9 +40,8 @@ def main() -> None:
         repeats = 20 if n <= 10_000 else 5
         t_scipy = median_time(lambda pad=pad: Delaunay(pad), repeats)
         t_vmsoft = median_time(lambda pts=pts, box=box: vmsoft.Tessellation(pts, box), repeats)
-        print(
-            f"| {n} | {t_scipy * 1e3:.2f} ms | {t_vmsoft * 1e3:.2f} ms | {t_scipy / t_vmsoft:.1f}x |"
-        )
+        ratio = t_scipy / t_vmsoft
+        print(f"| {n} | {t_scipy * 1e3:.2f} ms | {t_vmsoft * 1e3:.2f} ms | {ratio:.1f}x |")
 
 
 if __name__ == "__main__":

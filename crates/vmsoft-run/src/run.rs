@@ -278,17 +278,23 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         if s % 64 == 0 {
             if let Some(cb) = options.progress.as_deref_mut() {
                 t1_count = writer.events_written() as u64;
-                cb(&Progress {
+                let phase = if s + 1 < equilibrate {
+                    "equilibrate"
+                } else {
+                    "record"
+                };
+                let go_on = cb(&Progress {
                     step: s + 1,
                     total,
                     t1_events: t1_count,
                     n_cells: n,
-                    phase: if s + 1 < equilibrate {
-                        "equilibrate"
-                    } else {
-                        "record"
-                    },
+                    phase,
                 });
+                if !go_on {
+                    flush_events(&mut sim, &mut writer)?;
+                    checkpoint(&sim, &writer)?;
+                    return Err(RunError::Interrupted(sim.step_count()));
+                }
             }
         }
     }

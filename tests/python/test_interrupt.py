@@ -1,0 +1,61 @@
+"""Ctrl-C stops vmsoft.simulate with a checkpoint; resuming gives the same file."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import vmsoft
+
+SCENE = {
+    "system": {"n": 256, "p0": 3.8},
+    "dynamics": {"temperature": 0.004},
+    "run": {"steps": 40000, "seed": 2},
+    "output": {"every": 2000},
+    "checkpoint": {"every": 100000},
+}
+
+SCRIPT = """
+import signal, sys, vmsoft
+# A child of a non-interactive shell may start with SIGINT ignored.
+signal.signal(signal.SIGINT, signal.default_int_handler)
+scene = {scene!r}
+try:
+    vmsoft.simulate(scene, out=sys.argv[1])
+except KeyboardInterrupt as e:
+    print("interrupted:", e)
+    sys.exit(3)
+"""
+
+
+def test_sigint_checkpoints_and_resume_matches(tmp_path: Path) -> None:
+    reference = tmp_path / "reference.h5"
+    vmsoft.simulate(SCENE, out=reference)
+    out = tmp_path / "interrupted.h5"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", SCRIPT.format(scene=SCENE), str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    # Wait until the run is under way (the trajectory exists), then interrupt.
+    deadline = time.time() + 60
+    while not out.exists() and time.time() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 3, (stdout, stderr)
+    assert "resume=True" in stdout
+    assert Path(str(out) + ".ckpt").exists()
+    vmsoft.simulate(SCENE, out=out, resume=True)
+    with vmsoft.Trajectory(reference) as a, vmsoft.Trajectory(out) as b:
+        assert len(a) == len(b) == 21
+        for k in range(len(a)):
+            np.testing.assert_array_equal(a.positions(k), b.positions(k))
+        for key in ("step", "cells"):
+            np.testing.assert_array_equal(a.t1[key], b.t1[key])
