@@ -27,8 +27,15 @@ pub enum Stream {
 /// The 128 random bits for one `(seed, stream, step, cell)`.
 #[inline]
 pub fn philox(seed: u64, stream: Stream, step: u64, cell: u32) -> [u32; 4] {
-    let mut c = [cell, step as u32, (step >> 32) as u32, stream as u32];
-    let mut k = [seed as u32, (seed >> 32) as u32];
+    philox4x32_10(
+        [cell, step as u32, (step >> 32) as u32, stream as u32],
+        [seed as u32, (seed >> 32) as u32],
+    )
+}
+
+/// Ten Philox rounds on counter `c` with key `k`.
+#[inline]
+fn philox4x32_10(mut c: [u32; 4], mut k: [u32; 2]) -> [u32; 4] {
     for _ in 0..10 {
         let p0 = M0 * c[0] as u64;
         let p1 = M1 * c[2] as u64;
@@ -76,20 +83,10 @@ mod tests {
     fn philox_known_answer() {
         // Random123's published known-answer test for philox4x32-10 with
         // counter = key = 0: 6627e8d5 e169c58d bc57ac4c 9b00dbd8.
-        let mut c = [0u32; 4];
-        let mut k = [0u32; 2];
-        for _ in 0..10 {
-            let p0 = M0 * c[0] as u64;
-            let p1 = M1 * c[2] as u64;
-            c = [
-                (p1 >> 32) as u32 ^ c[1] ^ k[0],
-                p1 as u32,
-                (p0 >> 32) as u32 ^ c[3] ^ k[1],
-                p0 as u32,
-            ];
-            k = [k[0].wrapping_add(W0), k[1].wrapping_add(W1)];
-        }
-        assert_eq!(c, [0x6627_e8d5, 0xe169_c58d, 0xbc57_ac4c, 0x9b00_dbd8]);
+        assert_eq!(
+            philox4x32_10([0; 4], [0; 2]),
+            [0x6627_e8d5, 0xe169_c58d, 0xbc57_ac4c, 0x9b00_dbd8]
+        );
     }
 
     #[test]

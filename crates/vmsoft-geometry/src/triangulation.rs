@@ -203,8 +203,18 @@ impl PeriodicTriangulation {
             positions.push(periodic_box.wrap(*p).0);
         }
         let mut tri = Self {
-            periodic_box,
             positions,
+            ..Self::blank(periodic_box)
+        };
+        tri.rebuild_topology()?;
+        Ok(tri)
+    }
+
+    /// A triangulation with no points and empty scratch buffers.
+    fn blank(periodic_box: PeriodicBox) -> Self {
+        Self {
+            periodic_box,
+            positions: Vec::new(),
             triangles: Vec::new(),
             offsets: Vec::new(),
             coords: Vec::new(),
@@ -223,9 +233,7 @@ impl PeriodicTriangulation {
             cell_stamp: Vec::new(),
             triangle_stamp: Vec::new(),
             stamp: 0,
-        };
-        tri.rebuild_topology()?;
-        Ok(tri)
+        }
     }
 
     /// The periodic box.
@@ -380,22 +388,10 @@ impl PeriodicTriangulation {
             positions: parts.positions,
             triangles: parts.triangles,
             offsets: parts.offsets,
-            coords: Vec::new(),
             adjacency: parts.adjacency,
             vertex_corner: parts.vertex_corner,
-            fans: CellFans::default(),
             counters: parts.counters,
-            flips: Vec::new(),
-            candidate: Vec::new(),
-            remaining: Vec::new(),
-            stack: Vec::new(),
-            edge_list: Vec::new(),
-            inverted: Vec::new(),
-            marked: Vec::new(),
-            level: Vec::new(),
-            cell_stamp: Vec::new(),
-            triangle_stamp: Vec::new(),
-            stamp: 0,
+            ..Self::blank(periodic_box)
         };
         tri.refresh_coordinates();
         tri.rebuild_fans()?;

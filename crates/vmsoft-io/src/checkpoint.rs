@@ -25,6 +25,22 @@ pub struct Checkpoint {
     pub events_written: usize,
 }
 
+/// One 1-D dataset.
+fn put<T: hdf5::H5Type>(file: &File, path: &Path, name: &str, data: &[T]) -> Result<(), IoError> {
+    file.new_dataset::<T>()
+        .shape(data.len())
+        .create(name)
+        .and_then(|d| d.write_raw(data))
+        .map_err(h5err(path, name))
+}
+
+/// One 1-D dataset back.
+fn get<T: hdf5::H5Type>(file: &File, path: &Path, name: &str) -> Result<Vec<T>, IoError> {
+    file.dataset(name)
+        .and_then(|d| d.read_raw::<T>())
+        .map_err(h5err(path, name))
+}
+
 /// Write `checkpoint` atomically to `path`.
 pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoError> {
     let tmp = path.with_extension("ckpt-tmp");
@@ -48,36 +64,15 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
                 .and_then(|a| a.write_scalar(&value))
                 .map_err(e(name))?;
         }
-        let put_f64 = |name: &str, data: &[f64]| {
-            file.new_dataset::<f64>()
-                .shape(data.len())
-                .create(name)
-                .and_then(|d| d.write_raw(data))
-                .map_err(e(name))
-        };
-        let put_i32 = |name: &str, data: &[i32]| {
-            file.new_dataset::<i32>()
-                .shape(data.len())
-                .create(name)
-                .and_then(|d| d.write_raw(data))
-                .map_err(e(name))
-        };
-        let put_u32 = |name: &str, data: &[u32]| {
-            file.new_dataset::<u32>()
-                .shape(data.len())
-                .create(name)
-                .and_then(|d| d.write_raw(data))
-                .map_err(e(name))
-        };
-        put_u32("order", &s.order)?;
-        put_i32("images", s.images.as_flattened())?;
-        put_f64("angles", &s.angles)?;
-        put_f64("positions", t.positions.as_flattened())?;
-        put_u32("triangles", t.triangles.as_flattened())?;
+        put(&file, &tmp, "order", &s.order)?;
+        put(&file, &tmp, "images", s.images.as_flattened())?;
+        put(&file, &tmp, "angles", &s.angles)?;
+        put(&file, &tmp, "positions", t.positions.as_flattened())?;
+        put(&file, &tmp, "triangles", t.triangles.as_flattened())?;
         let offsets: Vec<i32> = t.offsets.iter().flatten().flatten().copied().collect();
-        put_i32("offsets", &offsets)?;
-        put_u32("adjacency", t.adjacency.as_flattened())?;
-        put_u32("vertex_corner", &t.vertex_corner)?;
+        put(&file, &tmp, "offsets", &offsets)?;
+        put(&file, &tmp, "adjacency", t.adjacency.as_flattened())?;
+        put(&file, &tmp, "vertex_corner", &t.vertex_corner)?;
         file.flush().map_err(e("flush"))?;
     }
     std::fs::rename(&tmp, path).map_err(|source| IoError::File {
@@ -102,21 +97,6 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
         .and_then(|a| a.read_scalar::<VarLenUnicode>())
         .map_err(h5err(path, "checkpoint attribute scene"))?
         .to_string();
-    let get_f64 = |name: &str| {
-        file.dataset(name)
-            .and_then(|d| d.read_raw::<f64>())
-            .map_err(h5err(path, name))
-    };
-    let get_i32 = |name: &str| {
-        file.dataset(name)
-            .and_then(|d| d.read_raw::<i32>())
-            .map_err(h5err(path, name))
-    };
-    let get_u32 = |name: &str| {
-        file.dataset(name)
-            .and_then(|d| d.read_raw::<u32>())
-            .map_err(h5err(path, name))
-    };
     let pairs_f = |v: Vec<f64>| v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
     let pairs_i = |v: Vec<i32>| v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
     let triples = |v: Vec<u32>| {
@@ -124,16 +104,16 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
             .map(|c| [c[0], c[1], c[2]])
             .collect::<Vec<_>>()
     };
-    let offsets: Vec<[[i32; 2]; 3]> = get_i32("offsets")?
+    let offsets: Vec<[[i32; 2]; 3]> = get::<i32>(&file, path, "offsets")?
         .chunks_exact(6)
         .map(|c| [[c[0], c[1]], [c[2], c[3]], [c[4], c[5]]])
         .collect();
     let triangulation = TriangulationParts {
-        positions: pairs_f(get_f64("positions")?),
-        triangles: triples(get_u32("triangles")?),
+        positions: pairs_f(get::<f64>(&file, path, "positions")?),
+        triangles: triples(get::<u32>(&file, path, "triangles")?),
         offsets,
-        adjacency: triples(get_u32("adjacency")?),
-        vertex_corner: get_u32("vertex_corner")?,
+        adjacency: triples(get::<u32>(&file, path, "adjacency")?),
+        vertex_corner: get::<u32>(&file, path, "vertex_corner")?,
         counters: TopologyCounters {
             flips: scalar("flips")?,
             substeps: scalar("substeps")?,
@@ -144,9 +124,9 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
         scene,
         state: SimulationState {
             step: scalar("step")?,
-            order: get_u32("order")?,
-            images: pairs_i(get_i32("images")?),
-            angles: get_f64("angles")?,
+            order: get::<u32>(&file, path, "order")?,
+            images: pairs_i(get::<i32>(&file, path, "images")?),
+            angles: get::<f64>(&file, path, "angles")?,
             triangulation,
         },
         frames_written: scalar("frames_written")? as usize,
