@@ -405,6 +405,10 @@ pub struct Trajectory {
     pub scene: String,
     /// Time step.
     pub dt: f64,
+    /// `T` or `T_eff = v0^2 / (2 mu Dr)` of the run.
+    pub effective_temperature: f64,
+    /// Version of vmsoft that wrote the file.
+    pub vmsoft_version: String,
     /// What the file records.
     pub record: Record,
     frames: usize,
@@ -442,6 +446,13 @@ impl Trajectory {
         let dt = attr("dt")?
             .read_scalar::<f64>()
             .map_err(h5err(path, "attribute dt"))?;
+        let effective_temperature = attr("effective_temperature")?
+            .read_scalar::<f64>()
+            .map_err(h5err(path, "attribute effective_temperature"))?;
+        let vmsoft_version = attr("vmsoft_version")?
+            .read_scalar::<VarLenUnicode>()
+            .map_err(h5err(path, "attribute vmsoft_version"))?
+            .to_string();
         if box_raw.len() != 2 {
             return Err(format_err(path, "attribute `box` must hold two numbers"));
         }
@@ -468,6 +479,8 @@ impl Trajectory {
             box_size: [box_raw[0], box_raw[1]],
             scene,
             dt,
+            effective_temperature,
+            vmsoft_version,
             record,
             frames,
             events,
@@ -562,16 +575,37 @@ impl Trajectory {
             .collect())
     }
 
-    /// Polarity angles of one frame.
-    pub fn polarization(&self, frame: isize) -> Result<Vec<f64>, IoError> {
-        self.require(self.record.polarization, "polarization")?;
+    /// One frame of an `(F, N)` dataset.
+    fn per_cell(&self, name: &str, frame: isize) -> Result<Vec<f64>, IoError> {
         let k = self.frame_index(frame)?;
         let a = self
             .file
-            .dataset("frames/polarization")
+            .dataset(name)
             .and_then(|d| d.read_slice::<f64, _, ndarray::Ix2>((k..k + 1, ..)))
-            .map_err(h5err(&self.path, "read frames/polarization"))?;
+            .map_err(h5err(&self.path, &format!("read {name}")))?;
+        if a.len() != self.n {
+            return Err(format_err(
+                &self.path,
+                format!(
+                    "{name} has {} values per frame, expected {}",
+                    a.len(),
+                    self.n
+                ),
+            ));
+        }
         Ok(a.iter().copied().collect())
+    }
+
+    /// Polarity angles of one frame.
+    pub fn polarization(&self, frame: isize) -> Result<Vec<f64>, IoError> {
+        self.require(self.record.polarization, "polarization")?;
+        self.per_cell("frames/polarization", frame)
+    }
+
+    /// Shape indices of one frame.
+    pub fn shape_index(&self, frame: isize) -> Result<Vec<f64>, IoError> {
+        self.require(self.record.shape_index, "shape_index")?;
+        self.per_cell("frames/shape_index", frame)
     }
 
     /// Energy of every frame.

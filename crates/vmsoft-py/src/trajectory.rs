@@ -1,9 +1,7 @@
 //! `vmsoft.Trajectory`: reading the HDF5 trajectory of a run.
 //!
-//! Everything goes through `vmsoft_io::Trajectory` (which checks the layout),
-//! except the quantities it has no reader for (`shape_index` and the
-//! `vmsoft_version` / `effective_temperature` attributes), which are read
-//! with the `hdf5` crate from the layout documented in `docs/format.md`.
+//! Everything goes through `vmsoft_io::Trajectory`, which checks the layout
+//! documented in `docs/format.md`.
 
 use std::path::PathBuf;
 use std::sync::Mutex;
@@ -121,28 +119,6 @@ impl PyTrajectory {
         .map(|(_, name)| name)
         .collect()
     }
-
-    /// Read a root attribute with the `hdf5` crate (vmsoft-io has no reader for it).
-    fn root_attr<T: hdf5::H5Type + Send>(
-        &self,
-        py: Python<'_>,
-        name: &str,
-        read: impl FnOnce(&hdf5::Attribute) -> hdf5::Result<T> + Send,
-    ) -> PyResult<T> {
-        let path = self.path.clone();
-        let name = name.to_string();
-        py.detach(move || {
-            hdf5::File::open(&path)
-                .and_then(|f| f.attr(&name))
-                .and_then(|a| read(&a))
-                .map_err(|e| {
-                    pyo3::exceptions::PyOSError::new_err(format!(
-                        "{}: attribute {name}: {e}",
-                        path.display()
-                    ))
-                })
-        })
-    }
 }
 
 #[pymethods]
@@ -230,16 +206,13 @@ impl PyTrajectory {
     /// ``T`` (thermal), ``T_eff = v0**2 / (2 mu Dr)`` (active) or 0 (minimisation).
     #[getter]
     fn effective_temperature(&self, py: Python<'_>) -> PyResult<f64> {
-        self.root_attr(py, "effective_temperature", |a| a.read_scalar::<f64>())
+        self.with(py, |t| Ok(t.effective_temperature))
     }
 
     /// Version of vmsoft that wrote the file.
     #[getter]
     fn vmsoft_version(&self, py: Python<'_>) -> PyResult<String> {
-        self.root_attr(py, "vmsoft_version", |a| {
-            a.read_scalar::<hdf5::types::VarLenUnicode>()
-        })
-        .map(|s| s.to_string())
+        self.with(py, |t| Ok(t.vmsoft_version.clone()))
     }
 
     /// (F,) int64: step of every frame.
@@ -380,28 +353,7 @@ impl PyTrajectory {
         frame: isize,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         self.require(self.record.shape_index, "shape_index")?;
-        let k = self.frame_index(frame)?;
-        let path = self.path.clone();
-        let v = py.detach(move || {
-            hdf5::File::open(&path)
-                .and_then(|f| f.dataset("frames/shape_index"))
-                .and_then(|d| d.read_slice_2d::<f64, _>((k..k + 1, ..)))
-                .map(|a| a.iter().copied().collect::<Vec<f64>>())
-                .map_err(|e| {
-                    pyo3::exceptions::PyOSError::new_err(format!(
-                        "{}: read frames/shape_index: {e}",
-                        path.display()
-                    ))
-                })
-        })?;
-        if v.len() != self.n {
-            return Err(PyValueError::new_err(format!(
-                "{}: frames/shape_index has {} values per frame, expected {}",
-                self.path.display(),
-                v.len(),
-                self.n
-            )));
-        }
+        let v = self.with(py, |t| t.shape_index(frame))?;
         Ok(PyArray1::from_vec(py, v))
     }
 
