@@ -474,7 +474,8 @@ impl Simulation {
 
     /// FIRE energy minimisation (Bitzek et al., PRL 97, 170201, 2006) until the
     /// largest force is below `tolerance`, with the energy never increasing:
-    /// a trial move that raises it is undone and the step halved.
+    /// a trial move that raises it is undone and the step halved. Each
+    /// iteration advances the step counter by one (its T1 events carry it).
     pub fn minimize(
         &mut self,
         tolerance: f64,
@@ -493,6 +494,8 @@ impl Simulation {
         let mut alpha = alpha_start;
         let mut since_negative = 0u32;
         let mut iterations = 0u64;
+        // Iteration k is logged as step start + k, whatever moves it makes.
+        let start = self.step;
         let max_force = |f: &[[f64; 2]]| f.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max);
         while iterations < max_iterations {
             let fmax = max_force(&self.forces);
@@ -557,12 +560,14 @@ impl Simulation {
                     .for_each(|d| *d = [d[0] * scale, d[1] * scale]);
             }
             let before = self.energy;
+            self.step = start + iterations - 1;
             self.apply_displacement()?;
             // Energies closer than rounding cannot be ordered; only a real rise is undone.
             if self.energy > before + 1e-13 * before.abs() {
                 for d in self.displacement.iter_mut() {
                     *d = [-d[0], -d[1]];
                 }
+                self.step = start + iterations - 1;
                 self.apply_displacement()?;
                 velocity.iter_mut().for_each(|v| *v = [0.0, 0.0]);
                 dt *= f_dec;
@@ -573,6 +578,7 @@ impl Simulation {
                 }
             }
         }
+        self.step = start + iterations;
         let fmax = max_force(&self.forces);
         Ok(MinimizeReport {
             iterations,

@@ -16,8 +16,11 @@
 //! unique (perturbed) periodic Delaunay triangulation; otherwise it widens the
 //! band and retries.
 
+use rayon::prelude::*;
+
 use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
 use crate::predicates::{in_circle_perturbed, orient2d};
+use crate::voronoi::{parallel, PARALLEL_GRAIN};
 use crate::{GeometryError, PeriodicBox};
 
 /// A pair of cells whose Delaunay edge changed in one update.
@@ -148,6 +151,7 @@ pub struct PeriodicTriangulation {
     remaining: Vec<[f64; 2]>,
     stack: Vec<u32>,
     edge_list: Vec<u32>,
+    flags: Vec<u8>,
     inverted: Vec<u32>,
     marked: Vec<u32>,
     level: Vec<u8>,
@@ -227,6 +231,7 @@ impl PeriodicTriangulation {
             remaining: Vec::new(),
             stack: Vec::new(),
             edge_list: Vec::new(),
+            flags: Vec::new(),
             inverted: Vec::new(),
             marked: Vec::new(),
             level: Vec::new(),
@@ -792,32 +797,56 @@ impl PeriodicTriangulation {
 
     fn fill_candidate(&mut self) {
         let b = self.periodic_box;
-        self.candidate.clear();
-        self.candidate.extend(
-            self.positions
-                .iter()
-                .zip(&self.remaining)
-                .map(|(p, d)| [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])]),
-        );
+        let n = self.positions.len();
+        self.candidate.resize(n, [0.0; 2]);
+        let (positions, remaining) = (&self.positions, &self.remaining);
+        let kernel = |(i, c): (usize, &mut [f64; 2])| {
+            let (p, d) = (positions[i], remaining[i]);
+            *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
+        };
+        if parallel(n) {
+            self.candidate
+                .par_iter_mut()
+                .enumerate()
+                .with_min_len(PARALLEL_GRAIN)
+                .for_each(kernel);
+        } else {
+            self.candidate.iter_mut().enumerate().for_each(kernel);
+        }
     }
 
     /// Store every triangle's corner coordinates at the candidate positions
     /// and list the triangles that are not strictly counter-clockwise.
     fn orient_all_with_candidate(&mut self) {
         let b = self.periodic_box;
-        self.inverted.clear();
-        for (t, ((v, o), c)) in self
-            .triangles
-            .iter()
-            .zip(&self.offsets)
-            .zip(self.coords.iter_mut())
-            .enumerate()
-        {
-            let a = self.candidate[v[0] as usize];
-            let p = b.shifted(self.candidate[v[1] as usize], o[1]);
-            let q = b.shifted(self.candidate[v[2] as usize], o[2]);
+        let nt = self.triangles.len();
+        self.flags.resize(3 * nt, 0);
+        let (triangles, offsets, candidate) = (&self.triangles, &self.offsets, &self.candidate);
+        let kernel = |(t, (c, flag)): (usize, (&mut [[f64; 2]; 3], &mut u8))| {
+            let (v, o) = (&triangles[t], &offsets[t]);
+            let a = candidate[v[0] as usize];
+            let p = b.shifted(candidate[v[1] as usize], o[1]);
+            let q = b.shifted(candidate[v[2] as usize], o[2]);
             *c = [a, p, q];
-            if orient2d(a, p, q) <= 0.0 {
+            *flag = u8::from(orient2d(a, p, q) <= 0.0);
+        };
+        if parallel(nt) {
+            self.coords
+                .par_iter_mut()
+                .zip(self.flags[..nt].par_iter_mut())
+                .enumerate()
+                .with_min_len(PARALLEL_GRAIN)
+                .for_each(kernel);
+        } else {
+            self.coords
+                .iter_mut()
+                .zip(self.flags[..nt].iter_mut())
+                .enumerate()
+                .for_each(kernel);
+        }
+        self.inverted.clear();
+        for (t, &flag) in self.flags[..nt].iter().enumerate() {
+            if flag != 0 {
                 self.inverted.push(t as u32);
             }
         }
@@ -942,20 +971,12 @@ impl PeriodicTriangulation {
     /// across it, all in `t`'s coordinate frame: `(r, p, q, s)`.
     #[inline]
     fn quad(&self, t: usize, k: usize, t2: usize, k2: usize) -> [[f64; 2]; 4] {
-        let c = &self.coords[t];
-        let c2 = &self.coords[t2];
-        let (r, p, q) = (c[k], c[next(k)], c[prev(k)]);
-        // p is corner prev(k2) of t2: the frames differ by an exact lattice vector.
-        let p2 = c2[prev(k2)];
-        let s = [c2[k2][0] + (p[0] - p2[0]), c2[k2][1] + (p[1] - p2[1])];
-        [r, p, q, s]
+        quad_points(&self.coords, t, k, t2, k2)
     }
 
     #[inline]
     fn edge_is_illegal(&self, t: usize, k: usize) -> bool {
-        let (t2, k2) = unpack(self.adjacency[t][k]);
-        let [r, p, q, s] = self.quad(t, k, t2 as usize, k2);
-        in_circle_perturbed(r, p, q, s)
+        edge_illegal(&self.coords, &self.adjacency, t, k)
     }
 
     /// Lawson's flip algorithm with exact perturbed incircle tests.
@@ -977,7 +998,30 @@ impl PeriodicTriangulation {
                 count += usize::from(twin > me);
             }
         }
+        // The first sweep's tests are read-only: flag illegal edges on all
+        // threads, then flip in list order (re-testing, since earlier flips
+        // may have changed an edge; edges they make illegal are stacked).
+        self.flags.resize(self.flags.len().max(count), 0);
+        {
+            let (coords, adjacency, list) = (&self.coords, &self.adjacency, &self.edge_list);
+            let kernel = |(e, flag): (usize, &mut u8)| {
+                let (t, k) = unpack(list[e]);
+                *flag = u8::from(edge_illegal(coords, adjacency, t as usize, k));
+            };
+            if parallel(count) {
+                self.flags[..count]
+                    .par_iter_mut()
+                    .enumerate()
+                    .with_min_len(PARALLEL_GRAIN)
+                    .for_each(kernel);
+            } else {
+                self.flags[..count].iter_mut().enumerate().for_each(kernel);
+            }
+        }
         for e in 0..count {
+            if self.flags[e] == 0 {
+                continue;
+            }
             let (t, k) = unpack(self.edge_list[e]);
             if self.edge_is_illegal(t as usize, k) && !self.flip_edge(t as usize, k, &mut made) {
                 return FlipOutcome::NeedsRebuild;
@@ -1140,6 +1184,33 @@ impl PeriodicTriangulation {
         }
         Ok(())
     }
+}
+
+/// Whether the edge opposite corner `k` of `t` fails the perturbed incircle
+/// test against the far apex (coordinates in `t`'s frame, see `quad`).
+#[inline]
+fn edge_illegal(coords: &[[[f64; 2]; 3]], adjacency: &[[u32; 3]], t: usize, k: usize) -> bool {
+    let (t2, k2) = unpack(adjacency[t][k]);
+    let [r, p, q, s] = quad_points(coords, t, k, t2 as usize, k2);
+    in_circle_perturbed(r, p, q, s)
+}
+
+/// The corner opposite edge `k` of `t`, the edge itself, and the far apex
+/// (corner `k2` of `t2`) across it, all in `t`'s coordinate frame:
+/// `(r, p, q, s)`. Frames differ by an exact lattice vector, read off `p`.
+#[inline]
+fn quad_points(
+    coords: &[[[f64; 2]; 3]],
+    t: usize,
+    k: usize,
+    t2: usize,
+    k2: usize,
+) -> [[f64; 2]; 4] {
+    let (c, c2) = (&coords[t], &coords[t2]);
+    let (r, p, q) = (c[k], c[next(k)], c[prev(k)]);
+    let p2 = c2[prev(k2)];
+    let s = [c2[k2][0] + (p[0] - p2[0]), c2[k2][1] + (p[1] - p2[1])];
+    [r, p, q, s]
 }
 
 fn spacing_of(b: &PeriodicBox, n: usize) -> f64 {
