@@ -629,33 +629,52 @@ impl PeriodicTriangulation {
         fans.slot_of_corner.resize(nt, [0; 3]);
         fans.cell_of_slot.clear();
         fans.cell_of_slot.resize(3 * nt, 0);
-        for i in 0..n {
-            let (begin, end) = (fans.start[i], fans.start[i + 1]);
-            let first = self.vertex_corner[i];
+        // Walk every cell's fan into its own row (rows are disjoint, so cells
+        // run on all threads), then index the corners.
+        let (start, vertex_corner, adjacency) = (&fans.start, &self.vertex_corner, &self.adjacency);
+        let corners = crate::voronoi::DisjointSlices::new(&mut fans.corners);
+        let cells = crate::voronoi::DisjointSlices::new(&mut fans.cell_of_slot);
+        let walk = |i: usize| -> Result<(), GeometryError> {
+            let (begin, end) = (start[i] as usize, start[i + 1] as usize);
+            // SAFETY: rows `start[i]..start[i + 1]` of different cells are disjoint.
+            let (row, owner) = unsafe { (corners.range(begin, end), cells.range(begin, end)) };
+            let first = vertex_corner[i];
             let mut current = first;
-            let mut slot = begin;
+            let mut slot = 0;
             loop {
-                if slot == end {
+                if slot == row.len() {
                     return Err(GeometryError::Internal(format!(
                         "the corner fan of cell {i} does not close"
                     )));
                 }
-                let (t, k) = unpack(current);
-                fans.corners[slot as usize] = current;
-                fans.cell_of_slot[slot as usize] = i as u32;
-                fans.slot_of_corner[t as usize][k] = slot;
+                row[slot] = current;
+                owner[slot] = i as u32;
                 slot += 1;
-                let (t2, k2) = unpack(self.adjacency[t as usize][next(k)]);
+                let (t, k) = unpack(current);
+                let (t2, k2) = unpack(adjacency[t as usize][next(k)]);
                 current = pack(t2, next(k2));
                 if current == first {
                     break;
                 }
             }
-            if slot != end {
+            if slot != row.len() {
                 return Err(GeometryError::Internal(format!(
                     "the corner fan of cell {i} closes early"
                 )));
             }
+            Ok(())
+        };
+        if parallel(n) {
+            (0..n)
+                .into_par_iter()
+                .with_min_len(PARALLEL_GRAIN / 8)
+                .try_for_each(walk)?;
+        } else {
+            (0..n).try_for_each(walk)?;
+        }
+        for (slot, &packed) in fans.corners.iter().enumerate() {
+            let (t, k) = unpack(packed);
+            fans.slot_of_corner[t as usize][k] = slot as u32;
         }
         Ok(())
     }
