@@ -23,6 +23,8 @@ pub struct Checkpoint {
     pub frames_written: usize,
     /// T1 events in the trajectory at the time of the checkpoint.
     pub events_written: usize,
+    /// T1 events logged but not yet in the trajectory.
+    pub pending_events: Vec<vmsoft_dynamics::T1Event>,
 }
 
 /// One 1-D dataset.
@@ -73,6 +75,14 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
         put(&file, &tmp, "offsets", &offsets)?;
         put(&file, &tmp, "adjacency", t.adjacency.as_flattened())?;
         put(&file, &tmp, "vertex_corner", &t.vertex_corner)?;
+        let pending_steps: Vec<u64> = checkpoint.pending_events.iter().map(|e| e.step).collect();
+        let pending_cells: Vec<u32> = checkpoint
+            .pending_events
+            .iter()
+            .flat_map(|e| [e.lost[0], e.lost[1], e.gained[0], e.gained[1]])
+            .collect();
+        put(&file, &tmp, "pending_t1_step", &pending_steps)?;
+        put(&file, &tmp, "pending_t1_cells", &pending_cells)?;
         file.flush().map_err(e("flush"))?;
     }
     std::fs::rename(&tmp, path).map_err(|source| IoError::File {
@@ -131,5 +141,21 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
         },
         frames_written: scalar("frames_written")? as usize,
         events_written: scalar("events_written")? as usize,
+        pending_events: {
+            let steps = get::<u64>(&file, path, "pending_t1_step")?;
+            let cells = get::<u32>(&file, path, "pending_t1_cells")?;
+            if cells.len() != 4 * steps.len() {
+                return Err(format_err(path, "pending T1 events are inconsistent"));
+            }
+            steps
+                .iter()
+                .zip(cells.chunks_exact(4))
+                .map(|(&step, c)| vmsoft_dynamics::T1Event {
+                    step,
+                    lost: [c[0], c[1]],
+                    gained: [c[2], c[3]],
+                })
+                .collect()
+        },
     })
 }

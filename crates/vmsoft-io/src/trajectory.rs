@@ -67,6 +67,7 @@ pub struct TrajectoryWriter {
     frames: usize,
     events: usize,
     dt: f64,
+    pending: Vec<T1Event>,
 }
 
 const CHUNK_FRAMES: usize = 1;
@@ -196,12 +197,19 @@ impl TrajectoryWriter {
             frames: 0,
             events: 0,
             dt: header.dt,
+            pending: Vec::new(),
         })
     }
 
     /// Reopen a trajectory to continue it after a checkpoint, dropping any
-    /// frame and event written after the checkpoint was taken.
-    pub fn reopen(path: &Path, frames: usize, events: usize) -> Result<Self, IoError> {
+    /// frame and event written after the checkpoint was taken; `pending` are
+    /// the checkpoint's events not yet in the file.
+    pub fn reopen(
+        path: &Path,
+        frames: usize,
+        events: usize,
+        pending: Vec<T1Event>,
+    ) -> Result<Self, IoError> {
         let reader = Trajectory::open(path)?;
         if reader.n_frames() < frames || reader.t1_len() < events {
             return Err(format_err(
@@ -224,6 +232,7 @@ impl TrajectoryWriter {
             frames,
             events,
             dt,
+            pending,
         };
         writer.truncate()?;
         Ok(writer)
@@ -346,11 +355,39 @@ impl TrajectoryWriter {
         self.file.flush().map_err(err("flush"))
     }
 
-    /// Append T1 events (no-op if the run does not record them) and flush.
+    /// T1 events handed to the writer but not yet in the file (they belong in
+    /// a checkpoint).
+    pub fn pending_events(&self) -> &[T1Event] {
+        &self.pending
+    }
+
+    /// Queue T1 events (no-op if the run does not record them). Whole chunks
+    /// of `CHUNK_EVENTS` go to the file at once, so a chunk, once written, is
+    /// never rewritten: a kill while appending cannot damage events that an
+    /// earlier checkpoint counted. The tail waits for [`Self::finish_t1`].
     pub fn write_t1(&mut self, events: &[T1Event]) -> Result<(), IoError> {
         if !self.record.t1 || events.is_empty() {
             return Ok(());
         }
+        self.pending.extend_from_slice(events);
+        let whole = self.pending.len() / CHUNK_EVENTS * CHUNK_EVENTS;
+        if whole > 0 {
+            let batch: Vec<T1Event> = self.pending.drain(..whole).collect();
+            self.append_t1(&batch)?;
+        }
+        Ok(())
+    }
+
+    /// Write every queued event (at the end of a run).
+    pub fn finish_t1(&mut self) -> Result<(), IoError> {
+        let batch = std::mem::take(&mut self.pending);
+        if batch.is_empty() {
+            return Ok(());
+        }
+        self.append_t1(&batch)
+    }
+
+    fn append_t1(&mut self, events: &[T1Event]) -> Result<(), IoError> {
         let (e0, e1) = (self.events, self.events + events.len());
         let err = |what: &str| h5err(&self.path, what);
         let steps: Vec<i64> = events.iter().map(|e| e.step as i64).collect();

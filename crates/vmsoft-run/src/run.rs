@@ -111,7 +111,12 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
             )));
         }
         let sim = Simulation::resume(init.periodic_box, &init.model, dynamics, c.state)?;
-        let writer = TrajectoryWriter::reopen(&output, c.frames_written, c.events_written)?;
+        let writer = TrajectoryWriter::reopen(
+            &output,
+            c.frames_written,
+            c.events_written,
+            c.pending_events,
+        )?;
         (sim, writer)
     } else {
         if output.exists() && !options.force {
@@ -214,6 +219,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 state: sim.checkpoint(),
                 frames_written: writer.frames_written(),
                 events_written: writer.events_written(),
+                pending_events: writer.pending_events().to_vec(),
             },
         )?;
         Ok(())
@@ -236,6 +242,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         }
         let report = sim.minimize(scene.dynamics.tolerance, scene.run.steps)?;
         flush_events(&mut sim, &mut writer)?;
+        writer.finish_t1()?;
         write_frame(&sim, &mut writer)?;
         checkpoint(&sim, &writer)?;
         return Ok(RunSummary {
@@ -273,11 +280,12 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         if let Err(e) = sim.step() {
             // Keep every frame and event written so far; the error says why it stopped.
             flush_events(&mut sim, &mut writer)?;
+            writer.finish_t1()?;
             return Err(e.into());
         }
         if s % 64 == 0 {
             if let Some(cb) = options.progress.as_deref_mut() {
-                t1_count = writer.events_written() as u64;
+                t1_count = (writer.events_written() + writer.pending_events().len()) as u64;
                 let phase = if s + 1 < equilibrate {
                     "equilibrate"
                 } else {
@@ -299,6 +307,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         }
     }
     flush_events(&mut sim, &mut writer)?;
+    writer.finish_t1()?;
     checkpoint(&sim, &writer)?;
     let _ = t1_count;
     let taken = sim.step_count() - first_step;
