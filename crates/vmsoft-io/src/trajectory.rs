@@ -580,36 +580,42 @@ impl Trajectory {
         Ok(k as usize)
     }
 
-    /// Wrapped positions of one frame (negative indices count from the end).
-    pub fn positions(&self, frame: isize) -> Result<Vec<[f64; 2]>, IoError> {
-        self.require(self.record.positions, "positions")?;
+    /// One frame of an `(F, N, 2)` dataset, checked to hold N pairs.
+    fn per_cell_pairs<T: hdf5::H5Type + Copy>(
+        &self,
+        name: &str,
+        frame: isize,
+    ) -> Result<Vec<[T; 2]>, IoError> {
         let k = self.frame_index(frame)?;
         let a = self
             .file
-            .dataset("frames/positions")
-            .and_then(|d| d.read_slice::<f64, _, ndarray::Ix3>((k..k + 1, .., ..)))
-            .map_err(h5err(&self.path, "read frames/positions"))?;
-        Ok(a.as_slice()
-            .expect("contiguous")
-            .chunks(2)
-            .map(|c| [c[0], c[1]])
-            .collect())
+            .dataset(name)
+            .and_then(|d| d.read_slice::<T, _, ndarray::Ix3>((k..k + 1, .., ..)))
+            .map_err(h5err(&self.path, &format!("read {name}")))?;
+        let flat = a.as_slice().expect("a fresh array is contiguous");
+        if flat.len() != 2 * self.n {
+            return Err(format_err(
+                &self.path,
+                format!(
+                    "{name} has {} values per frame, expected {}",
+                    flat.len(),
+                    2 * self.n
+                ),
+            ));
+        }
+        Ok(flat.chunks_exact(2).map(|c| [c[0], c[1]]).collect())
+    }
+
+    /// Wrapped positions of one frame (negative indices count from the end).
+    pub fn positions(&self, frame: isize) -> Result<Vec<[f64; 2]>, IoError> {
+        self.require(self.record.positions, "positions")?;
+        self.per_cell_pairs("frames/positions", frame)
     }
 
     /// Image counters of one frame.
     pub fn images(&self, frame: isize) -> Result<Vec<[i32; 2]>, IoError> {
         self.require(self.record.positions, "images")?;
-        let k = self.frame_index(frame)?;
-        let a = self
-            .file
-            .dataset("frames/images")
-            .and_then(|d| d.read_slice::<i32, _, ndarray::Ix3>((k..k + 1, .., ..)))
-            .map_err(h5err(&self.path, "read frames/images"))?;
-        Ok(a.as_slice()
-            .expect("contiguous")
-            .chunks(2)
-            .map(|c| [c[0], c[1]])
-            .collect())
+        self.per_cell_pairs("frames/images", frame)
     }
 
     /// One frame of an `(F, N)` dataset.
