@@ -17,6 +17,21 @@ fn forces(model: &VoronoiModel, p: &[[f64; 2]], b: PeriodicBox) -> (f64, Vec<[f6
     (e, f)
 }
 
+/// `-dE/dr_i` along `axis` by central differences with step 1e-6.
+fn numeric_force(
+    model: &VoronoiModel,
+    p: &[[f64; 2]],
+    b: PeriodicBox,
+    i: usize,
+    axis: usize,
+) -> f64 {
+    let h = 1e-6;
+    let (mut plus, mut minus) = (p.to_vec(), p.to_vec());
+    plus[i][axis] += h;
+    minus[i][axis] -= h;
+    -(energy(model, &plus, b) - energy(model, &minus, b)) / (2.0 * h)
+}
+
 fn random_points(n: usize, b: &PeriodicBox, seed: u64) -> Vec<[f64; 2]> {
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
     (0..n)
@@ -34,16 +49,11 @@ fn check_finite_differences(n: usize, p0: f64, seed: u64, samples: usize) {
     assert!((e - energy(&model, &p, b)).abs() < 1e-9 * e.abs().max(1.0));
     let fmax = f.iter().map(|v| v[0].hypot(v[1])).fold(0.0f64, f64::max);
     let mut rng = rand::rngs::StdRng::seed_from_u64(seed + 1000);
-    let h = 1e-6;
     let mut worst = 0.0f64;
     for _ in 0..samples {
         let i = rng.random_range(0..n);
         for axis in 0..2 {
-            let mut plus = p.clone();
-            let mut minus = p.clone();
-            plus[i][axis] += h;
-            minus[i][axis] -= h;
-            let numeric = -(energy(&model, &plus, b) - energy(&model, &minus, b)) / (2.0 * h);
+            let numeric = numeric_force(&model, &p, b, i, axis);
             let error = (numeric - f[i][axis]).abs() / fmax.max(1e-3);
             worst = worst.max(error);
         }
@@ -94,14 +104,9 @@ fn bidisperse_forces_match_finite_differences() {
     let p0: Vec<f64> = a0.iter().map(|a| 3.8 * a.sqrt()).collect();
     let model = VoronoiModel::new(1.0, 0.7, a0, p0).unwrap();
     let (_, f) = forces(&model, &p, b);
-    let h = 1e-6;
     for i in [0usize, 1, 17, 64] {
         for axis in 0..2 {
-            let mut plus = p.clone();
-            let mut minus = p.clone();
-            plus[i][axis] += h;
-            minus[i][axis] -= h;
-            let numeric = -(energy(&model, &plus, b) - energy(&model, &minus, b)) / (2.0 * h);
+            let numeric = numeric_force(&model, &p, b, i, axis);
             assert!((numeric - f[i][axis]).abs() < 1e-6 * (1.0 + numeric.abs()));
         }
     }
