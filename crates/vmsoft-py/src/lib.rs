@@ -22,11 +22,14 @@
 
 use pyo3::prelude::*;
 
+mod analysis;
 mod convert;
+mod features;
 mod model;
 mod periodic_box;
 mod run;
 mod simulation;
+mod svm;
 mod tessellation;
 mod trajectory;
 
@@ -55,6 +58,9 @@ fn _vmsoft(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(run::resolve_scene, m)?)?;
     m.add_function(wrap_pyfunction!(run::example_scene, m)?)?;
+    features::register(m)?;
+    svm::register(m)?;
+    analysis::register(m)?;
     m.add("GeometryError", py.get_type::<errors::GeometryError>())?;
     m.add("HEXAGON_SHAPE_INDEX", vmsoft_dynamics::HEXAGON_SHAPE_INDEX)?;
     m.add("GRID_BITS", vmsoft_geometry::GRID_BITS)?;
