@@ -1,4 +1,4 @@
-//! Benchmarks of the softness analysis (features, SVM).
+//! Benchmarks of the linear SVM.
 use criterion::{criterion_group, criterion_main, Criterion};
 
 fn placeholder(_c: &mut Criterion) {}
