@@ -25,6 +25,7 @@
 //! 8. [`relaxation`]: `F_s(k, t)`, `Q(t)`, cage-relative variants, `tau_alpha`.
 
 mod error;
+pub mod random;
 
 pub mod arrhenius;
 pub mod features;
