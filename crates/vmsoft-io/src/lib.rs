@@ -7,9 +7,11 @@
 //! that is readable up to its last flushed frame.
 
 mod checkpoint;
+mod isoconf;
 mod trajectory;
 
 pub use checkpoint::{read_checkpoint, write_checkpoint, Checkpoint};
+pub use isoconf::{read_isoconf, write_isoconf, Isoconf, ISOCONF_FORMAT};
 pub use trajectory::{Frame, Header, Record, T1Table, Trajectory, TrajectoryWriter};
 
 use thiserror::Error;

@@ -29,8 +29,9 @@ fn init_err(path: &Path, message: impl Into<String>) -> RunError {
     }
 }
 
-/// Build the initial state of `scene`.
-pub fn initial_state(scene: &Scene) -> Result<InitialState, RunError> {
+/// The per-cell model parameters of `scene` (cell types drawn from its seed),
+/// without reading or building any configuration.
+pub fn model_of(scene: &Scene) -> Result<VoronoiModel, RunError> {
     let s = &scene.system;
     let n = s.n;
     let seed = scene.run.seed;
@@ -53,9 +54,17 @@ pub fn initial_state(scene: &Scene) -> Result<InitialState, RunError> {
             p0[i] = sp.p0 * sp.a0.sqrt();
         }
     }
-    let total_area: f64 = a0.iter().sum();
+    Ok(VoronoiModel::new(s.ka, s.kp, a0, p0)?)
+}
+
+/// Build the initial state of `scene`.
+pub fn initial_state(scene: &Scene) -> Result<InitialState, RunError> {
+    let s = &scene.system;
+    let n = s.n;
+    let seed = scene.run.seed;
+    let model = model_of(scene)?;
+    let total_area: f64 = model.a0.iter().sum();
     let mean_area = total_area / n as f64;
-    let model = VoronoiModel::new(s.ka, s.kp, a0, p0)?;
     let square_side = total_area.sqrt();
     let box_of = |b: [f64; 2]| {
         PeriodicBox::new(b[0], b[1]).map_err(|e| RunError::Scene(format!("system.box: {e}")))

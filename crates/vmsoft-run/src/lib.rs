@@ -6,8 +6,8 @@ mod init;
 mod run;
 pub mod scene;
 
-pub use init::{initial_state, InitialState};
-pub use run::{run_scene, Progress, RunOptions, RunSummary};
+pub use init::{initial_state, model_of, InitialState};
+pub use run::{dynamics_of, run_scene, Progress, RunOptions, RunSummary};
 pub use scene::{example, Init, Kind, Scene, MIN_CELLS};
 
 use thiserror::Error;

@@ -60,7 +60,8 @@ pub struct RunSummary {
     pub minimize: Option<MinimizeReport>,
 }
 
-fn dynamics_of(scene: &Scene) -> Dynamics {
+/// The dynamics `scene` asks for (its motion, mobility, time step and seed).
+pub fn dynamics_of(scene: &Scene) -> Dynamics {
     let d = &scene.dynamics;
     let motion = match d.kind {
         Kind::Thermal => Motion::Thermal {
