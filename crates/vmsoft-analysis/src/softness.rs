@@ -1,1 +1,193 @@
-//! (in progress)
+//! The softness model: `S = w . z + b` on standardised features
+//! `z_k = (x_k - mean_k) / std_k` (paper Sec. II, "softness", and Appendix;
+//! physics.md sec. 6), and its JSON model file.
+//!
+//! A model file carries everything needed to apply it elsewhere: the feature
+//! layout (set name and ordered names), the training means and deviations,
+//! weights and bias, the label rule and windows, `C`, the cross-validation
+//! scores and the scenes of the training runs. Applying it to features of
+//! another layout is refused ([`AnalysisError::FeatureMismatch`]).
+
+use serde::{Deserialize, Serialize};
+
+use crate::svm::{CSelection, CvScores, Standardizer};
+use crate::training::LabelRule;
+use crate::AnalysisError;
+
+/// The `format` string of a model file.
+pub const MODEL_FORMAT: &str = "vmsoft-softness-model";
+
+/// The model-file layout version this build reads and writes.
+pub const MODEL_FORMAT_VERSION: u32 = 1;
+
+/// One run a model was trained on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainingRun {
+    /// The trajectory path as given to `vmsoft train`.
+    pub path: String,
+    /// Its resolved scene (TOML).
+    pub scene: String,
+    /// Its `T` or `T_eff`.
+    pub effective_temperature: f64,
+    /// Number of cells.
+    pub n_cells: usize,
+    /// Rearranging samples drawn from it.
+    pub positives: usize,
+    /// Non-rearranging samples drawn from it.
+    pub negatives: usize,
+}
+
+/// A trained softness model (the contents of `MODEL.json`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SoftnessModel {
+    /// Always [`MODEL_FORMAT`].
+    pub format: String,
+    /// Layout version ([`MODEL_FORMAT_VERSION`]).
+    pub format_version: u32,
+    /// Version of vmsoft that trained the model.
+    pub vmsoft_version: String,
+    /// Identifier of the feature layout (e.g. `vmsoft-paper-34-v1`).
+    pub feature_set: String,
+    /// Feature names in the order of `weights`, `mean` and `std`.
+    pub feature_names: Vec<String>,
+    /// Training mean and deviation of each feature.
+    pub standardizer: Standardizer,
+    /// `w`, one weight per standardised feature.
+    pub weights: Vec<f64>,
+    /// `b`: `S = w . z + b`, positive on the rearranging side.
+    pub bias: f64,
+    /// The SVM penalty the model was fitted with.
+    pub c: f64,
+    /// How training samples were labelled (windows in time units).
+    pub labels: LabelRule,
+    /// Samples drawn per class.
+    pub per_class: usize,
+    /// Seed of the sampling, folds and solver order.
+    pub seed: u64,
+    /// Cross-validation scores at `c`.
+    pub cross_validation: CvScores,
+    /// The grid search that chose `c` (absent when `c` was given).
+    pub c_selection: Option<CSelection>,
+    /// Whether the final fit met the solver tolerance.
+    pub converged: bool,
+    /// The training runs.
+    pub training_runs: Vec<TrainingRun>,
+}
+
+impl SoftnessModel {
+    /// Refuse features of another layout: the set name and every name must
+    /// match, in order.
+    pub fn check_layout(&self, feature_set: &str, names: &[&str]) -> Result<(), AnalysisError> {
+        if self.feature_set != feature_set {
+            return Err(AnalysisError::FeatureMismatch(format!(
+                "the model was trained on feature set `{}`, but the features given are `{feature_set}`",
+                self.feature_set
+            )));
+        }
+        if self.feature_names.len() != names.len() {
+            return Err(AnalysisError::FeatureMismatch(format!(
+                "the model has {} features, the data {}",
+                self.feature_names.len(),
+                names.len()
+            )));
+        }
+        if let Some(k) = (0..names.len()).find(|&k| self.feature_names[k] != names[k]) {
+            return Err(AnalysisError::FeatureMismatch(format!(
+                "feature {k} is `{}` in the model but `{}` in the data",
+                self.feature_names[k], names[k]
+            )));
+        }
+        Ok(())
+    }
+
+    /// Number of features the model expects.
+    pub fn n_features(&self) -> usize {
+        self.weights.len()
+    }
+
+    /// Softness `S = w . z + b` of each row of the row-major raw (not
+    /// standardised) feature matrix `x`.
+    pub fn softness(&self, x: &[f64]) -> Result<Vec<f64>, AnalysisError> {
+        let d = self.n_features();
+        if d == 0 || x.len() % d != 0 {
+            return Err(AnalysisError::FeatureMismatch(format!(
+                "{} values are not rows of the model's {d} features",
+                x.len()
+            )));
+        }
+        let (mean, std) = (&self.standardizer.mean, &self.standardizer.std);
+        Ok(x.chunks_exact(d)
+            .map(|row| {
+                row.iter()
+                    .zip(mean.iter().zip(std))
+                    .zip(&self.weights)
+                    .map(|((&v, (&m, &s)), &w)| w * (v - m) / s)
+                    .sum::<f64>()
+                    + self.bias
+            })
+            .collect())
+    }
+
+    /// The model as pretty-printed JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a softness model always serialises")
+    }
+
+    /// Parse and check a model file's text.
+    pub fn from_json(text: &str) -> Result<Self, AnalysisError> {
+        let head: serde_json::Value = serde_json::from_str(text)
+            .map_err(|e| AnalysisError::Model(format!("not JSON: {e}")))?;
+        match head.get("format").and_then(|f| f.as_str()) {
+            Some(MODEL_FORMAT) => {}
+            Some(other) => {
+                return Err(AnalysisError::Model(format!(
+                    "format is `{other}`, expected `{MODEL_FORMAT}`"
+                )))
+            }
+            None => {
+                return Err(AnalysisError::Model(format!(
+                    "no `format` field: not a {MODEL_FORMAT} file"
+                )))
+            }
+        }
+        let version = head.get("format_version").and_then(|v| v.as_u64());
+        if version != Some(MODEL_FORMAT_VERSION as u64) {
+            return Err(AnalysisError::Model(format!(
+                "format_version {version:?} is not {MODEL_FORMAT_VERSION}: written by another vmsoft version"
+            )));
+        }
+        let model: Self =
+            serde_json::from_value(head).map_err(|e| AnalysisError::Model(e.to_string()))?;
+        let d = model.weights.len();
+        if d == 0
+            || model.feature_names.len() != d
+            || model.standardizer.mean.len() != d
+            || model.standardizer.std.len() != d
+        {
+            return Err(AnalysisError::Model(format!(
+                "inconsistent lengths: {} weights, {} names, {} means, {} deviations",
+                d,
+                model.feature_names.len(),
+                model.standardizer.mean.len(),
+                model.standardizer.std.len()
+            )));
+        }
+        let finite = model
+            .weights
+            .iter()
+            .chain(&model.standardizer.mean)
+            .all(|v| v.is_finite())
+            && model
+                .standardizer
+                .std
+                .iter()
+                .all(|s| s.is_finite() && *s > 0.0)
+            && model.bias.is_finite();
+        if !finite {
+            return Err(AnalysisError::Model(
+                "non-finite weights, means or deviations (or a deviation <= 0)".to_string(),
+            ));
+        }
+        Ok(model)
+    }
+}

@@ -9,11 +9,13 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use vmsoft_run::{example, run_scene, Progress, RunOptions, Scene};
 
+mod study;
+
 #[derive(Parser)]
 #[command(
     name = "vmsoft",
     version,
-    about = "Exact, fast simulation of the 2D Voronoi model of tissue"
+    about = "Exact, fast simulation of the 2D Voronoi model of tissue, and its softness analysis"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -24,6 +26,12 @@ struct Cli {
 enum Command {
     /// Run a scene (thermal, active or minimisation) into an HDF5 trajectory.
     Simulate(SimulateArgs),
+    /// Train a softness model (linear SVM on the 34 structure features) on trajectories.
+    Train(study::TrainArgs),
+    /// Apply a softness model to trajectories and write the full analysis report (JSON).
+    Analyze(study::AnalyzeArgs),
+    /// Run the isoconfigurational ensemble from chosen frames of a trajectory.
+    Isoconf(study::IsoconfArgs),
 }
 
 #[derive(clap::Args)]
@@ -57,6 +65,9 @@ fn main() {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => simulate(args),
+        Command::Train(args) => study::run_train(args),
+        Command::Analyze(args) => study::run_analyze(args),
+        Command::Isoconf(args) => study::run_isoconf(args),
     };
     if let Err(e) = result {
         eprintln!("vmsoft: error: {e:#}");
@@ -84,15 +95,7 @@ fn simulate(args: SimulateArgs) -> Result<()> {
         .with_context(|| format!("cannot read scene {}", scene_path.display()))?;
     let scene = Scene::parse(&text, &args.overrides)
         .with_context(|| format!("in {}", scene_path.display()))?;
-    if let Some(t) = args.threads {
-        if t == 0 {
-            bail!("--threads must be at least 1");
-        }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(t)
-            .build_global()
-            .context("cannot start the thread pool")?;
-    }
+    study::set_threads(args.threads)?;
 
     let mut display = ProgressDisplay::new(args.quiet);
     let mut callback = |p: &Progress| {

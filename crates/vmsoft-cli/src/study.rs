@@ -1,0 +1,435 @@
+//! `vmsoft train`, `vmsoft isoconf` and `vmsoft analyze`: thin shells over
+//! `vmsoft-study`.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use vmsoft_analysis::softness::SoftnessModel;
+use vmsoft_analysis::training::{HopThreshold, LabelRule};
+use vmsoft_study::isoconf::{isoconf, IsoconfOptions};
+use vmsoft_study::report::{analyze, AnalyzeOptions};
+use vmsoft_study::runs::load_runs;
+use vmsoft_study::train::{train, TrainOptions};
+use vmsoft_study::Progress;
+
+/// Arguments of `vmsoft train`.
+#[derive(clap::Args)]
+pub struct TrainArgs {
+    /// Trajectories to train on (with positions and the T1 log).
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// Output model file (JSON).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Labels: `t1` (T1 events, the glassy regime) or `hop` (hop indicator, the fluid regime).
+    #[arg(long, default_value = "t1")]
+    labels: String,
+    /// Samples per class.
+    #[arg(long, default_value_t = 4000)]
+    per_class: usize,
+    /// SVM penalty: `auto` (cross-validated over a log grid) or a value.
+    #[arg(long, default_value = "auto")]
+    c: String,
+    /// Cross-validation folds.
+    #[arg(long, default_value_t = 10)]
+    folds: usize,
+    /// Seed of the sampling, folds and solver.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// T1 labels: positives rearrange during [t + A, t + B) (time units).
+    #[arg(long, value_name = "A,B", default_value = "4,8")]
+    positive_window: String,
+    /// T1 labels: negatives have no T1 during a window this wide centred on t.
+    #[arg(long, default_value_t = 160.0)]
+    quiet_window: f64,
+    /// Drop T1 flip-backs shorter than this (time units; 0 keeps all).
+    #[arg(long, default_value_t = 0.0)]
+    min_lifetime: f64,
+    /// Hop labels: half-width w of the P_h windows.
+    #[arg(long, default_value_t = 5.0)]
+    hop_window: f64,
+    /// Hop labels: active above this quantile of P_h...
+    #[arg(long, default_value_t = 0.95)]
+    active_quantile: f64,
+    /// ...or above this value of P_h (of P_h / T with --scale-by-temperature).
+    #[arg(long)]
+    active_threshold: Option<f64>,
+    /// Hop labels: quiet below this quantile of P_h...
+    #[arg(long, default_value_t = 0.25)]
+    inactive_quantile: f64,
+    /// ...or below this value.
+    #[arg(long)]
+    inactive_threshold: Option<f64>,
+    /// Hop labels: how long a quiet cell stays below the threshold.
+    #[arg(long, default_value_t = 200.0)]
+    inactive_duration: f64,
+    /// Hop labels: read fixed thresholds in units of T.
+    #[arg(long)]
+    scale_by_temperature: bool,
+    /// Worker threads (default: all cores). Results are identical for any count.
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Overwrite an existing model file.
+    #[arg(long)]
+    force: bool,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// Arguments of `vmsoft isoconf`.
+#[derive(clap::Args)]
+pub struct IsoconfArgs {
+    /// Source trajectory.
+    run: PathBuf,
+    /// Frames to start from, comma-separated (negative counts from the end).
+    #[arg(long, value_name = "K1,K2,...", allow_hyphen_values = true)]
+    frames: String,
+    /// Replicas per frame.
+    #[arg(long, default_value_t = 100)]
+    replicas: usize,
+    /// Observation window after the frame (time units).
+    #[arg(long, default_value_t = 4.0)]
+    window: f64,
+    /// Output ensemble file (HDF5).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Seed of the replicas' noise.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Drop T1 flip-backs shorter than this (time units).
+    #[arg(long, default_value_t = 0.0)]
+    min_lifetime: f64,
+    /// Continue an interrupted ensemble.
+    #[arg(long)]
+    resume: bool,
+    /// Overwrite an existing output.
+    #[arg(long)]
+    force: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// Arguments of `vmsoft analyze`.
+#[derive(clap::Args)]
+pub struct AnalyzeArgs {
+    /// Trajectories to analyse (grouped by temperature in the report).
+    #[arg(required = true)]
+    runs: Vec<PathBuf>,
+    /// Softness model (from `vmsoft train`).
+    #[arg(long)]
+    model: PathBuf,
+    /// Output report (JSON; schema in docs/report.md).
+    #[arg(short, long)]
+    output: PathBuf,
+    /// Isoconfigurational ensembles (from `vmsoft isoconf`).
+    #[arg(long)]
+    iso: Vec<PathBuf>,
+    /// P_R window: a cell rearranges at t if it takes part in a T1 during [t + A, t + B).
+    #[arg(long, value_name = "A,B", default_value = "0,4")]
+    window: String,
+    /// Softness bins for P(S) and P_R(S).
+    #[arg(long, default_value_t = 24)]
+    bins: usize,
+    /// Drop T1 flip-backs shorter than this (time units).
+    #[arg(long, default_value_t = 0.0)]
+    min_lifetime: f64,
+    /// Use every k-th frame as a time origin.
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// Bootstrap resamples for correlation errors.
+    #[arg(long, default_value_t = 200)]
+    bootstrap: usize,
+    /// Seed of the bootstrap.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Overwrite an existing report.
+    #[arg(long)]
+    force: bool,
+    /// Print nothing but errors.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+/// Use `threads` worker threads for the whole process.
+pub fn set_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(t) = threads {
+        if t == 0 {
+            bail!("--threads must be at least 1");
+        }
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .context("cannot start the thread pool")?;
+    }
+    Ok(())
+}
+
+/// A progress bar per stage on a terminal, a line every few seconds when
+/// piped, nothing when quiet. Safe to update from worker threads.
+struct StageDisplay {
+    bar: Option<ProgressBar>,
+    plain: bool,
+    last_line: Mutex<(Instant, String)>,
+}
+
+impl StageDisplay {
+    fn new(quiet: bool) -> Self {
+        let terminal = std::io::stderr().is_terminal();
+        let bar = (!quiet && terminal).then(|| {
+            let bar = ProgressBar::new(0);
+            bar.set_style(
+                ProgressStyle::with_template("{prefix:>16} [{bar:30}] {pos}/{len}  ETA {eta}")
+                    .expect("valid template")
+                    .progress_chars("=> "),
+            );
+            bar.enable_steady_tick(Duration::from_millis(250));
+            bar
+        });
+        Self {
+            bar,
+            plain: !quiet && !terminal,
+            last_line: Mutex::new((Instant::now() - Duration::from_secs(60), String::new())),
+        }
+    }
+
+    fn update(&self, p: &Progress) -> bool {
+        if let Some(bar) = &self.bar {
+            bar.set_prefix(p.stage.to_string());
+            bar.set_length(p.total as u64);
+            bar.set_position(p.done as u64);
+        } else if self.plain {
+            let mut last = self.last_line.lock().expect("progress lock");
+            if last.0.elapsed() >= Duration::from_secs(5) || last.1 != p.stage || p.done == p.total
+            {
+                eprintln!("{}: {}/{}", p.stage, p.done, p.total);
+                *last = (Instant::now(), p.stage.to_string());
+            }
+        }
+        true
+    }
+
+    fn finish(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}
+
+/// Refuse to overwrite `path` unless `force`.
+fn check_output(path: &Path, force: bool) -> Result<()> {
+    if path.exists() && !force {
+        bail!("{} exists: pass --force to overwrite it", path.display());
+    }
+    Ok(())
+}
+
+/// Write `text` to `path` through a temporary file and a rename, so a
+/// failure never leaves a half-written file.
+fn write_atomically(path: &Path, text: &str) -> Result<()> {
+    let tmp = path.with_extension("tmp-write");
+    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn parse_pair(text: &str, what: &str) -> Result<(f64, f64)> {
+    let parts: Vec<&str> = text.split(',').collect();
+    if parts.len() != 2 {
+        bail!("{what}: expected A,B, got {text:?}");
+    }
+    let a = parts[0]
+        .trim()
+        .parse::<f64>()
+        .with_context(|| format!("{what}: {:?} is not a number", parts[0]))?;
+    let b = parts[1]
+        .trim()
+        .parse::<f64>()
+        .with_context(|| format!("{what}: {:?} is not a number", parts[1]))?;
+    Ok((a, b))
+}
+
+/// `vmsoft train`.
+pub fn run_train(args: TrainArgs) -> Result<()> {
+    set_threads(args.threads)?;
+    check_output(&args.output, args.force)?;
+    let labels = match args.labels.as_str() {
+        "t1" => LabelRule::T1 {
+            positive_window: parse_pair(&args.positive_window, "--positive-window")?,
+            quiet_window: args.quiet_window,
+            min_lifetime: args.min_lifetime,
+        },
+        "hop" => LabelRule::Hop {
+            window: args.hop_window,
+            active: args.active_threshold.map_or(
+                HopThreshold::Quantile(args.active_quantile),
+                HopThreshold::Value,
+            ),
+            inactive: args.inactive_threshold.map_or(
+                HopThreshold::Quantile(args.inactive_quantile),
+                HopThreshold::Value,
+            ),
+            inactive_duration: args.inactive_duration,
+            scale_by_temperature: args.scale_by_temperature,
+        },
+        other => bail!("--labels: unknown kind {other:?}: choose t1 or hop"),
+    };
+    let c = match args.c.as_str() {
+        "auto" => None,
+        v => {
+            let c: f64 = v
+                .parse()
+                .with_context(|| format!("--c: {v:?} is neither auto nor a number"))?;
+            if !(c > 0.0 && c.is_finite()) {
+                bail!("--c must be > 0, got {c}");
+            }
+            Some(c)
+        }
+    };
+    let options = TrainOptions {
+        labels,
+        per_class: args.per_class,
+        c,
+        folds: args.folds,
+        seed: args.seed,
+        ..TrainOptions::default()
+    };
+    let runs = load_runs(&args.runs)?;
+    let display = StageDisplay::new(args.quiet);
+    let callback = |p: &Progress| display.update(p);
+    let result = train(&runs, &options, Some(&callback));
+    display.finish();
+    let (model, set) = result?;
+    write_atomically(&args.output, &model.to_json())?;
+    if !args.quiet {
+        let cv = &model.cross_validation;
+        eprintln!(
+            "{}: {} + {} samples from {} run(s) (of {} rearranging, {} quiet available); C = {:.3e}",
+            args.output.display(),
+            model.per_class,
+            model.per_class,
+            runs.len(),
+            set.positives_available,
+            set.negatives_available,
+            model.c
+        );
+        eprintln!(
+            "{}-fold CV: accuracy {:.2} +- {:.2} %, balanced {:.2} %, rearranging recall {:.2} %{}",
+            cv.folds.len(),
+            100.0 * cv.accuracy,
+            100.0 * cv.accuracy_std,
+            100.0 * cv.balanced_accuracy,
+            100.0 * cv.recall_rearranging,
+            if model.converged {
+                ""
+            } else {
+                "  (final fit did NOT converge)"
+            }
+        );
+    }
+    Ok(())
+}
+
+/// `vmsoft isoconf`.
+pub fn run_isoconf(args: IsoconfArgs) -> Result<()> {
+    set_threads(args.threads)?;
+    let frames = args
+        .frames
+        .split(',')
+        .map(|f| {
+            f.trim()
+                .parse::<i64>()
+                .with_context(|| format!("--frames: {f:?} is not a frame index"))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let options = IsoconfOptions {
+        frames,
+        replicas: args.replicas,
+        window: args.window,
+        seed: args.seed,
+        min_lifetime: args.min_lifetime,
+    };
+    let display = StageDisplay::new(args.quiet);
+    let callback = |p: &Progress| display.update(p);
+    let result = isoconf(
+        &args.run,
+        &args.output,
+        &options,
+        args.resume,
+        args.force,
+        Some(&callback),
+    );
+    display.finish();
+    let iso = result?;
+    if !args.quiet {
+        let n_frames = iso.frames.len();
+        let rearranged: u64 = iso.rearranged.iter().flatten().map(|&k| k as u64).sum();
+        eprintln!(
+            "{}: {n_frames} frame(s) x {} replicas over {} time units: mean P_R^iso = {:.4e}",
+            args.output.display(),
+            iso.replicas,
+            iso.window,
+            rearranged as f64 / (n_frames * iso.replicas * iso.n).max(1) as f64
+        );
+    }
+    Ok(())
+}
+
+/// `vmsoft analyze`.
+pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
+    set_threads(args.threads)?;
+    check_output(&args.output, args.force)?;
+    let text = std::fs::read_to_string(&args.model)
+        .with_context(|| format!("cannot read model {}", args.model.display()))?;
+    let model =
+        SoftnessModel::from_json(&text).with_context(|| format!("in {}", args.model.display()))?;
+    let options = AnalyzeOptions {
+        window: parse_pair(&args.window, "--window")?,
+        bins: args.bins,
+        min_lifetime: args.min_lifetime,
+        stride: args.stride,
+        bootstrap: args.bootstrap,
+        seed: args.seed,
+        ..AnalyzeOptions::default()
+    };
+    let runs = load_runs(&args.runs)?;
+    let isos = args
+        .iso
+        .iter()
+        .map(|p| vmsoft_io::read_isoconf(p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let display = StageDisplay::new(args.quiet);
+    let callback = |p: &Progress| display.update(p);
+    let result = analyze(&runs, &model, &isos, &options, Some(&callback));
+    display.finish();
+    let report = result?;
+    write_atomically(&args.output, &report.to_json())?;
+    if !args.quiet {
+        for g in &report.groups {
+            eprintln!(
+                "T = {:.4e}: {} run(s), <P_R> = {:.4e}, H_max = {:.4}, I_S/H_max = {}",
+                g.effective_temperature,
+                g.runs.len(),
+                g.mean_rate.unwrap_or(f64::NAN),
+                g.h_max.unwrap_or(f64::NAN),
+                g.quantities[0]
+                    .information
+                    .as_ref()
+                    .and_then(|i| i.information_fraction)
+                    .map_or("n/a".to_string(), |f| format!("{f:.3}"))
+            );
+        }
+        eprintln!("{}: report written", args.output.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,265 @@
+//! `vmsoft isoconf`: the isoconfigurational ensemble (Widmer-Cooper &
+//! Harrowell 2004; the paper's Sec. III, "Information"; physics.md sec. 7).
+//!
+//! From each chosen frame of a run, `M` replicas start from exactly that
+//! configuration with independent noise (and, for active runs, independent
+//! polarisations drawn from their own seeds) and run for the window; cell
+//! `i`'s propensity is the fraction of replicas in which it takes part in a
+//! T1, `P_R^iso(i)`. Replicas run in parallel, each one serially, so the
+//! result does not depend on the thread count. The output file is rewritten
+//! after every finished frame and an interrupted ensemble resumes there.
+
+use std::path::Path;
+
+use rayon::prelude::*;
+
+use vmsoft_analysis::random::SplitMix64;
+use vmsoft_analysis::rearrangements::filter_flip_backs;
+use vmsoft_dynamics::{Dynamics, Simulation, VoronoiModel};
+use vmsoft_geometry::PeriodicBox;
+use vmsoft_io::{read_isoconf, write_isoconf, Isoconf, Trajectory};
+use vmsoft_run::{dynamics_of, model_of, Scene};
+
+use crate::{Progress, ProgressFn, StudyError};
+
+/// What `vmsoft isoconf` runs.
+#[derive(Debug, Clone)]
+pub struct IsoconfOptions {
+    /// Source frames (negative counts from the end: -1 is the last frame).
+    pub frames: Vec<i64>,
+    /// Replicas per frame, `M`.
+    pub replicas: usize,
+    /// Observation window after the frame, in time units.
+    pub window: f64,
+    /// Seed of the replicas (mixed with the frame and replica index).
+    pub seed: u64,
+    /// Drop flip-backs shorter than this from each replica's T1 log.
+    pub min_lifetime: f64,
+}
+
+/// The seed of replica `r` of frame `f`.
+fn replica_seed(seed: u64, frame: i64, replica: usize) -> u64 {
+    let mut g = SplitMix64::stream(seed ^ (frame as u64).rotate_left(32), replica as u64);
+    g.next_u64()
+}
+
+/// Run one replica: which cells take part in a (kept) T1 during the window,
+/// and how many events there were.
+fn run_replica(
+    positions: &[[f64; 2]],
+    periodic_box: PeriodicBox,
+    model: &VoronoiModel,
+    dynamics: Dynamics,
+    steps: u64,
+    min_lifetime: f64,
+) -> Result<(Vec<bool>, u64), StudyError> {
+    let mut sim = Simulation::new(positions, periodic_box, model, dynamics)
+        .map_err(vmsoft_run::RunError::from)?;
+    sim.set_t1_logging(true);
+    let mut events = Vec::new();
+    for s in 0..steps {
+        sim.step().map_err(vmsoft_run::RunError::from)?;
+        if s % 4096 == 4095 {
+            events.append(&mut sim.take_t1_events());
+        }
+    }
+    events.append(&mut sim.take_t1_events());
+    let dt = dynamics.dt;
+    let times: Vec<f64> = events.iter().map(|e| (e.step + 1) as f64 * dt).collect();
+    let cells: Vec<[i32; 4]> = events
+        .iter()
+        .map(|e| {
+            [
+                e.lost[0] as i32,
+                e.lost[1] as i32,
+                e.gained[0] as i32,
+                e.gained[1] as i32,
+            ]
+        })
+        .collect();
+    let kept = filter_flip_backs(&times, &cells, min_lifetime)?.kept;
+    let mut rearranged = vec![false; positions.len()];
+    let mut count = 0;
+    for (c, _) in cells.iter().zip(&kept).filter(|(_, &k)| k) {
+        count += 1;
+        for &x in c {
+            if x >= 0 {
+                rearranged[x as usize] = true;
+            }
+        }
+    }
+    Ok((rearranged, count))
+}
+
+/// Run (or resume) the ensemble of `source` into `output`. An existing
+/// output is refused unless `resume` (same source, scene and options) or
+/// `force`.
+pub fn isoconf(
+    source: &Path,
+    output: &Path,
+    options: &IsoconfOptions,
+    resume: bool,
+    force: bool,
+    progress: Option<ProgressFn>,
+) -> Result<Isoconf, StudyError> {
+    if options.replicas == 0 {
+        return Err(StudyError::Input("replicas must be at least 1".to_string()));
+    }
+    if !(options.window > 0.0 && options.window.is_finite()) {
+        return Err(StudyError::Input(format!(
+            "window must be > 0, got {}",
+            options.window
+        )));
+    }
+    if options.frames.is_empty() {
+        return Err(StudyError::Input("no frames given".to_string()));
+    }
+    let traj = Trajectory::open(source)?;
+    if !traj.record.positions {
+        return Err(StudyError::Input(format!(
+            "{}: the trajectory has no positions",
+            source.display()
+        )));
+    }
+    let n_frames = traj.n_frames() as i64;
+    let mut planned = Vec::with_capacity(options.frames.len());
+    for &f in &options.frames {
+        let g = if f < 0 { n_frames + f } else { f };
+        if !(0..n_frames).contains(&g) {
+            return Err(StudyError::Input(format!(
+                "frame {f} does not exist: {} has {n_frames} frames",
+                source.display()
+            )));
+        }
+        if planned.contains(&g) {
+            return Err(StudyError::Input(format!("frame {f} is given twice")));
+        }
+        planned.push(g);
+    }
+    let scene = Scene::parse(&traj.scene, &[])?;
+    let base = dynamics_of(&scene);
+    if matches!(scene.dynamics.kind, vmsoft_run::Kind::Minimize) {
+        return Err(StudyError::Input(format!(
+            "{}: a minimisation run has no dynamics to replicate",
+            source.display()
+        )));
+    }
+    let steps = (options.window / base.dt).round() as u64;
+    if steps == 0 {
+        return Err(StudyError::Input(format!(
+            "window {} is shorter than the time step {}",
+            options.window, base.dt
+        )));
+    }
+    let fresh = Isoconf {
+        source: source.display().to_string(),
+        scene: traj.scene.clone(),
+        n: traj.n,
+        box_size: traj.box_size,
+        dt: base.dt,
+        effective_temperature: traj.effective_temperature,
+        window: options.window,
+        replicas: options.replicas,
+        seed: options.seed,
+        frames_planned: planned.clone(),
+        frames: Vec::new(),
+        times: Vec::new(),
+        positions: Vec::new(),
+        rearranged: Vec::new(),
+        events: Vec::new(),
+    };
+    let mut iso = if output.exists() {
+        if resume {
+            let old = read_isoconf(output)?;
+            let same = old.scene == fresh.scene
+                && old.window == fresh.window
+                && old.replicas == fresh.replicas
+                && old.seed == fresh.seed
+                && old.frames_planned == fresh.frames_planned;
+            if !same {
+                return Err(StudyError::Input(format!(
+                    "cannot resume {}: it was made from another scene or with other \
+                     frames, replicas, window or seed",
+                    output.display()
+                )));
+            }
+            old
+        } else if force {
+            fresh
+        } else {
+            return Err(StudyError::Input(format!(
+                "{} exists: pass --force to overwrite it or --resume to continue it",
+                output.display()
+            )));
+        }
+    } else {
+        fresh
+    };
+    let times = traj.times()?;
+    let model = model_of(&scene)?;
+    let periodic_box = PeriodicBox::new(traj.box_size[0], traj.box_size[1])
+        .map_err(|e| StudyError::Input(format!("{}: box: {e}", source.display())))?;
+    let total = planned.len() * options.replicas;
+    let done = std::sync::atomic::AtomicUsize::new(iso.frames.len() * options.replicas);
+    for &frame in &planned {
+        if iso.frames.contains(&frame) {
+            continue;
+        }
+        let positions = traj.positions(frame as isize)?;
+        let results: Vec<(Vec<bool>, u64)> = (0..options.replicas)
+            .into_par_iter()
+            .map(|r| {
+                let dynamics = Dynamics {
+                    seed: replica_seed(options.seed, frame, r),
+                    ..base
+                };
+                let out = run_replica(
+                    &positions,
+                    periodic_box,
+                    &model,
+                    dynamics,
+                    steps,
+                    options.min_lifetime,
+                )?;
+                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                if let Some(cb) = progress {
+                    cb(&Progress {
+                        stage: "replicas",
+                        done: d,
+                        total,
+                    });
+                }
+                Ok(out)
+            })
+            .collect::<Result<_, StudyError>>()?;
+        let mut counts = vec![0u32; traj.n];
+        let mut events = 0;
+        for (flags, e) in &results {
+            events += e;
+            for (c, &f) in counts.iter_mut().zip(flags) {
+                *c += f as u32;
+            }
+        }
+        iso.frames.push(frame);
+        iso.times.push(times[frame as usize]);
+        iso.positions.push(positions);
+        iso.rearranged.push(counts);
+        iso.events.push(events);
+        write_isoconf(output, &iso)?;
+        if let Some(cb) = progress {
+            if !cb(&Progress {
+                stage: "replicas",
+                done: done.load(std::sync::atomic::Ordering::Relaxed),
+                total,
+            }) {
+                return Err(StudyError::Interrupted(format!(
+                    "{} holds {} of {} frames; resume to continue",
+                    output.display(),
+                    iso.frames.len(),
+                    planned.len()
+                )));
+            }
+        }
+    }
+    Ok(iso)
+}

@@ -1,0 +1,997 @@
+//! `vmsoft analyze`: every number of the paper's analysis, with the data
+//! behind each of its figures, as one JSON report (schema: docs/report.md).
+//!
+//! Runs are grouped by temperature (`T`, or `T_eff` for active runs). For
+//! each group, every `stride`-th frame whose window `[t + a, t + b)` lies in
+//! the recorded span is a time origin; every cell at every origin is one
+//! sample with its softness `S`, its descriptors and whether it takes part
+//! in a T1 in the window. From the pooled samples: `P(S)`, `P(S|R)`,
+//! `P_R(S)`, `<P_R>`, `H_max`, the information `I_X` of `S` and of each
+//! descriptor, `P_R` against percentile rank, the correlation of each
+//! feature with `S`, relaxation functions with `tau_alpha`, and the
+//! prediction `tau ~ 1/P_R(<S>)`. Across groups: the Arrhenius
+//! decomposition and the Angell data. With isoconfigurational ensembles:
+//! `I_iso` with its finite-`M` correction, the ratios of the paper's Table 1
+//! and the correlations between `P_R^iso` and `S` (and each descriptor).
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use vmsoft_analysis::arrhenius::{arrhenius, ArrheniusFit};
+use vmsoft_analysis::features::{descriptors, features, FEATURE_NAMES, FEATURE_SET, N_FEATURES};
+use vmsoft_analysis::information::{
+    binned_rate, bootstrap_correlation, histogram, information, isoconf_information, pearson,
+    rate_by_percentile, BinnedRate, Binning, Correlation, CorrelationKind, Histogram, Information,
+    IsoconfInformation,
+};
+use vmsoft_analysis::rearrangements::window_inside;
+use vmsoft_analysis::relaxation::{
+    log_spaced_lags, mean_squared_displacement, relaxation_time, self_intermediate_scattering,
+    self_overlap, CageNeighbours, Correlator,
+};
+use vmsoft_analysis::softness::SoftnessModel;
+use vmsoft_analysis::svm::CvScores;
+use vmsoft_analysis::training::LabelRule;
+use vmsoft_geometry::{PeriodicBox, Tessellation};
+use vmsoft_io::Isoconf;
+
+use crate::runs::RunData;
+use crate::{Progress, ProgressFn, StudyError};
+
+/// The `format` string of a report.
+pub const REPORT_FORMAT: &str = "vmsoft-analysis-report";
+
+/// The report layout version.
+pub const REPORT_FORMAT_VERSION: u32 = 1;
+
+/// Names of the scalar structure quantities compared with softness (paper
+/// Fig. "Qpercentile" and Table 1), in report order.
+pub const QUANTITY_NAMES: [&str; 5] = [
+    "softness",
+    "shape_index",
+    "max_neighbour_shape_index",
+    "mean_neighbour_shape_index",
+    "inverse_min_edge_length",
+];
+
+/// What `vmsoft analyze` computes, with its defaults.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AnalyzeOptions {
+    /// `P_R` window: a cell rearranges at origin `t` when it takes part in a
+    /// T1 during `[t + window.0, t + window.1)` (default `[0, 4)` tau).
+    pub window: (f64, f64),
+    /// Softness bins of `P(S)`, `P_R(S)` and the Arrhenius fits (equal
+    /// widths over the range of all samples), and equal-count bins of each
+    /// quantity for `I_X`.
+    pub bins: usize,
+    /// Bins of the percentile view.
+    pub percentile_bins: usize,
+    /// Drop T1 flip-backs shorter than this.
+    pub min_lifetime: f64,
+    /// Use every `stride`-th frame as a time origin.
+    pub stride: usize,
+    /// Bootstrap resamples of each correlation.
+    pub bootstrap: usize,
+    /// Seed of the bootstrap.
+    pub seed: u64,
+    /// Cut-off `a` of the self-overlap `Q(t)`, in units of `sqrt(<A>)`.
+    pub overlap_cutoff: f64,
+    /// Wave number of `F_s(k, t)`, in units of `1/sqrt(<A>)`.
+    pub wave_number: f64,
+    /// Lags per decade of the relaxation functions.
+    pub lags_per_decade: usize,
+    /// `a` of the `Beta(a, a)` prior of the Bayesian isoconfigurational
+    /// entropy.
+    pub isoconf_prior: f64,
+}
+
+impl Default for AnalyzeOptions {
+    fn default() -> Self {
+        Self {
+            window: (0.0, 4.0),
+            bins: 24,
+            percentile_bins: 20,
+            min_lifetime: 0.0,
+            stride: 1,
+            bootstrap: 200,
+            seed: 0,
+            overlap_cutoff: 0.5,
+            wave_number: std::f64::consts::TAU,
+            lags_per_decade: 10,
+            isoconf_prior: 0.5,
+        }
+    }
+}
+
+/// The model a report was made with.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ModelSummary {
+    /// Feature layout identifier.
+    pub feature_set: String,
+    /// Feature names, in weight order.
+    pub feature_names: Vec<String>,
+    /// Weights on the standardised features.
+    pub weights: Vec<f64>,
+    /// Bias of `S = w . z + b`.
+    pub bias: f64,
+    /// SVM penalty.
+    pub c: f64,
+    /// The training labels and windows.
+    pub labels: LabelRule,
+    /// Cross-validation scores of the model.
+    pub cross_validation: CvScores,
+    /// Paths of the training runs.
+    pub training_runs: Vec<String>,
+}
+
+/// One run's share of a group.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Trajectory path.
+    pub path: String,
+    /// Number of cells.
+    pub n_cells: usize,
+    /// Frames in the file.
+    pub frames: usize,
+    /// Frames used as time origins.
+    pub origins: usize,
+    /// T1 events in the log.
+    pub t1_events: usize,
+    /// Flip-back pairs removed.
+    pub flip_backs_removed: usize,
+    /// `<P_R>` of this run alone; `null` without origins.
+    pub mean_rate: Option<f64>,
+}
+
+/// A quantity's information and percentile curve.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct QuantityReport {
+    /// One of [`QUANTITY_NAMES`].
+    pub name: String,
+    /// `I_X` with `P_R(X)` on `bins` equal-count bins of `X` (paper Eq. for `I_S`).
+    pub information: Option<Information>,
+    /// `P_R` against the percentile rank of `X` (paper Fig. "Qpercentile").
+    pub rate_by_percentile: Option<BinnedRate>,
+    /// Mean of `X` over the samples.
+    pub mean: Option<f64>,
+    /// Pearson correlation of `X` with `S`.
+    pub pearson_with_softness: Option<f64>,
+}
+
+/// Pearson correlation of one feature with softness (paper Appendix table).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FeatureCorrelation {
+    /// Feature name.
+    pub name: String,
+    /// Pearson correlation over all samples; `null` for a constant feature.
+    pub pearson: Option<f64>,
+}
+
+/// Relaxation functions of a group (averaged over its runs, weighted by
+/// their time origins) and the times where they fall to `1/e`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RelaxationReport {
+    /// Frame interval of the runs.
+    pub frame_interval: f64,
+    /// Self-overlap `Q(t)`, cut-off [`AnalyzeOptions::overlap_cutoff`].
+    pub overlap: Correlator,
+    /// `Q(t)` of cage-relative displacements.
+    pub overlap_cage: Correlator,
+    /// Self-intermediate scattering `F_s(k, t)`.
+    pub scattering: Correlator,
+    /// `F_s(k, t)` of cage-relative displacements.
+    pub scattering_cage: Correlator,
+    /// Mean squared displacement.
+    pub msd: Correlator,
+    /// Cage-relative mean squared displacement.
+    pub msd_cage: Correlator,
+    /// `tau_alpha`: `Q(tau_alpha) = 1/e` (the paper's definition); `null`
+    /// when `Q` stays above `1/e` over the run.
+    pub tau_alpha_overlap: Option<f64>,
+    /// The same on cage-relative `Q`.
+    pub tau_alpha_overlap_cage: Option<f64>,
+    /// `F_s(k, tau) = 1/e`.
+    pub tau_alpha_scattering: Option<f64>,
+    /// The same on cage-relative `F_s`.
+    pub tau_alpha_scattering_cage: Option<f64>,
+}
+
+/// Everything measured at one temperature.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct GroupReport {
+    /// `T` or `T_eff` of the group's runs.
+    pub effective_temperature: f64,
+    /// The resolved scene of the group's first run.
+    pub scene: String,
+    /// The runs.
+    pub runs: Vec<RunSummary>,
+    /// (cell, origin) samples.
+    pub samples: usize,
+    /// `<P_R>`: the fraction of samples that rearrange.
+    pub mean_rate: Option<f64>,
+    /// `H_max = H(<P_R>)` in bits.
+    pub h_max: Option<f64>,
+    /// Mean softness `<S>`.
+    pub mean_softness: Option<f64>,
+    /// Standard deviation of `S`.
+    pub softness_std: Option<f64>,
+    /// Fraction of samples with `S > 0`.
+    pub fraction_soft: Option<f64>,
+    /// `P(S)` (paper Fig. "PS_vs_T" a, b).
+    pub softness_distribution: Histogram,
+    /// `P(S | R)`: softness of the rearranging samples.
+    pub softness_distribution_rearranging: Histogram,
+    /// `P_R(S)` on the report's common softness bins (paper Figs.
+    /// "CVM_softness" c, "PS_vs_T" c, d).
+    pub rate_by_softness: BinnedRate,
+    /// `P_R(<S>)`, interpolated in `ln P_R` between bin centres.
+    pub rate_at_mean_softness: Option<f64>,
+    /// `1 / P_R(<S>)`: the predicted relaxation time in units of the
+    /// window (paper Eq. `tau_alpha ~ 1/P_R(<S>)`, Fig. "StrDyn").
+    pub predicted_tau: Option<f64>,
+    /// Information and percentile curve of each quantity of [`QUANTITY_NAMES`].
+    pub quantities: Vec<QuantityReport>,
+    /// Pearson correlation of each of the model's features with `S`.
+    pub feature_correlations: Vec<FeatureCorrelation>,
+    /// Relaxation functions; `null` when the runs' frames are not equally
+    /// spaced or their intervals differ (see `relaxation_note`).
+    pub relaxation: Option<RelaxationReport>,
+    /// Why `relaxation` is missing, if it is.
+    pub relaxation_note: Option<String>,
+}
+
+/// A correlation over cells between `P_R^iso` and one quantity.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct IsoCorrelation {
+    /// One of [`QUANTITY_NAMES`].
+    pub name: String,
+    /// Pearson coefficient with bootstrap error.
+    pub pearson: Correlation,
+    /// Spearman coefficient with bootstrap error.
+    pub spearman: Correlation,
+}
+
+/// The ratios of the paper's Table 1, from an ensemble and the group at its
+/// temperature.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct InformationTable {
+    /// `I_iso / H_max` with the plug-in `I_iso` (the paper's estimate).
+    pub iso_over_h_max_plug_in: Option<f64>,
+    /// `I_iso / H_max` with the recommended (bias-corrected) `I_iso`.
+    pub iso_over_h_max: Option<f64>,
+    /// `I_X / I_iso` (plug-in `I_iso`) for each quantity of [`QUANTITY_NAMES`].
+    pub over_iso_plug_in: Vec<(String, Option<f64>)>,
+    /// `I_X / I_iso` (recommended `I_iso`).
+    pub over_iso: Vec<(String, Option<f64>)>,
+    /// `H_max` of the group (the T1 statistics of the runs).
+    pub h_max: Option<f64>,
+}
+
+/// An isoconfigurational ensemble's results.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct IsoReport {
+    /// The source trajectory.
+    pub source: String,
+    /// Its `T` or `T_eff`.
+    pub effective_temperature: f64,
+    /// Replica window.
+    pub window: f64,
+    /// Replicas per frame `M`.
+    pub replicas: usize,
+    /// Source frames used.
+    pub frames: Vec<i64>,
+    /// `I_iso` pooled over all frames and cells, with finite-`M` estimates.
+    pub information: IsoconfInformation,
+    /// Correlations over (frame, cell) of `P_R^iso` with each quantity.
+    pub correlations: Vec<IsoCorrelation>,
+    /// Table 1 ratios; `null` without a group at this temperature.
+    pub table: Option<InformationTable>,
+    /// Warnings (a window other than the report's, no matching group).
+    pub notes: Vec<String>,
+}
+
+/// One point of the Angell plot (paper Fig. "StrDyn" c).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct AngellPoint {
+    /// `T` or `T_eff`.
+    pub effective_temperature: f64,
+    /// Measured `tau_alpha` from `Q(t) = 1/e`.
+    pub tau_alpha: Option<f64>,
+    /// Measured cage-relative `tau_alpha`.
+    pub tau_alpha_cage: Option<f64>,
+    /// `1 / P_R(<S>)`.
+    pub predicted_tau: Option<f64>,
+    /// `<S>`.
+    pub mean_softness: Option<f64>,
+}
+
+/// The whole report.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Report {
+    /// Always [`REPORT_FORMAT`].
+    pub format: String,
+    /// [`REPORT_FORMAT_VERSION`].
+    pub format_version: u32,
+    /// vmsoft version that wrote it.
+    pub vmsoft_version: String,
+    /// The settings used.
+    pub settings: AnalyzeOptions,
+    /// The model.
+    pub model: ModelSummary,
+    /// Edges of the common softness bins.
+    pub softness_edges: Vec<f64>,
+    /// One entry per temperature, in increasing temperature.
+    pub groups: Vec<GroupReport>,
+    /// Arrhenius decomposition over the groups; `null` with fewer than two.
+    pub arrhenius: Option<ArrheniusFit>,
+    /// Why `arrhenius` is missing, if it is.
+    pub arrhenius_note: Option<String>,
+    /// Angell-plot data, one point per group.
+    pub angell: Vec<AngellPoint>,
+    /// Isoconfigurational ensembles.
+    pub isoconf: Vec<IsoReport>,
+}
+
+impl Report {
+    /// The report as pretty-printed JSON.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("a report always serialises")
+    }
+}
+
+/// Per-frame samples: softness, the other quantities, rearrangement flags
+/// and feature moments.
+struct FrameSamples {
+    quantities: [Vec<f64>; 5],
+    rearranged: Vec<bool>,
+    feature_sums: FeatureMoments,
+}
+
+/// Sums for Pearson correlations of each feature with `S`, shifted by a
+/// reference value per feature for conditioning.
+#[derive(Clone)]
+struct FeatureMoments {
+    n: f64,
+    sx: Vec<f64>,
+    sxx: Vec<f64>,
+    sxy: Vec<f64>,
+    sy: f64,
+    syy: f64,
+}
+
+impl FeatureMoments {
+    fn new(d: usize) -> Self {
+        Self {
+            n: 0.0,
+            sx: vec![0.0; d],
+            sxx: vec![0.0; d],
+            sxy: vec![0.0; d],
+            sy: 0.0,
+            syy: 0.0,
+        }
+    }
+
+    fn add(&mut self, z: &[f64], s: f64) {
+        self.n += 1.0;
+        self.sy += s;
+        self.syy += s * s;
+        for k in 0..z.len() {
+            self.sx[k] += z[k];
+            self.sxx[k] += z[k] * z[k];
+            self.sxy[k] += z[k] * s;
+        }
+    }
+
+    fn merge(&mut self, o: &Self) {
+        self.n += o.n;
+        self.sy += o.sy;
+        self.syy += o.syy;
+        for k in 0..self.sx.len() {
+            self.sx[k] += o.sx[k];
+            self.sxx[k] += o.sxx[k];
+            self.sxy[k] += o.sxy[k];
+        }
+    }
+
+    fn pearson(&self, k: usize) -> Option<f64> {
+        let n = self.n;
+        let cxy = self.sxy[k] - self.sx[k] * self.sy / n;
+        let cxx = self.sxx[k] - self.sx[k] * self.sx[k] / n;
+        let cyy = self.syy - self.sy * self.sy / n;
+        let r = cxy / (cxx * cyy).sqrt();
+        (n >= 2.0 && cxx > 1e-12 * n && cyy > 0.0 && r.is_finite()).then_some(r.clamp(-1.0, 1.0))
+    }
+}
+
+/// Softness and descriptors of every cell of one configuration.
+fn quantities_of(
+    tess: &Tessellation,
+    model: &SoftnessModel,
+) -> Result<([Vec<f64>; 5], Vec<f64>), StudyError> {
+    let x: Vec<f64> = features(tess).into_iter().flatten().collect();
+    let s = model.softness(&x)?;
+    let d = descriptors(tess);
+    let inverse_lmin = d
+        .min_edge_length
+        .iter()
+        .map(|&l| if l > 0.0 { 1.0 / l } else { f64::INFINITY })
+        .collect();
+    Ok((
+        [
+            s,
+            d.shape_index,
+            d.max_neighbour_shape_index,
+            d.mean_neighbour_shape_index,
+            inverse_lmin,
+        ],
+        x,
+    ))
+}
+
+fn mean_std(x: &[f64]) -> (Option<f64>, Option<f64>) {
+    if x.is_empty() {
+        return (None, None);
+    }
+    let n = x.len() as f64;
+    let m = x.iter().sum::<f64>() / n;
+    let v = x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n;
+    (Some(m), Some(v.sqrt()))
+}
+
+/// `P_R` at `s`, interpolated linearly in `ln P_R` between the centres of
+/// the bins around it that have events.
+fn rate_at(rate: &BinnedRate, s: f64) -> Option<f64> {
+    let points: Vec<(f64, f64)> = rate
+        .centres
+        .iter()
+        .zip(&rate.rate)
+        .filter_map(|(&c, r)| r.filter(|&r| r > 0.0).map(|r| (c, r.ln())))
+        .collect();
+    let after = points.iter().position(|&(c, _)| c >= s)?;
+    if after == 0 {
+        return (points[0].0 == s).then(|| points[0].1.exp());
+    }
+    let (c0, l0) = points[after - 1];
+    let (c1, l1) = points[after];
+    Some((l0 + (l1 - l0) * (s - c0) / (c1 - c0)).exp())
+}
+
+/// Temperature groups: runs whose `T` agree to 1e-9 relative, by increasing `T`.
+fn group_runs(runs: &[RunData]) -> Vec<Vec<usize>> {
+    let mut order: Vec<usize> = (0..runs.len()).collect();
+    order.sort_by(|&a, &b| {
+        runs[a]
+            .effective_temperature
+            .total_cmp(&runs[b].effective_temperature)
+    });
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for r in order {
+        let t = runs[r].effective_temperature;
+        match groups.last_mut() {
+            Some(g)
+                if (runs[g[0]].effective_temperature - t).abs()
+                    <= 1e-9 * t.abs().max(f64::MIN_POSITIVE) =>
+            {
+                g.push(r)
+            }
+            _ => groups.push(vec![r]),
+        }
+    }
+    groups
+}
+
+/// Samples of one run, one entry per origin frame.
+fn run_samples(
+    run: &RunData,
+    model: &SoftnessModel,
+    options: &AnalyzeOptions,
+    counter: &(dyn Fn() + Sync),
+) -> Result<(Vec<FrameSamples>, RunSummary), StudyError> {
+    let (participation, flip_backs) = run.participation(options.min_lifetime)?;
+    let coverage = run.coverage();
+    let origins: Vec<usize> = (0..run.n_frames())
+        .step_by(options.stride.max(1))
+        .filter(|&f| window_inside(run.times[f], options.window, coverage))
+        .collect();
+    let frames: Vec<FrameSamples> = origins
+        .par_iter()
+        .map(|&f| {
+            let tess = run.tessellation(f)?;
+            let (quantities, x) = quantities_of(&tess, model)?;
+            let rearranged = participation.rearranging_at(run.times[f], options.window);
+            let mut feature_sums = FeatureMoments::new(N_FEATURES);
+            for (row, &s) in x.chunks_exact(N_FEATURES).zip(&quantities[0]) {
+                feature_sums.add(row, s);
+            }
+            counter();
+            Ok(FrameSamples {
+                quantities,
+                rearranged,
+                feature_sums,
+            })
+        })
+        .collect::<Result<_, StudyError>>()?;
+    let hits: usize = frames
+        .iter()
+        .map(|f| f.rearranged.iter().filter(|&&r| r).count())
+        .sum();
+    let total: usize = frames.iter().map(|f| f.rearranged.len()).sum();
+    Ok((
+        frames,
+        RunSummary {
+            path: run.path.display().to_string(),
+            n_cells: run.n,
+            frames: run.n_frames(),
+            origins: origins.len(),
+            t1_events: run.t1_times.len(),
+            flip_backs_removed: flip_backs,
+            mean_rate: (total > 0).then(|| hits as f64 / total as f64),
+        },
+    ))
+}
+
+/// Relaxation functions of a group's runs, or why there are none.
+fn relaxation_of(
+    runs: &[&RunData],
+    options: &AnalyzeOptions,
+) -> Result<Result<RelaxationReport, String>, StudyError> {
+    let intervals: Vec<Option<f64>> = runs.iter().map(|r| r.uniform_frame_interval()).collect();
+    let Some(interval) = intervals[0] else {
+        return Ok(Err(format!(
+            "{}: frames are not equally spaced (log-spaced output?)",
+            runs[0].path.display()
+        )));
+    };
+    if intervals
+        .iter()
+        .any(|i| i.is_none_or(|i| (i - interval).abs() > 1e-9 * interval))
+    {
+        return Ok(Err(
+            "the group's runs have different frame intervals".to_string()
+        ));
+    }
+    let max_frames = runs.iter().map(|r| r.n_frames()).min().unwrap_or(0);
+    let lags = log_spaced_lags(max_frames.saturating_sub(1), options.lags_per_decade);
+    if lags.is_empty() {
+        return Ok(Err("fewer than two frames".to_string()));
+    }
+    let mut sums: Vec<Option<Correlator>> = vec![None; 6];
+    for run in runs {
+        let scale = (run.box_size[0] * run.box_size[1] / run.n as f64).sqrt();
+        let frames: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
+        let cages: Vec<CageNeighbours> = (0..run.n_frames())
+            .into_par_iter()
+            .map(|f| {
+                let tess = run.tessellation(f)?;
+                let t = tess.triangulation();
+                let lists: Vec<Vec<u32>> = (0..run.n)
+                    .map(|i| {
+                        let mut l: Vec<u32> =
+                            t.neighbours_of(i).into_iter().map(|(j, _)| j).collect();
+                        l.sort_unstable();
+                        l.dedup();
+                        l.retain(|&j| j as usize != i);
+                        l
+                    })
+                    .collect();
+                Ok(CageNeighbours::from_lists(&lists))
+            })
+            .collect::<Result<_, StudyError>>()?;
+        let k = options.wave_number / scale;
+        let a = options.overlap_cutoff * scale;
+        let each = [
+            self_overlap(&frames, interval, a, &lags, None)?,
+            self_overlap(&frames, interval, a, &lags, Some(&cages))?,
+            self_intermediate_scattering(&frames, interval, k, &lags, None)?,
+            self_intermediate_scattering(&frames, interval, k, &lags, Some(&cages))?,
+            mean_squared_displacement(&frames, interval, &lags, None)?,
+            mean_squared_displacement(&frames, interval, &lags, Some(&cages))?,
+        ];
+        for (acc, c) in sums.iter_mut().zip(each) {
+            match acc {
+                None => {
+                    let mut weighted = c.clone();
+                    for (v, &o) in weighted.values.iter_mut().zip(&c.origins) {
+                        *v *= o as f64;
+                    }
+                    *acc = Some(weighted);
+                }
+                Some(a) => {
+                    for l in 0..a.values.len() {
+                        a.values[l] += c.values[l] * c.origins[l] as f64;
+                        a.origins[l] += c.origins[l];
+                    }
+                }
+            }
+        }
+    }
+    let mut done: Vec<Correlator> = sums
+        .into_iter()
+        .map(|c| {
+            let mut c = c.expect("at least one run");
+            for (v, &o) in c.values.iter_mut().zip(&c.origins) {
+                *v /= o.max(1) as f64;
+            }
+            c
+        })
+        .collect();
+    let e = (-1.0f64).exp();
+    let msd_cage = done.pop().unwrap();
+    let msd = done.pop().unwrap();
+    let scattering_cage = done.pop().unwrap();
+    let scattering = done.pop().unwrap();
+    let overlap_cage = done.pop().unwrap();
+    let overlap = done.pop().unwrap();
+    Ok(Ok(RelaxationReport {
+        frame_interval: interval,
+        tau_alpha_overlap: relaxation_time(&overlap, e),
+        tau_alpha_overlap_cage: relaxation_time(&overlap_cage, e),
+        tau_alpha_scattering: relaxation_time(&scattering, e),
+        tau_alpha_scattering_cage: relaxation_time(&scattering_cage, e),
+        overlap,
+        overlap_cage,
+        scattering,
+        scattering_cage,
+        msd,
+        msd_cage,
+    }))
+}
+
+/// Pooled samples of one group.
+struct GroupSamples {
+    quantities: [Vec<f64>; 5],
+    rearranged: Vec<bool>,
+    moments: FeatureMoments,
+    runs: Vec<RunSummary>,
+}
+
+fn information_of(x: &[f64], rearranged: &[bool], bins: usize) -> Option<Information> {
+    let finite: Vec<(f64, bool)> = x
+        .iter()
+        .zip(rearranged)
+        .filter(|(v, _)| v.is_finite())
+        .map(|(&v, &r)| (v, r))
+        .collect();
+    let (xs, rs): (Vec<f64>, Vec<bool>) = finite.into_iter().unzip();
+    let binning = Binning::quantile(&xs, bins).ok()?;
+    information(&xs, &rs, &binning).ok()
+}
+
+/// Run the analysis.
+pub fn analyze(
+    runs: &[RunData],
+    model: &SoftnessModel,
+    isos: &[Isoconf],
+    options: &AnalyzeOptions,
+    progress: Option<ProgressFn>,
+) -> Result<Report, StudyError> {
+    model.check_layout(FEATURE_SET, &FEATURE_NAMES)?;
+    let (a, b) = options.window;
+    if !(a.is_finite() && b.is_finite() && b > a) {
+        return Err(StudyError::Input(format!(
+            "the P_R window [{a}, {b}) is empty"
+        )));
+    }
+    if options.bins < 2 || options.percentile_bins < 2 {
+        return Err(StudyError::Input("bins must be at least 2".to_string()));
+    }
+    let groups = group_runs(runs);
+    let total_origins: usize = runs
+        .iter()
+        .map(|r| r.n_frames().div_ceil(options.stride.max(1)))
+        .sum();
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let counter = || {
+        let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        if let Some(cb) = progress {
+            cb(&Progress {
+                stage: "frames",
+                done: d,
+                total: total_origins,
+            });
+        }
+    };
+    // Pass 1: samples of every group.
+    let mut pooled: Vec<GroupSamples> = Vec::with_capacity(groups.len());
+    for g in &groups {
+        let mut acc = GroupSamples {
+            quantities: Default::default(),
+            rearranged: Vec::new(),
+            moments: FeatureMoments::new(N_FEATURES),
+            runs: Vec::new(),
+        };
+        for &r in g {
+            let (frames, summary) = run_samples(&runs[r], model, options, &counter)?;
+            for f in frames {
+                for (q, v) in acc.quantities.iter_mut().zip(f.quantities) {
+                    q.extend(v);
+                }
+                acc.rearranged.extend(f.rearranged);
+                acc.moments.merge(&f.feature_sums);
+            }
+            acc.runs.push(summary);
+        }
+        pooled.push(acc);
+    }
+    // Common softness bins over every sample of every group.
+    let all_s = pooled.iter().flat_map(|p| p.quantities[0].iter().copied());
+    let (lo, hi) = all_s.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), s| {
+        (lo.min(s), hi.max(s))
+    });
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Err(StudyError::Input(format!(
+            "no (cell, origin) samples: no frame of the runs has its window [t + {a}, t + {b}) \
+             inside the recorded span (record longer runs or shorten --window)"
+        )));
+    }
+    let (lo, hi) = if hi > lo {
+        (lo, hi)
+    } else {
+        (lo - 0.5, hi + 0.5)
+    };
+    let softness_bins = Binning::linear(lo, hi, options.bins)?;
+
+    let mut group_reports = Vec::with_capacity(groups.len());
+    for (g, p) in groups.iter().zip(&pooled) {
+        let s = &p.quantities[0];
+        let rearranged = &p.rearranged;
+        let n = s.len();
+        let hits = rearranged.iter().filter(|&&r| r).count();
+        let mean_rate = (n > 0).then(|| hits as f64 / n as f64);
+        let (mean_s, std_s) = mean_std(s);
+        let soft_r: Vec<f64> = s
+            .iter()
+            .zip(rearranged)
+            .filter(|(_, &r)| r)
+            .map(|(&v, _)| v)
+            .collect();
+        let rate_by_softness = binned_rate(s, rearranged, &softness_bins)?;
+        let rate_at_mean = mean_s.and_then(|m| rate_at(&rate_by_softness, m));
+        let quantities = QUANTITY_NAMES
+            .iter()
+            .zip(&p.quantities)
+            .map(|(name, x)| {
+                let finite: Vec<(f64, bool)> = x
+                    .iter()
+                    .zip(rearranged)
+                    .filter(|(v, _)| v.is_finite())
+                    .map(|(&v, &r)| (v, r))
+                    .collect();
+                let (xs, rs): (Vec<f64>, Vec<bool>) = finite.into_iter().unzip();
+                let s_finite: Vec<f64> = x
+                    .iter()
+                    .zip(s)
+                    .filter(|(v, _)| v.is_finite())
+                    .map(|(_, &sv)| sv)
+                    .collect();
+                QuantityReport {
+                    name: name.to_string(),
+                    information: information_of(x, rearranged, options.bins),
+                    rate_by_percentile: rate_by_percentile(&xs, &rs, options.percentile_bins).ok(),
+                    mean: mean_std(&xs).0,
+                    pearson_with_softness: pearson(&xs, &s_finite),
+                }
+            })
+            .collect();
+        let feature_correlations = FEATURE_NAMES
+            .iter()
+            .enumerate()
+            .map(|(k, name)| FeatureCorrelation {
+                name: name.to_string(),
+                pearson: p.moments.pearson(k),
+            })
+            .collect();
+        let members: Vec<&RunData> = g.iter().map(|&r| &runs[r]).collect();
+        let (relaxation, relaxation_note) = match relaxation_of(&members, options)? {
+            Ok(r) => (Some(r), None),
+            Err(note) => (None, Some(note)),
+        };
+        group_reports.push(GroupReport {
+            effective_temperature: runs[g[0]].effective_temperature,
+            scene: runs[g[0]].scene.clone(),
+            runs: p.runs.clone(),
+            samples: n,
+            mean_rate,
+            h_max: mean_rate.map(vmsoft_analysis::information::binary_entropy),
+            mean_softness: mean_s,
+            softness_std: std_s,
+            fraction_soft: (n > 0)
+                .then(|| s.iter().filter(|&&v| v > 0.0).count() as f64 / n as f64),
+            softness_distribution: histogram(s, &softness_bins)?,
+            softness_distribution_rearranging: histogram(&soft_r, &softness_bins)?,
+            rate_by_softness,
+            rate_at_mean_softness: rate_at_mean,
+            predicted_tau: rate_at_mean.map(|r| 1.0 / r),
+            quantities,
+            feature_correlations,
+            relaxation,
+            relaxation_note,
+        });
+    }
+
+    let (arrhenius_fit, arrhenius_note) = if group_reports.len() >= 2 {
+        let temperatures: Vec<f64> = group_reports
+            .iter()
+            .map(|g| g.effective_temperature)
+            .collect();
+        let rates: Vec<BinnedRate> = group_reports
+            .iter()
+            .map(|g| g.rate_by_softness.clone())
+            .collect();
+        match arrhenius(&temperatures, &rates) {
+            Ok(fit) => (Some(fit), None),
+            Err(e) => (None, Some(e.to_string())),
+        }
+    } else {
+        (
+            None,
+            Some("the Arrhenius decomposition needs runs at two or more temperatures".to_string()),
+        )
+    };
+    let angell = group_reports
+        .iter()
+        .map(|g| AngellPoint {
+            effective_temperature: g.effective_temperature,
+            tau_alpha: g.relaxation.as_ref().and_then(|r| r.tau_alpha_overlap),
+            tau_alpha_cage: g.relaxation.as_ref().and_then(|r| r.tau_alpha_overlap_cage),
+            predicted_tau: g.predicted_tau,
+            mean_softness: g.mean_softness,
+        })
+        .collect();
+
+    let isoconf = isos
+        .iter()
+        .map(|iso| iso_report(iso, model, options, &group_reports))
+        .collect::<Result<_, _>>()?;
+
+    Ok(Report {
+        format: REPORT_FORMAT.to_string(),
+        format_version: REPORT_FORMAT_VERSION,
+        vmsoft_version: env!("CARGO_PKG_VERSION").to_string(),
+        settings: options.clone(),
+        model: ModelSummary {
+            feature_set: model.feature_set.clone(),
+            feature_names: model.feature_names.clone(),
+            weights: model.weights.clone(),
+            bias: model.bias,
+            c: model.c,
+            labels: model.labels.clone(),
+            cross_validation: model.cross_validation.clone(),
+            training_runs: model.training_runs.iter().map(|r| r.path.clone()).collect(),
+        },
+        softness_edges: softness_bins.edges.clone(),
+        groups: group_reports,
+        arrhenius: arrhenius_fit,
+        arrhenius_note,
+        angell,
+        isoconf,
+    })
+}
+
+/// The report of one isoconfigurational ensemble.
+fn iso_report(
+    iso: &Isoconf,
+    model: &SoftnessModel,
+    options: &AnalyzeOptions,
+    groups: &[GroupReport],
+) -> Result<IsoReport, StudyError> {
+    if iso.frames.is_empty() {
+        return Err(StudyError::Input(format!(
+            "isoconfigurational ensemble of {} holds no finished frame",
+            iso.source
+        )));
+    }
+    let mut notes = Vec::new();
+    if !iso.is_complete() {
+        notes.push(format!(
+            "partial ensemble: {} of {} planned frames",
+            iso.frames.len(),
+            iso.frames_planned.len()
+        ));
+    }
+    let width = options.window.1 - options.window.0;
+    if options.window.0 != 0.0 || (iso.window - width).abs() > 1e-9 * width {
+        notes.push(format!(
+            "the ensemble's window [0, {}) differs from the report's P_R window [{}, {}): \
+             the ratios I_X / I_iso compare different windows",
+            iso.window, options.window.0, options.window.1
+        ));
+    }
+    let periodic_box = PeriodicBox::new(iso.box_size[0], iso.box_size[1])
+        .map_err(|e| StudyError::Input(format!("{}: box: {e}", iso.source)))?;
+    let per_frame: Vec<[Vec<f64>; 5]> = iso
+        .positions
+        .par_iter()
+        .map(|pos| {
+            let tess = Tessellation::new(pos, periodic_box)
+                .map_err(|e| StudyError::Input(format!("{}: {e}", iso.source)))?;
+            Ok(quantities_of(&tess, model)?.0)
+        })
+        .collect::<Result<_, StudyError>>()?;
+    let counts: Vec<u32> = iso.rearranged.iter().flatten().copied().collect();
+    let information = isoconf_information(&counts, iso.replicas as u32, options.isoconf_prior)?;
+    let propensity: Vec<f64> = counts
+        .iter()
+        .map(|&k| k as f64 / iso.replicas as f64)
+        .collect();
+    let correlations = (0..QUANTITY_NAMES.len())
+        .map(|q| {
+            let x: Vec<f64> = per_frame
+                .iter()
+                .flat_map(|f| f[q].iter().copied())
+                .collect();
+            let (xs, ps): (Vec<f64>, Vec<f64>) = x
+                .iter()
+                .zip(&propensity)
+                .filter(|(v, _)| v.is_finite())
+                .map(|(&v, &p)| (v, p))
+                .unzip();
+            let seed = options.seed ^ (q as u64) << 32;
+            IsoCorrelation {
+                name: QUANTITY_NAMES[q].to_string(),
+                pearson: bootstrap_correlation(
+                    &xs,
+                    &ps,
+                    CorrelationKind::Pearson,
+                    options.bootstrap,
+                    seed,
+                )
+                .expect("equal lengths"),
+                spearman: bootstrap_correlation(
+                    &xs,
+                    &ps,
+                    CorrelationKind::Spearman,
+                    options.bootstrap,
+                    seed,
+                )
+                .expect("equal lengths"),
+            }
+        })
+        .collect();
+    let t = iso.effective_temperature;
+    let group = groups
+        .iter()
+        .find(|g| (g.effective_temperature - t).abs() <= 1e-9 * t.abs().max(f64::MIN_POSITIVE));
+    if group.is_none() {
+        notes.push(format!(
+            "no analysed runs at T = {t}: Table 1 ratios need runs of the same state point"
+        ));
+    }
+    let table = group.map(|g| {
+        let ratio = |x: Option<f64>, y: f64| x.filter(|_| y > 0.0).map(|x| x / y);
+        let values: Vec<(String, Option<f64>)> = g
+            .quantities
+            .iter()
+            .map(|q| {
+                (
+                    q.name.clone(),
+                    q.information.as_ref().map(|i| i.information),
+                )
+            })
+            .collect();
+        InformationTable {
+            iso_over_h_max_plug_in: ratio(Some(information.plug_in), information.h_max),
+            iso_over_h_max: ratio(Some(information.recommended_information), information.h_max),
+            over_iso_plug_in: values
+                .iter()
+                .map(|(n, v)| (n.clone(), ratio(*v, information.plug_in)))
+                .collect(),
+            over_iso: values
+                .iter()
+                .map(|(n, v)| (n.clone(), ratio(*v, information.recommended_information)))
+                .collect(),
+            h_max: g.h_max,
+        }
+    });
+    Ok(IsoReport {
+        source: iso.source.clone(),
+        effective_temperature: t,
+        window: iso.window,
+        replicas: iso.replicas,
+        frames: iso.frames.clone(),
+        information,
+        correlations,
+        table,
+        notes,
+    })
+}

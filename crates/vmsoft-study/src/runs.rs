@@ -1,0 +1,141 @@
+//! Trajectories loaded for analysis.
+
+use std::path::{Path, PathBuf};
+
+use vmsoft_analysis::rearrangements::{filter_flip_backs, unwrap_positions, Participation};
+use vmsoft_geometry::{PeriodicBox, Tessellation};
+use vmsoft_io::Trajectory;
+
+use crate::StudyError;
+
+/// One run in memory: its frames (wrapped positions and image counters), its
+/// T1 log and the attributes the analysis needs.
+#[derive(Debug, Clone)]
+pub struct RunData {
+    /// The trajectory path as given.
+    pub path: PathBuf,
+    /// The run's resolved scene (TOML).
+    pub scene: String,
+    /// Number of cells.
+    pub n: usize,
+    /// Box sides.
+    pub box_size: [f64; 2],
+    /// Time step.
+    pub dt: f64,
+    /// `T`, or `T_eff = v0^2 / (2 mu Dr)` for active runs.
+    pub effective_temperature: f64,
+    /// Frame times.
+    pub times: Vec<f64>,
+    /// Wrapped positions per frame.
+    pub positions: Vec<Vec<[f64; 2]>>,
+    /// Image counters per frame.
+    pub images: Vec<Vec<[i32; 2]>>,
+    /// T1 event times.
+    pub t1_times: Vec<f64>,
+    /// T1 cells `[i, j, k, l]`: edge i-j lost, k-l gained.
+    pub t1_cells: Vec<[i32; 4]>,
+}
+
+impl RunData {
+    /// Load a trajectory with its positions, images and T1 log; a file that
+    /// lacks any of them is refused with the scene setting that records it.
+    pub fn load(path: &Path) -> Result<Self, StudyError> {
+        let traj = Trajectory::open(path)?;
+        let name = path.display();
+        if !traj.record.positions {
+            return Err(StudyError::Input(format!(
+                "{name}: the trajectory has no positions or image counters \
+                 (record them with output.record = [\"positions\", \"t1\", ...])"
+            )));
+        }
+        if !traj.record.t1 {
+            return Err(StudyError::Input(format!(
+                "{name}: the trajectory has no T1 log (record it with output.record = [..., \"t1\"])"
+            )));
+        }
+        let frames = traj.n_frames();
+        if frames < 2 {
+            return Err(StudyError::Input(format!(
+                "{name}: {frames} frame(s); the analysis needs at least 2"
+            )));
+        }
+        let times = traj.times()?;
+        let mut positions = Vec::with_capacity(frames);
+        let mut images = Vec::with_capacity(frames);
+        for f in 0..frames {
+            positions.push(traj.positions(f as isize)?);
+            images.push(traj.images(f as isize)?);
+        }
+        let t1 = traj.t1()?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            scene: traj.scene.clone(),
+            n: traj.n,
+            box_size: traj.box_size,
+            dt: traj.dt,
+            effective_temperature: traj.effective_temperature,
+            times,
+            positions,
+            images,
+            t1_times: t1.time,
+            t1_cells: t1.cells,
+        })
+    }
+
+    /// Number of frames.
+    pub fn n_frames(&self) -> usize {
+        self.times.len()
+    }
+
+    /// The span of time the T1 log covers: from the first to the last frame
+    /// (the engine logs every flip of the recorded part of the run).
+    pub fn coverage(&self) -> (f64, f64) {
+        (self.times[0], *self.times.last().unwrap())
+    }
+
+    /// The periodic box.
+    pub fn periodic_box(&self) -> Result<PeriodicBox, StudyError> {
+        PeriodicBox::new(self.box_size[0], self.box_size[1])
+            .map_err(|e| StudyError::Input(format!("{}: box: {e}", self.path.display())))
+    }
+
+    /// Tessellation of frame `f`.
+    pub fn tessellation(&self, f: usize) -> Result<Tessellation, StudyError> {
+        Tessellation::new(&self.positions[f], self.periodic_box()?)
+            .map_err(|e| StudyError::Input(format!("{}: frame {f}: {e}", self.path.display())))
+    }
+
+    /// Unwrapped positions of frame `f`.
+    pub fn unwrapped(&self, f: usize) -> Vec<[f64; 2]> {
+        unwrap_positions(&self.positions[f], &self.images[f], self.box_size)
+    }
+
+    /// Per-cell T1 participation times, after dropping flip-backs shorter
+    /// than `min_lifetime`; also returns the number of flip-back pairs removed.
+    pub fn participation(&self, min_lifetime: f64) -> Result<(Participation, usize), StudyError> {
+        let filter = filter_flip_backs(&self.t1_times, &self.t1_cells, min_lifetime)?;
+        let p =
+            Participation::from_events(self.n, &self.t1_times, &self.t1_cells, Some(&filter.kept))?;
+        Ok((p, filter.flip_backs))
+    }
+
+    /// The frame interval when frames are equally spaced (to 1e-9
+    /// relative), as relaxation functions need.
+    pub fn uniform_frame_interval(&self) -> Option<f64> {
+        let dt = self.times[1] - self.times[0];
+        let ok = dt > 0.0
+            && self
+                .times
+                .windows(2)
+                .all(|w| ((w[1] - w[0]) - dt).abs() <= 1e-9 * dt);
+        ok.then_some(dt)
+    }
+}
+
+/// Load several runs, in the given order (HDF5 serialises reads anyway).
+pub fn load_runs(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
+    if paths.is_empty() {
+        return Err(StudyError::Input("no trajectories given".to_string()));
+    }
+    paths.iter().map(|p| RunData::load(p)).collect()
+}
