@@ -11,6 +11,9 @@ use rayon::prelude::*;
 use crate::error::invalid;
 use crate::AnalysisError;
 
+/// A Delaunay edge as its ordered cell pair.
+type Edge = (i32, i32);
+
 /// Keep-mask of a T1 log after removing flip-backs, and how many were removed.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct FlipBackFilter {
@@ -53,8 +56,7 @@ pub fn filter_flip_backs(
     }
     let edge = |a: i32, b: i32| (a.min(b), a.max(b));
     // Latest kept event for each (lost edge, gained edge).
-    let mut open: std::collections::HashMap<((i32, i32), (i32, i32)), usize> =
-        std::collections::HashMap::new();
+    let mut open: std::collections::HashMap<(Edge, Edge), usize> = std::collections::HashMap::new();
     for (e, c) in cells.iter().enumerate() {
         if c.contains(&-1) {
             continue;
@@ -275,7 +277,10 @@ pub fn hop_indicator(
             "hop indicator: window must be > 0, got {w}"
         )));
     }
-    if times.windows(2).any(|p| !(p[1] > p[0])) {
+    if times
+        .windows(2)
+        .any(|p| p[1].partial_cmp(&p[0]) != Some(std::cmp::Ordering::Greater))
+    {
         return Err(invalid(
             "hop indicator: frame times must increase strictly".to_string(),
         ));

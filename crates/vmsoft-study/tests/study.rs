@@ -1,0 +1,393 @@
+//! The softness study end to end on small simulated runs: training,
+//! reproducibility, the report against independent computations, the
+//! isoconfigurational ensemble and its resumption, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use vmsoft_analysis::softness::SoftnessModel;
+use vmsoft_analysis::svm::{LinearSvm, Standardizer, SvmOptions};
+use vmsoft_analysis::training::LabelRule;
+use vmsoft_analysis::AnalysisError;
+use vmsoft_io::read_isoconf;
+use vmsoft_run::{run_scene, RunOptions, Scene};
+use vmsoft_study::isoconf::{isoconf, IsoconfOptions};
+use vmsoft_study::report::{analyze, AnalyzeOptions};
+use vmsoft_study::runs::{load_runs, RunData};
+use vmsoft_study::train::{train, TrainOptions};
+use vmsoft_study::StudyError;
+
+const SCENE: &str = r#"
+[system]
+n = 64
+p0 = 3.8
+ka = 2.0
+kp = 2.0
+[dynamics]
+kind = "thermal"
+temperature = 0.006
+dt = 0.02
+[run]
+steps = 12000
+equilibrate = 500
+seed = 3
+[output]
+every = 50
+record = ["positions", "t1"]
+"#;
+
+/// Simulate `SCENE` with overrides into `dir/name` (once per process).
+fn simulate(dir: &Path, name: &str, overrides: &[&str]) -> PathBuf {
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    let scene = Scene::parse(SCENE, &overrides).unwrap();
+    let out = dir.join(name);
+    run_scene(
+        &scene,
+        RunOptions {
+            output: out.clone(),
+            force: true,
+            resume: false,
+            progress: None,
+        },
+    )
+    .unwrap();
+    out
+}
+
+struct Fixture {
+    _dir: tempfile::TempDir,
+    cold: PathBuf,
+    cold_b: PathBuf,
+    hot: PathBuf,
+    no_t1: PathBuf,
+}
+
+fn fixture() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let cold = simulate(dir.path(), "cold.h5", &[]);
+        let cold_b = simulate(dir.path(), "cold_b.h5", &["run.seed=4"]);
+        let hot = simulate(dir.path(), "hot.h5", &["dynamics.temperature=0.009"]);
+        let no_t1 = simulate(
+            dir.path(),
+            "no_t1.h5",
+            &["output.record=[\"positions\"]", "run.steps=1000"],
+        );
+        Fixture {
+            cold,
+            cold_b,
+            hot,
+            no_t1,
+            _dir: dir,
+        }
+    })
+}
+
+fn small_options() -> TrainOptions {
+    TrainOptions {
+        labels: LabelRule::T1 {
+            positive_window: (4.0, 8.0),
+            quiet_window: 20.0,
+            min_lifetime: 0.0,
+        },
+        per_class: 200,
+        folds: 5,
+        seed: 11,
+        ..TrainOptions::default()
+    }
+}
+
+fn trained() -> &'static (SoftnessModel, Vec<RunData>) {
+    static M: OnceLock<(SoftnessModel, Vec<RunData>)> = OnceLock::new();
+    M.get_or_init(|| {
+        let f = fixture();
+        let runs = load_runs(&[f.cold.clone(), f.cold_b.clone()]).unwrap();
+        let (model, _) = train(&runs, &small_options(), None).unwrap();
+        (model, runs)
+    })
+}
+
+#[test]
+fn training_gives_a_consistent_model_file() {
+    let (model, runs) = trained();
+    assert_eq!(model.weights.len(), 34);
+    assert_eq!(model.training_runs.len(), 2);
+    let drawn: usize = model
+        .training_runs
+        .iter()
+        .map(|r| r.positives + r.negatives)
+        .sum();
+    assert_eq!(drawn, 400);
+    assert!(
+        model.cross_validation.accuracy > 0.55,
+        "softness should beat chance: {:?}",
+        model.cross_validation.accuracy
+    );
+    assert!(model.c_selection.is_some());
+    // The JSON round-trips exactly.
+    let back = SoftnessModel::from_json(&model.to_json()).unwrap();
+    assert!(
+        back.to_json() == model.to_json(),
+        "model JSON does not round-trip"
+    );
+    // Softness equals the SVM decision on features standardised by the model.
+    let set = vmsoft_study::train::build_training_set(runs, &small_options().labels, 200, 11, None)
+        .unwrap();
+    let s = model.softness(&set.features).unwrap();
+    let st = Standardizer::fit(&set.features, 34).unwrap();
+    for (a, b) in st.mean.iter().zip(&model.standardizer.mean) {
+        assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{a} vs {b}");
+    }
+    let z = st.transform(&set.features);
+    let svm = LinearSvm::fit(
+        &z,
+        34,
+        &set.labels,
+        &SvmOptions {
+            c: model.c,
+            seed: 11,
+            ..SvmOptions::default()
+        },
+    )
+    .unwrap();
+    let d = svm.decision_function(&z);
+    for (a, b) in s.iter().zip(&d) {
+        assert!((a - b).abs() < 1e-9 * (1.0 + b.abs()), "{a} vs {b}");
+    }
+}
+
+#[test]
+fn training_is_reproducible_for_any_thread_count() {
+    let f = fixture();
+    let runs = load_runs(&[f.cold.clone()]).unwrap();
+    let opts = TrainOptions {
+        c: Some(0.1),
+        ..small_options()
+    };
+    let fit = |threads: usize| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| train(&runs, &opts, None).unwrap().0.to_json())
+    };
+    let one = fit(1);
+    assert!(one == fit(2), "1 and 2 threads differ");
+    let other_seed = train(
+        &runs,
+        &TrainOptions {
+            seed: 12,
+            ..opts.clone()
+        },
+        None,
+    )
+    .unwrap()
+    .0;
+    assert_ne!(other_seed.to_json(), one);
+}
+
+#[test]
+fn report_rate_matches_the_t1_log() {
+    let (model, _) = trained();
+    let f = fixture();
+    let runs = load_runs(&[f.cold.clone(), f.cold_b.clone(), f.hot.clone()]).unwrap();
+    let options = AnalyzeOptions {
+        stride: 4,
+        bootstrap: 20,
+        ..AnalyzeOptions::default()
+    };
+    let report = analyze(&runs, model, &[], &options, None).unwrap();
+    assert_eq!(report.groups.len(), 2, "two temperatures");
+    let cold = &report.groups[0];
+    assert_eq!(cold.runs.len(), 2);
+    // Independent <P_R>: a cell rearranges at origin t if one of its T1s
+    // lies in [t, t + 4); origins every 4th frame inside the run.
+    let mut hits = 0usize;
+    let mut samples = 0usize;
+    for run in &runs[..2] {
+        let t_end = *run.times.last().unwrap();
+        for f in (0..run.times.len()).step_by(4) {
+            let t = run.times[f];
+            if t + 4.0 > t_end + 1e-9 {
+                continue;
+            }
+            for i in 0..run.n as i32 {
+                samples += 1;
+                let hit = run
+                    .t1_times
+                    .iter()
+                    .zip(&run.t1_cells)
+                    .any(|(&te, c)| te >= t && te < t + 4.0 && c.contains(&i));
+                hits += hit as usize;
+            }
+        }
+    }
+    assert_eq!(cold.samples, samples);
+    let want = hits as f64 / samples as f64;
+    assert!((cold.mean_rate.unwrap() - want).abs() < 1e-15);
+    assert_eq!(cold.rate_by_softness.total_events() as usize, hits);
+    let s_info = cold.quantities[0].information.as_ref().unwrap();
+    assert!(s_info.information > 0.0 && s_info.information < s_info.h_max);
+    assert!(report.arrhenius.is_some(), "{:?}", report.arrhenius_note);
+    assert_eq!(report.angell.len(), 2);
+    let relax = cold.relaxation.as_ref().expect("uniform frames");
+    assert!(
+        relax.overlap.values[0] <= 1.0 && relax.msd.values.windows(2).all(|w| w[1] >= w[0] * 0.5)
+    );
+    // The JSON is valid and complete.
+    let v: serde_json::Value = serde_json::from_str(&report.to_json()).unwrap();
+    assert_eq!(v["format"], "vmsoft-analysis-report");
+    assert_eq!(
+        v["groups"][0]["feature_correlations"]
+            .as_array()
+            .unwrap()
+            .len(),
+        34
+    );
+}
+
+#[test]
+fn isoconf_is_reproducible_and_resumes() {
+    let f = fixture();
+    let dir = tempfile::tempdir().unwrap();
+    let options = IsoconfOptions {
+        frames: vec![10, -1],
+        replicas: 3,
+        window: 2.0,
+        seed: 5,
+        min_lifetime: 0.0,
+    };
+    let whole = dir.path().join("whole.h5");
+    let a = isoconf(&f.cold, &whole, &options, false, false, None).unwrap();
+    assert!(a.is_complete());
+    assert_eq!(a.frames, vec![10, 240]);
+    assert!(a.rearranged.iter().flatten().all(|&k| k <= 3));
+    assert!(
+        a.events.iter().sum::<u64>() > 0,
+        "some T1s in 3 x 2 tau at T = 0.006"
+    );
+    // Interrupt after the first frame, then resume.
+    let part = dir.path().join("part.h5");
+    let stop = |p: &vmsoft_study::Progress| p.done < 3;
+    let err = isoconf(&f.cold, &part, &options, false, false, Some(&stop)).unwrap_err();
+    assert!(matches!(err, StudyError::Interrupted(_)), "{err}");
+    assert_eq!(read_isoconf(&part).unwrap().frames, vec![10]);
+    let refused = isoconf(&f.cold, &part, &options, false, false, None).unwrap_err();
+    assert!(refused.to_string().contains("--resume"), "{refused}");
+    let b = isoconf(&f.cold, &part, &options, true, false, None).unwrap();
+    assert_eq!(
+        a,
+        Isoconf {
+            source: a.source.clone(),
+            ..b
+        }
+    );
+    // Resuming with other options is refused.
+    let other = IsoconfOptions {
+        replicas: 4,
+        ..options.clone()
+    };
+    assert!(isoconf(&f.cold, &part, &other, true, false, None).is_err());
+    // The report uses the ensemble.
+    let (model, _) = trained();
+    let runs = load_runs(&[f.cold.clone(), f.cold_b.clone()]).unwrap();
+    let options = AnalyzeOptions {
+        window: (0.0, 2.0),
+        stride: 8,
+        bootstrap: 10,
+        ..AnalyzeOptions::default()
+    };
+    let report = analyze(&runs, model, &[a], &options, None).unwrap();
+    let iso = &report.isoconf[0];
+    assert_eq!(iso.information.replicas, 3);
+    assert!(iso.table.is_some(), "{:?}", iso.notes);
+    assert_eq!(iso.correlations.len(), 5);
+}
+
+use vmsoft_io::Isoconf;
+
+#[test]
+fn bad_input_is_refused_with_a_clear_message() {
+    let f = fixture();
+    let err = RunData::load(&f.no_t1).unwrap_err().to_string();
+    assert!(err.contains("no T1 log"), "{err}");
+
+    let runs = load_runs(&[f.cold.clone()]).unwrap();
+    let too_many = TrainOptions {
+        per_class: 1_000_000,
+        ..small_options()
+    };
+    let err = train(&runs, &too_many, None).unwrap_err();
+    assert!(
+        matches!(err, StudyError::Analysis(AnalysisError::TooFewSamples(_))),
+        "{err}"
+    );
+    assert!(err.to_string().contains("rearranging"), "{err}");
+
+    let (model, _) = trained();
+    let mut other = model.clone();
+    other.feature_set = "someone-elses-features".into();
+    let err = analyze(&runs, &other, &[], &AnalyzeOptions::default(), None).unwrap_err();
+    assert!(err.to_string().contains("someone-elses-features"), "{err}");
+
+    let long = AnalyzeOptions {
+        window: (0.0, 1e6),
+        ..AnalyzeOptions::default()
+    };
+    let err = analyze(&runs, model, &[], &long, None).unwrap_err();
+    assert!(
+        err.to_string().contains("no (cell, origin) samples"),
+        "{err}"
+    );
+
+    let empty = AnalyzeOptions {
+        window: (4.0, 4.0),
+        ..AnalyzeOptions::default()
+    };
+    assert!(analyze(&runs, model, &[], &empty, None).is_err());
+
+    // A truncated ensemble file.
+    let dir = tempfile::tempdir().unwrap();
+    let iso = dir.path().join("iso.h5");
+    isoconf(
+        &f.cold,
+        &iso,
+        &IsoconfOptions {
+            frames: vec![0],
+            replicas: 1,
+            window: 0.5,
+            seed: 0,
+            min_lifetime: 0.0,
+        },
+        false,
+        false,
+        None,
+    )
+    .unwrap();
+    let bytes = std::fs::read(&iso).unwrap();
+    std::fs::write(&iso, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(read_isoconf(&iso).is_err());
+    let err = isoconf(
+        &f.cold,
+        &iso,
+        &IsoconfOptions {
+            frames: vec![999],
+            replicas: 1,
+            window: 0.5,
+            seed: 0,
+            min_lifetime: 0.0,
+        },
+        false,
+        true,
+        None,
+    )
+    .unwrap_err();
+    assert!(
+        err.to_string().contains("frame 999 does not exist"),
+        "{err}"
+    );
+    // A model file of another format.
+    let err = SoftnessModel::from_json("{\"format\": \"x\"}").unwrap_err();
+    assert!(err.to_string().contains("format is `x`"), "{err}");
+}
