@@ -1,0 +1,211 @@
+//! `vmsoft train`, `vmsoft isoconf` and `vmsoft analyze` as a user runs them:
+//! a small study end to end, identical results for any thread count, and
+//! clear errors for bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn vmsoft() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_vmsoft"))
+}
+
+const SCENE: &str = r#"
+[system]
+n = 64
+p0 = 3.8
+ka = 2.0
+kp = 2.0
+[dynamics]
+kind = "thermal"
+temperature = 0.006
+dt = 0.02
+[run]
+steps = 12000
+equilibrate = 500
+seed = 9
+[output]
+every = 50
+record = ["positions", "t1"]
+"#;
+
+fn run(args: &[&str]) -> Output {
+    vmsoft().args(args).output().unwrap()
+}
+
+fn ok(args: &[&str]) -> Output {
+    let out = run(args);
+    assert!(
+        out.status.success(),
+        "vmsoft {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn fails_with(args: &[&str], message: &str) {
+    let out = run(args);
+    assert!(!out.status.success(), "vmsoft {args:?} should fail");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(message), "vmsoft {args:?}: {err}");
+}
+
+fn simulate(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
+    let scene = dir.join("scene.toml");
+    std::fs::write(&scene, SCENE).unwrap();
+    let out = dir.join(name);
+    let mut args = vec![
+        "simulate",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "-q",
+    ];
+    for e in extra {
+        args.push("--set");
+        args.push(e);
+    }
+    ok(&args);
+    out
+}
+
+#[test]
+fn a_small_study_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let run_a = simulate(dir.path(), "a.h5", &[]);
+    let run_b = simulate(dir.path(), "b.h5", &["dynamics.temperature=0.008"]);
+    let (a, b) = (run_a.to_str().unwrap(), run_b.to_str().unwrap());
+    let model = dir.path().join("m.json");
+    let m = model.to_str().unwrap();
+    let train = |threads: &str, out: &str| {
+        ok(&[
+            "train",
+            a,
+            "-o",
+            out,
+            "--per-class",
+            "150",
+            "--folds",
+            "5",
+            "--quiet-window",
+            "20",
+            "--seed",
+            "3",
+            "--threads",
+            threads,
+            "--force",
+            "-q",
+        ])
+    };
+    train("1", m);
+    let model2 = dir.path().join("m2.json");
+    train("2", model2.to_str().unwrap());
+    assert_eq!(
+        std::fs::read(&model).unwrap(),
+        std::fs::read(&model2).unwrap(),
+        "the model must not depend on the thread count"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&model).unwrap()).unwrap();
+    assert_eq!(json["feature_names"].as_array().unwrap().len(), 34);
+    assert_eq!(json["per_class"], 150);
+
+    let iso = dir.path().join("iso.h5");
+    let i = iso.to_str().unwrap();
+    ok(&[
+        "isoconf",
+        a,
+        "--frames",
+        "20,-1",
+        "--replicas",
+        "3",
+        "--window",
+        "2",
+        "-o",
+        i,
+        "-q",
+    ]);
+    fails_with(
+        &[
+            "isoconf",
+            a,
+            "--frames",
+            "20,-1",
+            "--replicas",
+            "3",
+            "--window",
+            "2",
+            "-o",
+            i,
+        ],
+        "--resume",
+    );
+
+    let report = dir.path().join("r.json");
+    let r = report.to_str().unwrap();
+    let out = ok(&[
+        "analyze",
+        a,
+        b,
+        "--model",
+        m,
+        "-o",
+        r,
+        "--iso",
+        i,
+        "--window",
+        "0,2",
+        "--stride",
+        "4",
+        "--bootstrap",
+        "20",
+    ]);
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert!(text.contains("report written"), "{text}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(report["format"], "vmsoft-analysis-report");
+    assert_eq!(report["groups"].as_array().unwrap().len(), 2);
+    assert!(report["arrhenius"].is_object());
+    assert_eq!(report["isoconf"][0]["replicas"], 3);
+    fails_with(&["analyze", a, "--model", m, "-o", r], "--force");
+}
+
+#[test]
+fn bad_input_gets_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let no_t1 = simulate(
+        dir.path(),
+        "no_t1.h5",
+        &["output.record=[\"positions\"]", "run.steps=500"],
+    );
+    let out = dir.path().join("m.json");
+    let o = out.to_str().unwrap();
+    fails_with(&["train", no_t1.to_str().unwrap(), "-o", o], "no T1 log");
+    let run_a = simulate(dir.path(), "a.h5", &["run.steps=2000"]);
+    let a = run_a.to_str().unwrap();
+    fails_with(&["train", a, "-o", o], "4000 of each were requested");
+    fails_with(
+        &["train", a, "-o", o, "--labels", "magic"],
+        "choose t1 or hop",
+    );
+    fails_with(&["train", a, "-o", o, "--c=-1"], "--c must be > 0");
+    fails_with(
+        &["train", a, "-o", o, "--positive-window", "4"],
+        "expected A,B",
+    );
+    fails_with(&["train", "missing.h5", "-o", o], "missing.h5");
+    assert!(!out.exists(), "no model is written on failure");
+
+    let bad_model = dir.path().join("bad.json");
+    std::fs::write(&bad_model, "{\"format\": \"vmsoft-softness-model\"}").unwrap();
+    let b = bad_model.to_str().unwrap();
+    let r = dir.path().join("r.json");
+    fails_with(
+        &["analyze", a, "--model", b, "-o", r.to_str().unwrap()],
+        "format_version",
+    );
+    fails_with(
+        &["isoconf", a, "--frames", "x", "-o", r.to_str().unwrap()],
+        "not a frame index",
+    );
+}
