@@ -1,1 +1,407 @@
-//! (in progress)
+//! Single-cell relaxation functions and the relaxation time `tau_alpha`
+//! (the paper's Sec. III E and Fig. "StrDyn"(c), where
+//! `Q(tau_alpha) = 1/e`; `docs/physics.md` sec. 8).
+//!
+//! Input is a trajectory of *unwrapped* cell positions (periodic images
+//! already undone), `frames[t][i]` the position of cell `i` in frame `t`,
+//! with all frames equally spaced in time by `frame_interval` (in the
+//! simulation's time unit; a lag of `l` frames is the time `l *
+//! frame_interval`). Every correlator is averaged over all time origins
+//! `t0 = 0, ..., F - 1 - l` and over the `N` cells:
+//!
+//! - [`self_intermediate_scattering`]:
+//!   `F_s(k, t) = < (1/N) sum_i cos(k . dr_i(t)) >`, averaged over the
+//!   direction of `k` exactly, which in 2D gives `J0(k |dr_i(t)|)`;
+//! - [`self_overlap`]: `Q(t) = < (1/N) sum_i Theta(a - |dr_i(t)|) >`;
+//! - [`mean_squared_displacement`]: `< (1/N) sum_i |dr_i(t)|^2 >`;
+//!
+//! with `dr_i(t) = r_i(t0 + t) - r_i(t0)`. In 2D, long-wavelength
+//! (Mermin-Wagner) fluctuations move whole regions and blur these measures;
+//! all three accept cage neighbours and then use the cage-relative
+//! displacement `dr_i - (1/|C_i|) sum_{j in C_i} dr_j` over the same
+//! interval, `C_i` the Voronoi neighbours of `i` at the time origin.
+//! [`relaxation_time`] reads `tau_alpha` off a correlator.
+
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::invalid;
+use crate::AnalysisError;
+
+/// Cage neighbours of every cell in one frame, in compressed sparse rows:
+/// the neighbours of cell `i` are `cells[start[i]..start[i + 1]]` (its
+/// Voronoi neighbours in that frame). `start` has `N + 1` entries,
+/// `start[0] = 0`, `start[N] = cells.len()`.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CageNeighbours {
+    /// Row offsets into `cells`, `N + 1` non-decreasing values.
+    pub start: Vec<usize>,
+    /// Neighbour indices, concatenated over cells.
+    pub cells: Vec<u32>,
+}
+
+impl CageNeighbours {
+    /// Builds the rows from one neighbour list per cell.
+    pub fn from_lists(lists: &[Vec<u32>]) -> Self {
+        let mut start = Vec::with_capacity(lists.len() + 1);
+        let mut cells = Vec::with_capacity(lists.iter().map(Vec::len).sum());
+        start.push(0);
+        for list in lists {
+            cells.extend_from_slice(list);
+            start.push(cells.len());
+        }
+        Self { start, cells }
+    }
+
+    /// Number of cells (rows).
+    pub fn n_cells(&self) -> usize {
+        self.start.len().saturating_sub(1)
+    }
+
+    /// The neighbours of cell `i`.
+    pub fn neighbours(&self, i: usize) -> &[u32] {
+        &self.cells[self.start[i]..self.start[i + 1]]
+    }
+
+    fn validate(&self, n_cells: usize, frame: usize) -> Result<(), AnalysisError> {
+        if self.start.len() != n_cells + 1 {
+            return Err(invalid(format!(
+                "cage neighbours of frame {frame}: {} row offsets for {n_cells} cells (need {})",
+                self.start.len(),
+                n_cells + 1
+            )));
+        }
+        if self.start[0] != 0
+            || self.start[n_cells] != self.cells.len()
+            || self.start.windows(2).any(|w| w[0] > w[1])
+        {
+            return Err(invalid(format!(
+                "cage neighbours of frame {frame}: row offsets must rise from 0 to {}",
+                self.cells.len()
+            )));
+        }
+        if let Some(&bad) = self.cells.iter().find(|&&c| c as usize >= n_cells) {
+            return Err(invalid(format!(
+                "cage neighbours of frame {frame}: cell index {bad} out of range for {n_cells} cells"
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// A time correlation function sampled at a set of lags.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Correlator {
+    /// Lags in frames, in the order requested.
+    pub lag_frames: Vec<usize>,
+    /// Lags in time units, `lag_frames * frame_interval`.
+    pub lag_times: Vec<f64>,
+    /// The correlator at each lag, averaged over cells and time origins.
+    pub values: Vec<f64>,
+    /// Number of time origins averaged at each lag, `F - lag`.
+    pub origins: Vec<usize>,
+    /// Whether cage-relative displacements were used.
+    pub cage_relative: bool,
+}
+
+/// Bessel function of the first kind of order zero, `J0(x)`, absolute
+/// accuracy about `1e-15`: the power series
+/// `sum_k (-x^2/4)^k / (k!)^2` for `|x| <= 2`; Miller's backward recurrence
+/// `J_{n-1} = (2n/x) J_n - J_{n+1}` normalised by
+/// `J0 + 2 sum_k J_2k = 1` for `2 < |x| < 25`; Hankel's asymptotic
+/// expansion `sqrt(2/(pi x)) [P cos(x - pi/4) - Q sin(x - pi/4)]` beyond.
+/// It is the angular average of `cos(k . r)` over directions of `k` in 2D:
+/// `(1/2pi) int cos(k r cos phi) dphi = J0(k r)`.
+pub fn bessel_j0(x: f64) -> f64 {
+    let x = x.abs();
+    if x.is_nan() {
+        return f64::NAN;
+    }
+    if x.is_infinite() {
+        return 0.0;
+    }
+    if x <= 2.0 {
+        let q = -0.25 * x * x;
+        let (mut term, mut sum) = (1.0f64, 1.0f64);
+        for k in 1..40 {
+            term *= q / ((k * k) as f64);
+            sum += term;
+            if term.abs() < 1e-17 {
+                break;
+            }
+        }
+        sum
+    } else if x < 25.0 {
+        // Start far above x, where J_m(x) is negligible; m even.
+        let m = 2 * ((1.5 * x) as usize / 2 + 20);
+        let (mut j_next, mut j) = (0.0f64, 1e-30f64);
+        let mut norm = 2.0 * j;
+        for n in (1..=m).rev() {
+            let j_prev = (2.0 * n as f64 / x) * j - j_next;
+            j_next = j;
+            j = j_prev;
+            if (n - 1) % 2 == 0 && n > 1 {
+                norm += 2.0 * j;
+            }
+            if j.abs() > 1e200 {
+                j *= 1e-200;
+                j_next *= 1e-200;
+                norm *= 1e-200;
+            }
+        }
+        j / (norm + j)
+    } else {
+        let y = 8.0 * x;
+        let (mut p, mut q) = (1.0f64, 0.0f64);
+        let mut term = 1.0f64;
+        for k in 1..200usize {
+            let next = term * ((2 * k - 1) * (2 * k - 1)) as f64 / (k as f64 * y);
+            if next >= term || next < 1e-18 {
+                break;
+            }
+            term = next;
+            // P = t0 - t2 + t4 - ...; Q = -t1 + t3 - t5 + ...
+            if k % 2 == 0 {
+                p += if (k / 2) % 2 == 0 { term } else { -term };
+            } else {
+                q += if k.div_ceil(2) % 2 == 0 { term } else { -term };
+            }
+        }
+        let (s, c) = x.sin_cos();
+        let r = std::f64::consts::FRAC_1_SQRT_2;
+        let cos_chi = (c + s) * r;
+        let sin_chi = (s - c) * r;
+        (2.0 / (std::f64::consts::PI * x)).sqrt() * (p * cos_chi - q * sin_chi)
+    }
+}
+
+/// Checks the trajectory and returns the number of cells.
+fn validate(
+    frames: &[Vec<[f64; 2]>],
+    frame_interval: f64,
+    lags: &[usize],
+    cage: Option<&[CageNeighbours]>,
+) -> Result<usize, AnalysisError> {
+    if frames.is_empty() {
+        return Err(AnalysisError::TooFewSamples(
+            "relaxation: the trajectory has no frames".into(),
+        ));
+    }
+    let n = frames[0].len();
+    if n == 0 {
+        return Err(AnalysisError::TooFewSamples(
+            "relaxation: the trajectory has no cells".into(),
+        ));
+    }
+    if let Some(t) = frames.iter().position(|f| f.len() != n) {
+        return Err(invalid(format!(
+            "relaxation: frame {t} has {} cells, frame 0 has {n}",
+            frames[t].len()
+        )));
+    }
+    if !(frame_interval.is_finite() && frame_interval > 0.0) {
+        return Err(invalid(format!(
+            "relaxation: the frame interval must be finite and positive, got {frame_interval}"
+        )));
+    }
+    if let Some(&lag) = lags.iter().find(|&&l| l >= frames.len()) {
+        return Err(invalid(format!(
+            "relaxation: lag {lag} frames needs more than the {} frames given",
+            frames.len()
+        )));
+    }
+    if let Some(cage) = cage {
+        if cage.len() != frames.len() {
+            return Err(invalid(format!(
+                "relaxation: {} cage neighbour lists for {} frames (need one per frame)",
+                cage.len(),
+                frames.len()
+            )));
+        }
+        for (t, c) in cage.iter().enumerate() {
+            c.validate(n, t)?;
+        }
+    }
+    Ok(n)
+}
+
+/// Averages `f(dr)` over cells and time origins for every lag; parallel over
+/// time origins, combined in origin order (deterministic for any number of
+/// threads).
+fn correlate<F>(
+    frames: &[Vec<[f64; 2]>],
+    frame_interval: f64,
+    lags: &[usize],
+    cage: Option<&[CageNeighbours]>,
+    f: F,
+) -> Result<Correlator, AnalysisError>
+where
+    F: Fn(f64, f64) -> f64 + Sync,
+{
+    let n = validate(frames, frame_interval, lags, cage)?;
+    let mut values = Vec::with_capacity(lags.len());
+    let mut origins = Vec::with_capacity(lags.len());
+    for &lag in lags {
+        let n_origins = frames.len() - lag;
+        let per_origin: Vec<f64> = (0..n_origins)
+            .into_par_iter()
+            .map(|t0| {
+                let (a, b) = (&frames[t0], &frames[t0 + lag]);
+                let sum: f64 = match cage {
+                    None => (0..n)
+                        .map(|i| f(b[i][0] - a[i][0], b[i][1] - a[i][1]))
+                        .sum(),
+                    Some(cage) => {
+                        let nb = &cage[t0];
+                        let dr: Vec<[f64; 2]> = (0..n)
+                            .map(|i| [b[i][0] - a[i][0], b[i][1] - a[i][1]])
+                            .collect();
+                        (0..n)
+                            .map(|i| {
+                                let list = nb.neighbours(i);
+                                if list.is_empty() {
+                                    return f(dr[i][0], dr[i][1]);
+                                }
+                                let (mut mx, mut my) = (0.0, 0.0);
+                                for &j in list {
+                                    mx += dr[j as usize][0];
+                                    my += dr[j as usize][1];
+                                }
+                                let inv = 1.0 / list.len() as f64;
+                                f(dr[i][0] - mx * inv, dr[i][1] - my * inv)
+                            })
+                            .sum()
+                    }
+                };
+                sum / n as f64
+            })
+            .collect();
+        values.push(per_origin.iter().sum::<f64>() / n_origins as f64);
+        origins.push(n_origins);
+    }
+    Ok(Correlator {
+        lag_frames: lags.to_vec(),
+        lag_times: lags.iter().map(|&l| l as f64 * frame_interval).collect(),
+        values,
+        origins,
+        cage_relative: cage.is_some(),
+    })
+}
+
+/// Self-intermediate scattering function (`docs/physics.md` sec. 8):
+/// `F_s(k, t) = < (1/N) sum_i J0(k |dr_i(t)|) >`, the 2D average of
+/// `cos(k . dr_i)` over the directions of a wave vector of modulus `k`,
+/// averaged over cells and all time origins. `frames` are unwrapped
+/// positions spaced by `frame_interval`; `lags` in frames (each smaller than
+/// the number of frames; give them increasing for [`relaxation_time`]);
+/// `cage`, when given, holds one [`CageNeighbours`] per frame (the
+/// neighbours at that frame, used when it is a time origin) and switches to
+/// cage-relative displacements (cells without neighbours keep their own
+/// displacement). The usual `k = 2 pi / sigma` with `sigma` the cell
+/// spacing (`~1` at unit density).
+pub fn self_intermediate_scattering(
+    frames: &[Vec<[f64; 2]>],
+    frame_interval: f64,
+    k: f64,
+    lags: &[usize],
+    cage: Option<&[CageNeighbours]>,
+) -> Result<Correlator, AnalysisError> {
+    if !k.is_finite() {
+        return Err(invalid(format!("wave number must be finite, got {k}")));
+    }
+    correlate(frames, frame_interval, lags, cage, |dx, dy| {
+        bessel_j0(k * (dx * dx + dy * dy).sqrt())
+    })
+}
+
+/// Self-overlap (paper Fig. "StrDyn"(c), `Q(tau_alpha) = 1/e`):
+/// `Q(t) = < (1/N) sum_i Theta(a - |dr_i(t)|) >`, the fraction of cells
+/// that moved less than `a = cutoff` (strictly; the paper's choice is
+/// `a = 0.5` cell spacings at unit density). Arguments as for
+/// [`self_intermediate_scattering`].
+pub fn self_overlap(
+    frames: &[Vec<[f64; 2]>],
+    frame_interval: f64,
+    cutoff: f64,
+    lags: &[usize],
+    cage: Option<&[CageNeighbours]>,
+) -> Result<Correlator, AnalysisError> {
+    if !(cutoff.is_finite() && cutoff > 0.0) {
+        return Err(invalid(format!(
+            "overlap cutoff must be finite and positive, got {cutoff}"
+        )));
+    }
+    let a2 = cutoff * cutoff;
+    correlate(frames, frame_interval, lags, cage, |dx, dy| {
+        if dx * dx + dy * dy < a2 {
+            1.0
+        } else {
+            0.0
+        }
+    })
+}
+
+/// Mean squared displacement `< (1/N) sum_i |dr_i(t)|^2 >` (`4 D t` for
+/// diffusion in 2D). Arguments as for [`self_intermediate_scattering`].
+pub fn mean_squared_displacement(
+    frames: &[Vec<[f64; 2]>],
+    frame_interval: f64,
+    lags: &[usize],
+    cage: Option<&[CageNeighbours]>,
+) -> Result<Correlator, AnalysisError> {
+    correlate(frames, frame_interval, lags, cage, |dx, dy| {
+        dx * dx + dy * dy
+    })
+}
+
+/// Lags roughly evenly spaced in `log t`: `round(10^(j / per_decade))` for
+/// `j = 0, 1, ...`, duplicates removed, up to `max_lag`, and `max_lag`
+/// itself appended when the sequence does not hit it; starts at 1, strictly
+/// increasing, empty for `max_lag = 0`. `per_decade = 0` is taken as 1.
+pub fn log_spaced_lags(max_lag: usize, per_decade: usize) -> Vec<usize> {
+    let per_decade = per_decade.max(1) as f64;
+    let mut lags: Vec<usize> = Vec::new();
+    if max_lag == 0 {
+        return lags;
+    }
+    for j in 0.. {
+        let lag = 10f64.powf(j as f64 / per_decade).round() as usize;
+        if lag > max_lag {
+            break;
+        }
+        if lags.last() != Some(&lag) {
+            lags.push(lag);
+        }
+    }
+    if lags.last() != Some(&max_lag) {
+        lags.push(max_lag);
+    }
+    lags
+}
+
+/// Relaxation time: the first time the correlator falls to `threshold` or
+/// below (paper Fig. "StrDyn"(c): `Q(tau_alpha) = 1/e`, so use
+/// `threshold = exp(-1)`), interpolated linearly in `log t` between the
+/// bracketing lags `t1 < t2` (`values(t1) > threshold >= values(t2)`):
+/// `ln tau = ln t1 + (v1 - threshold)/(v1 - v2) (ln t2 - ln t1)`; linearly
+/// in `t` when `t1 = 0`. Assumes increasing lags. `None` if it never falls
+/// to the threshold or already is at or below it at the first lag (faster
+/// than the sampling).
+pub fn relaxation_time(correlator: &Correlator, threshold: f64) -> Option<f64> {
+    let v = &correlator.values;
+    let t = &correlator.lag_times;
+    let i = v.iter().position(|&x| x <= threshold)?;
+    if i == 0 || i >= t.len() {
+        return None;
+    }
+    let (t1, t2, v1, v2) = (t[i - 1], t[i], v[i - 1], v[i]);
+    if v1.is_nan() || v1 <= threshold || t2.is_nan() || t2 <= t1 {
+        return None;
+    }
+    let frac = (v1 - threshold) / (v1 - v2);
+    if t1 > 0.0 {
+        Some((t1.ln() + frac * (t2.ln() - t1.ln())).exp())
+    } else {
+        Some(t1 + frac * (t2 - t1))
+    }
+}
