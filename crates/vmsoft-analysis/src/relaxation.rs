@@ -105,7 +105,7 @@ pub struct Correlator {
 }
 
 /// Bessel function of the first kind of order zero, `J0(x)`, absolute
-/// accuracy about `1e-15`: the power series
+/// error below `5e-15` (tested on `[0, 60]` and beyond): the power series
 /// `sum_k (-x^2/4)^k / (k!)^2` for `|x| <= 2`; Miller's backward recurrence
 /// `J_{n-1} = (2n/x) J_n - J_{n+1}` normalised by
 /// `J0 + 2 sum_k J_2k = 1` for `2 < |x| < 25`; Hankel's asymptotic
