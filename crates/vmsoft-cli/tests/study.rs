@@ -165,7 +165,7 @@ fn a_small_study_end_to_end() {
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(report["format"], "vmsoft-analysis-report");
     assert_eq!(report["groups"].as_array().unwrap().len(), 2);
-    assert!(report["arrhenius"].is_object());
+    assert!(report["arrhenius"][0]["fit"].is_object());
     assert_eq!(report["isoconf"][0]["replicas"], 3);
     fails_with(&["analyze", a, "--model", m, "-o", r], "--force");
 }

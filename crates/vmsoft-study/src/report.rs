@@ -196,9 +196,13 @@ pub struct RelaxationReport {
     pub tau_alpha_scattering_cage: Option<f64>,
 }
 
-/// Everything measured at one temperature.
+/// Everything measured at one state point: one model family at one temperature.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct GroupReport {
+    /// The model family: dynamics kind and cell parameters, everything of
+    /// the scene but the temperature (or `v0`), seeds and output (see
+    /// [`family_of`]). Arrhenius fits run over the temperatures of a family.
+    pub family: String,
     /// `T` or `T_eff` of the group's runs.
     pub effective_temperature: f64,
     /// The resolved scene of the group's first run.
@@ -272,6 +276,8 @@ pub struct InformationTable {
 pub struct IsoReport {
     /// The source trajectory.
     pub source: String,
+    /// Its model family (see [`GroupReport::family`]).
+    pub family: String,
     /// Its `T` or `T_eff`.
     pub effective_temperature: f64,
     /// Replica window.
@@ -290,9 +296,22 @@ pub struct IsoReport {
     pub notes: Vec<String>,
 }
 
+/// The Arrhenius decomposition of one model family.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ArrheniusFamily {
+    /// The family (see [`GroupReport::family`]).
+    pub family: String,
+    /// The fit over the family's temperatures; `null` with fewer than two.
+    pub fit: Option<ArrheniusFit>,
+    /// Why `fit` is missing, if it is.
+    pub note: Option<String>,
+}
+
 /// One point of the Angell plot (paper Fig. "StrDyn" c).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct AngellPoint {
+    /// The model family.
+    pub family: String,
     /// `T` or `T_eff`.
     pub effective_temperature: f64,
     /// Measured `tau_alpha` from `Q(t) = 1/e`.
@@ -320,12 +339,10 @@ pub struct Report {
     pub model: ModelSummary,
     /// Edges of the common softness bins.
     pub softness_edges: Vec<f64>,
-    /// One entry per temperature, in increasing temperature.
+    /// One entry per state point, by family and increasing temperature.
     pub groups: Vec<GroupReport>,
-    /// Arrhenius decomposition over the groups; `null` with fewer than two.
-    pub arrhenius: Option<ArrheniusFit>,
-    /// Why `arrhenius` is missing, if it is.
-    pub arrhenius_note: Option<String>,
+    /// Arrhenius decomposition of each model family over its temperatures.
+    pub arrhenius: Vec<ArrheniusFamily>,
     /// Angell-plot data, one point per group.
     pub angell: Vec<AngellPoint>,
     /// Isoconfigurational ensembles.
@@ -456,21 +473,57 @@ fn rate_at(rate: &BinnedRate, s: f64) -> Option<f64> {
     Some((l0 + (l1 - l0) * (s - c0) / (c1 - c0)).exp())
 }
 
-/// Temperature groups: runs whose `T` agree to 1e-9 relative, by increasing `T`.
-fn group_runs(runs: &[RunData]) -> Vec<Vec<usize>> {
+/// The model family of a resolved scene: the dynamics kind and every cell
+/// parameter (`n`, `p0`, `a0`, `ka`, `kp`, species, mobility, `Dr`, time
+/// step), leaving out what varies along a temperature series (`T`, `v0`) and
+/// what does not change the physics (seeds, lengths, output).
+pub fn family_of(scene: &str) -> String {
+    match vmsoft_run::Scene::parse(scene, &[]) {
+        Ok(s) => {
+            let sys = &s.system;
+            let d = &s.dynamics;
+            let mut f = format!(
+                "{:?}, n = {}, p0 = {}, a0 = {}, ka = {}, kp = {}, mu = {}, dt = {}",
+                d.kind, sys.n, sys.p0, sys.a0, sys.ka, sys.kp, d.mu, d.dt
+            )
+            .to_lowercase();
+            if let Some(sp) = &sys.species {
+                f += &format!(
+                    ", species = {{fraction = {}, a0 = {}, p0 = {}}}",
+                    sp.fraction, sp.a0, sp.p0
+                );
+            }
+            if matches!(d.kind, vmsoft_run::Kind::Active) {
+                f += &format!(", dr = {}", d.dr);
+            }
+            f
+        }
+        Err(_) => "unknown scene".to_string(),
+    }
+}
+
+fn same_temperature(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(f64::MIN_POSITIVE)
+}
+
+/// State points: runs of one family whose `T` agree to 1e-9 relative,
+/// ordered by family and increasing `T`.
+fn group_runs(runs: &[RunData], families: &[String]) -> Vec<Vec<usize>> {
     let mut order: Vec<usize> = (0..runs.len()).collect();
     order.sort_by(|&a, &b| {
-        runs[a]
-            .effective_temperature
-            .total_cmp(&runs[b].effective_temperature)
+        families[a].cmp(&families[b]).then(
+            runs[a]
+                .effective_temperature
+                .total_cmp(&runs[b].effective_temperature),
+        )
     });
     let mut groups: Vec<Vec<usize>> = Vec::new();
     for r in order {
         let t = runs[r].effective_temperature;
         match groups.last_mut() {
             Some(g)
-                if (runs[g[0]].effective_temperature - t).abs()
-                    <= 1e-9 * t.abs().max(f64::MIN_POSITIVE) =>
+                if families[g[0]] == families[r]
+                    && same_temperature(runs[g[0]].effective_temperature, t) =>
             {
                 g.push(r)
             }
@@ -675,7 +728,8 @@ pub fn analyze(
     if options.bins < 2 || options.percentile_bins < 2 {
         return Err(StudyError::Input("bins must be at least 2".to_string()));
     }
-    let groups = group_runs(runs);
+    let families: Vec<String> = runs.iter().map(|r| family_of(&r.scene)).collect();
+    let groups = group_runs(runs, &families);
     let total_origins: usize = runs
         .iter()
         .map(|r| r.n_frames().div_ceil(options.stride.max(1)))
@@ -787,6 +841,7 @@ pub fn analyze(
             Err(note) => (None, Some(note)),
         };
         group_reports.push(GroupReport {
+            family: families[g[0]].clone(),
             effective_temperature: runs[g[0]].effective_temperature,
             scene: runs[g[0]].scene.clone(),
             runs: p.runs.clone(),
@@ -809,28 +864,45 @@ pub fn analyze(
         });
     }
 
-    let (arrhenius_fit, arrhenius_note) = if group_reports.len() >= 2 {
-        let temperatures: Vec<f64> = group_reports
-            .iter()
-            .map(|g| g.effective_temperature)
-            .collect();
-        let rates: Vec<BinnedRate> = group_reports
-            .iter()
-            .map(|g| g.rate_by_softness.clone())
-            .collect();
-        match arrhenius(&temperatures, &rates) {
-            Ok(fit) => (Some(fit), None),
-            Err(e) => (None, Some(e.to_string())),
+    let mut arrhenius_families: Vec<ArrheniusFamily> = Vec::new();
+    for g in &group_reports {
+        if arrhenius_families
+            .last()
+            .is_some_and(|f| f.family == g.family)
+        {
+            continue;
         }
-    } else {
-        (
-            None,
-            Some("the Arrhenius decomposition needs runs at two or more temperatures".to_string()),
-        )
-    };
+        let members: Vec<&GroupReport> = group_reports
+            .iter()
+            .filter(|h| h.family == g.family)
+            .collect();
+        let (fit, note) = if members.len() >= 2 {
+            let temperatures: Vec<f64> = members.iter().map(|h| h.effective_temperature).collect();
+            let rates: Vec<BinnedRate> =
+                members.iter().map(|h| h.rate_by_softness.clone()).collect();
+            match arrhenius(&temperatures, &rates) {
+                Ok(fit) => (Some(fit), None),
+                Err(e) => (None, Some(e.to_string())),
+            }
+        } else {
+            (
+                None,
+                Some(
+                    "the Arrhenius decomposition needs runs at two or more temperatures"
+                        .to_string(),
+                ),
+            )
+        };
+        arrhenius_families.push(ArrheniusFamily {
+            family: g.family.clone(),
+            fit,
+            note,
+        });
+    }
     let angell = group_reports
         .iter()
         .map(|g| AngellPoint {
+            family: g.family.clone(),
             effective_temperature: g.effective_temperature,
             tau_alpha: g.relaxation.as_ref().and_then(|r| r.tau_alpha_overlap),
             tau_alpha_cage: g.relaxation.as_ref().and_then(|r| r.tau_alpha_overlap_cage),
@@ -861,8 +933,7 @@ pub fn analyze(
         },
         softness_edges: softness_bins.edges.clone(),
         groups: group_reports,
-        arrhenius: arrhenius_fit,
-        arrhenius_note,
+        arrhenius: arrhenius_families,
         angell,
         isoconf,
     })
@@ -949,12 +1020,13 @@ fn iso_report(
         })
         .collect();
     let t = iso.effective_temperature;
+    let family = family_of(&iso.scene);
     let group = groups
         .iter()
-        .find(|g| (g.effective_temperature - t).abs() <= 1e-9 * t.abs().max(f64::MIN_POSITIVE));
+        .find(|g| g.family == family && same_temperature(g.effective_temperature, t));
     if group.is_none() {
         notes.push(format!(
-            "no analysed runs at T = {t}: Table 1 ratios need runs of the same state point"
+            "no analysed runs of {family} at T = {t}: Table 1 ratios need runs of the same state point"
         ));
     }
     let table = group.map(|g| {
@@ -985,6 +1057,7 @@ fn iso_report(
     });
     Ok(IsoReport {
         source: iso.source.clone(),
+        family,
         effective_temperature: t,
         window: iso.window,
         replicas: iso.replicas,

@@ -229,7 +229,13 @@ fn report_rate_matches_the_t1_log() {
     assert_eq!(cold.rate_by_softness.total_events() as usize, hits);
     let s_info = cold.quantities[0].information.as_ref().unwrap();
     assert!(s_info.information > 0.0 && s_info.information < s_info.h_max);
-    assert!(report.arrhenius.is_some(), "{:?}", report.arrhenius_note);
+    assert_eq!(report.arrhenius.len(), 1, "one family");
+    assert!(
+        report.arrhenius[0].fit.is_some(),
+        "{:?}",
+        report.arrhenius[0].note
+    );
+    assert_eq!(report.groups[0].family, report.groups[1].family);
     assert_eq!(report.angell.len(), 2);
     let relax = cold.relaxation.as_ref().expect("uniform frames");
     assert!(
