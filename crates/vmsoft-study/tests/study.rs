@@ -158,6 +158,35 @@ fn training_gives_a_consistent_model_file() {
 }
 
 #[test]
+fn hop_labels_train_a_model() {
+    use vmsoft_analysis::training::HopThreshold;
+    let f = fixture();
+    let runs = load_runs(&[f.cold.clone()]).unwrap();
+    let options = TrainOptions {
+        labels: LabelRule::Hop {
+            window: 2.0,
+            active: HopThreshold::Quantile(0.95),
+            inactive: HopThreshold::Quantile(0.5),
+            inactive_duration: 4.0,
+            scale_by_temperature: false,
+        },
+        per_class: 150,
+        folds: 5,
+        c: Some(0.1),
+        seed: 2,
+        ..TrainOptions::default()
+    };
+    let (model, set) = train(&runs, &options, None).unwrap();
+    assert_eq!(set.samples.len(), 300);
+    assert!(matches!(model.labels, LabelRule::Hop { .. }));
+    // Roughly 5% of the defined (cell, frame) pairs are active.
+    let defined = (runs[0].n_frames() - 2 * 2) * runs[0].n;
+    let share = set.positives_available as f64 / defined as f64;
+    assert!((0.04..0.06).contains(&share), "active share {share}");
+    assert!(model.cross_validation.accuracy > 0.5);
+}
+
+#[test]
 fn training_is_reproducible_for_any_thread_count() {
     let f = fixture();
     let runs = load_runs(&[f.cold.clone()]).unwrap();
