@@ -9,6 +9,7 @@
 //! cross, `P_R` stops depending on `S`: the "onset" temperature `T_0` above
 //! which structure no longer predicts rearrangements.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::error::invalid;
@@ -17,7 +18,7 @@ use crate::AnalysisError;
 
 /// A straight line `y = intercept + slope x` fitted by (weighted) least
 /// squares, with its parameter uncertainties.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct LinearFit {
     /// Fitted slope `b`.
     pub slope: f64,
@@ -160,7 +161,7 @@ pub fn weighted_linear_fit(
 
 /// The Arrhenius fit of one softness bin:
 /// `ln P_R(S) = Sigma(S) - DeltaE(S) / T` (paper Eq. "arr").
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct ArrheniusBin {
     /// Softness at the bin centre.
     pub softness: f64,
@@ -185,7 +186,7 @@ pub struct ArrheniusBin {
 
 /// The Arrhenius decomposition over all softness bins, with the onset
 /// temperature where the lines cross (paper Sec. III D, Fig. "Arrhenius").
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct ArrheniusFit {
     /// One fit per softness bin, in bin order.
     pub bins: Vec<ArrheniusBin>,
@@ -211,7 +212,7 @@ pub struct ArrheniusFit {
 
 /// Where a family of lines `y_b(u) = a_b + s_b u` comes closest to one
 /// point (see [`onset_of_lines`]).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Onset {
     /// The abscissa `u*` of minimal weighted spread (for Arrhenius lines,
     /// `1/T_0`).

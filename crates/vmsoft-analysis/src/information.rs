@@ -30,6 +30,7 @@
 use std::cmp::Ordering;
 
 use rayon::prelude::*;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::error::invalid;
@@ -58,7 +59,7 @@ pub fn binary_entropy(p: f64) -> f64 {
 
 /// Bin edges for a scalar per cell: bin `j` is `[edges[j], edges[j + 1])`,
 /// the last bin `[edges[n - 1], edges[n]]` includes its upper edge.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct Binning {
     /// Strictly increasing, finite bin edges (`bins + 1` of them).
     pub edges: Vec<f64>,
@@ -204,7 +205,7 @@ pub fn wilson_interval(k: u64, n: u64, z: f64) -> (f64, f64) {
 /// The rearrangement probability per bin of a scalar, `P_R(X)` (paper
 /// Sec. III B and Fig. "Qpercentile"): the fraction of cells in the bin that
 /// rearrange in the window, with binomial errors and Wilson intervals.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct BinnedRate {
     /// Bin edges of `X` (`bins + 1` values).
     pub edges: Vec<f64>,
@@ -368,7 +369,7 @@ pub fn binned_rate(
 /// A normalised histogram, e.g. the softness distribution `P(S)` (paper
 /// Fig. "PS_vs_T"); `P(S|R)` is the histogram of the rearranging cells'
 /// softness (select them before calling [`histogram`]).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Histogram {
     /// Bin edges (`bins + 1` values).
     pub edges: Vec<f64>,
@@ -431,7 +432,7 @@ pub fn histogram(x: &[f64], binning: &Binning) -> Result<Histogram, AnalysisErro
 
 /// Information about rearrangements gained from a scalar `X` (paper
 /// Sec. III B, Eq. for `I_S`; Table 1).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Information {
     /// `<P_R>`: fraction of the `n` counted cells that rearrange.
     pub mean_rate: f64,
@@ -618,7 +619,7 @@ pub fn spearman(x: &[f64], y: &[f64]) -> Option<f64> {
 }
 
 /// Which correlation coefficient [`bootstrap_correlation`] computes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum CorrelationKind {
     /// [`pearson`].
@@ -637,7 +638,7 @@ impl CorrelationKind {
 }
 
 /// A correlation coefficient with its bootstrap standard error.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Correlation {
     /// The coefficient computed ("pearson" or "spearman").
     pub kind: CorrelationKind,
@@ -799,7 +800,7 @@ pub fn bayesian_binary_entropy(k: u32, m: u32, alpha: f64, beta: f64) -> f64 {
 
 /// An estimator of the isoconfigurational information (see
 /// [`IsoconfInformation`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum IsoconfEstimator {
     /// `H(k_i / M)`, uncorrected.
@@ -845,7 +846,7 @@ pub enum IsoconfEstimator {
 /// entropies and underestimates `I_iso` (often below 0): for rare events it
 /// is a lower bound where the plug-in value is an upper one. All estimates
 /// converge to the true `I_iso` as `M -> infinity`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct IsoconfInformation {
     /// Number of isoconfigurational replicas `M`.
     pub replicas: usize,

@@ -23,6 +23,7 @@
 //! [`relaxation_time`] reads `tau_alpha` off a correlator.
 
 use rayon::prelude::*;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::error::invalid;
@@ -32,7 +33,7 @@ use crate::AnalysisError;
 /// the neighbours of cell `i` are `cells[start[i]..start[i + 1]]` (its
 /// Voronoi neighbours in that frame). `start` has `N + 1` entries,
 /// `start[0] = 0`, `start[N] = cells.len()`.
-#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 pub struct CageNeighbours {
     /// Row offsets into `cells`, `N + 1` non-decreasing values.
     pub start: Vec<usize>,
@@ -90,7 +91,7 @@ impl CageNeighbours {
 }
 
 /// A time correlation function sampled at a set of lags.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Correlator {
     /// Lags in frames, in the order requested.
     pub lag_frames: Vec<usize>,

@@ -8,6 +8,7 @@
 //! features of the drawn samples are computed by the caller, which only has
 //! to tessellate the frames that were drawn.
 
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::error::invalid;
@@ -16,7 +17,7 @@ use crate::rearrangements::{window_inside, HopIndicator, Participation};
 use crate::AnalysisError;
 
 /// A threshold on the hop indicator.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", content = "value", rename_all = "snake_case")]
 pub enum HopThreshold {
     /// The given quantile of all `P_h` values of the run (e.g. 0.95 marks the
@@ -28,7 +29,7 @@ pub enum HopThreshold {
 }
 
 /// How (cell, frame) pairs are labelled.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum LabelRule {
     /// T1 labels (paper Sec. II, Appendix): rearranging when the cell takes
@@ -289,7 +290,7 @@ impl FrameLabels {
 }
 
 /// One drawn training sample: cell `cell` of frame `frame` of run `run`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, JsonSchema)]
 pub struct SampleRef {
     /// Index of the run in the list given to [`sample_balanced`].
     pub run: u32,

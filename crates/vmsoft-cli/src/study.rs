@@ -121,15 +121,18 @@ pub struct IsoconfArgs {
 /// Arguments of `vmsoft analyze`.
 #[derive(clap::Args)]
 pub struct AnalyzeArgs {
-    /// Trajectories to analyse (grouped by temperature in the report).
-    #[arg(required = true)]
+    /// Trajectories to analyse (grouped by model family and temperature in the report).
+    #[arg(required_unless_present = "schema")]
     runs: Vec<PathBuf>,
     /// Softness model (from `vmsoft train`).
+    #[arg(long, required_unless_present = "schema")]
+    model: Option<PathBuf>,
+    /// Output report (JSON; described in docs/report.md).
+    #[arg(short, long, required_unless_present = "schema")]
+    output: Option<PathBuf>,
+    /// Print the report's JSON Schema and exit.
     #[arg(long)]
-    model: PathBuf,
-    /// Output report (JSON; schema in docs/report.md).
-    #[arg(short, long)]
-    output: PathBuf,
+    schema: bool,
     /// Isoconfigurational ensembles (from `vmsoft isoconf`).
     #[arg(long)]
     iso: Vec<PathBuf>,
@@ -387,12 +390,19 @@ pub fn run_isoconf(args: IsoconfArgs) -> Result<()> {
 
 /// `vmsoft analyze`.
 pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
+    if args.schema {
+        print!("{}", vmsoft_study::report::report_schema());
+        return Ok(());
+    }
+    let (Some(model_path), Some(output)) = (args.model, args.output) else {
+        bail!("--model and -o are required");
+    };
     set_threads(args.threads)?;
-    check_output(&args.output, args.force)?;
-    let text = std::fs::read_to_string(&args.model)
-        .with_context(|| format!("cannot read model {}", args.model.display()))?;
+    check_output(&output, args.force)?;
+    let text = std::fs::read_to_string(&model_path)
+        .with_context(|| format!("cannot read model {}", model_path.display()))?;
     let model =
-        SoftnessModel::from_json(&text).with_context(|| format!("in {}", args.model.display()))?;
+        SoftnessModel::from_json(&text).with_context(|| format!("in {}", model_path.display()))?;
     let options = AnalyzeOptions {
         window: parse_pair(&args.window, "--window")?,
         bins: args.bins,
@@ -413,7 +423,7 @@ pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
     let result = analyze(&runs, &model, &isos, &options, Some(&callback));
     display.finish();
     let report = result?;
-    write_atomically(&args.output, &report.to_json())?;
+    write_atomically(&output, &report.to_json())?;
     if !args.quiet {
         for g in &report.groups {
             eprintln!(
@@ -429,7 +439,7 @@ pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
                     .map_or("n/a".to_string(), |f| format!("{f:.3}"))
             );
         }
-        eprintln!("{}: report written", args.output.display());
+        eprintln!("{}: report written", output.display());
     }
     Ok(())
 }

@@ -15,6 +15,7 @@
 //! and the correlations between `P_R^iso` and `S` (and each descriptor).
 
 use rayon::prelude::*;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use vmsoft_analysis::arrhenius::{arrhenius, ArrheniusFit};
@@ -55,7 +56,7 @@ pub const QUANTITY_NAMES: [&str; 5] = [
 ];
 
 /// What `vmsoft analyze` computes, with its defaults.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct AnalyzeOptions {
     /// `P_R` window: a cell rearranges at origin `t` when it takes part in a
     /// T1 during `[t + window.0, t + window.1)` (default `[0, 4)` tau).
@@ -104,7 +105,7 @@ impl Default for AnalyzeOptions {
 }
 
 /// The model a report was made with.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct ModelSummary {
     /// Feature layout identifier.
     pub feature_set: String,
@@ -118,14 +119,15 @@ pub struct ModelSummary {
     pub c: f64,
     /// The training labels and windows.
     pub labels: LabelRule,
-    /// Cross-validation scores of the model.
+    /// Cross-validation scores of the model (see the model file format).
+    #[schemars(with = "serde_json::Value")]
     pub cross_validation: CvScores,
     /// Paths of the training runs.
     pub training_runs: Vec<String>,
 }
 
 /// One run's share of a group.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct RunSummary {
     /// Trajectory path.
     pub path: String,
@@ -144,7 +146,7 @@ pub struct RunSummary {
 }
 
 /// A quantity's information and percentile curve.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct QuantityReport {
     /// One of [`QUANTITY_NAMES`].
     pub name: String,
@@ -159,7 +161,7 @@ pub struct QuantityReport {
 }
 
 /// Pearson correlation of one feature with softness (paper Appendix table).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct FeatureCorrelation {
     /// Feature name.
     pub name: String,
@@ -169,7 +171,7 @@ pub struct FeatureCorrelation {
 
 /// Relaxation functions of a group (averaged over its runs, weighted by
 /// their time origins) and the times where they fall to `1/e`.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct RelaxationReport {
     /// Frame interval of the runs.
     pub frame_interval: f64,
@@ -197,7 +199,7 @@ pub struct RelaxationReport {
 }
 
 /// Everything measured at one state point: one model family at one temperature.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct GroupReport {
     /// The model family: dynamics kind and cell parameters, everything of
     /// the scene but the temperature (or `v0`), seeds and output (see
@@ -245,7 +247,7 @@ pub struct GroupReport {
 }
 
 /// A correlation over cells between `P_R^iso` and one quantity.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct IsoCorrelation {
     /// One of [`QUANTITY_NAMES`].
     pub name: String,
@@ -257,7 +259,7 @@ pub struct IsoCorrelation {
 
 /// The ratios of the paper's Table 1, from an ensemble and the group at its
 /// temperature.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct InformationTable {
     /// `I_iso / H_max` with the plug-in `I_iso` (the paper's estimate).
     pub iso_over_h_max_plug_in: Option<f64>,
@@ -272,7 +274,7 @@ pub struct InformationTable {
 }
 
 /// An isoconfigurational ensemble's results.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct IsoReport {
     /// The source trajectory.
     pub source: String,
@@ -297,7 +299,7 @@ pub struct IsoReport {
 }
 
 /// The Arrhenius decomposition of one model family.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct ArrheniusFamily {
     /// The family (see [`GroupReport::family`]).
     pub family: String,
@@ -308,7 +310,7 @@ pub struct ArrheniusFamily {
 }
 
 /// One point of the Angell plot (paper Fig. "StrDyn" c).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct AngellPoint {
     /// The model family.
     pub family: String,
@@ -325,7 +327,7 @@ pub struct AngellPoint {
 }
 
 /// The whole report.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Report {
     /// Always [`REPORT_FORMAT`].
     pub format: String,
@@ -347,6 +349,13 @@ pub struct Report {
     pub angell: Vec<AngellPoint>,
     /// Isoconfigurational ensembles.
     pub isoconf: Vec<IsoReport>,
+}
+
+/// The JSON Schema (draft 2020-12) of the report, with every field's
+/// description taken from these doc comments (`docs/report.schema.json`).
+pub fn report_schema() -> String {
+    let schema = schemars::schema_for!(Report);
+    serde_json::to_string_pretty(&schema).expect("a schema always serialises") + "\n"
 }
 
 impl Report {

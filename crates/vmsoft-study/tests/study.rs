@@ -426,3 +426,13 @@ fn bad_input_is_refused_with_a_clear_message() {
     let err = SoftnessModel::from_json("{\"format\": \"x\"}").unwrap_err();
     assert!(err.to_string().contains("format is `x`"), "{err}");
 }
+
+#[test]
+fn committed_report_schema_matches_the_code() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/report.schema.json");
+    let committed = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        committed == vmsoft_study::report::report_schema(),
+        "docs/report.schema.json is stale: regenerate it with `vmsoft analyze --schema > docs/report.schema.json`"
+    );
+}
