@@ -26,6 +26,13 @@ Dynamics, runs and trajectories:
 * :class:`Trajectory`: read a trajectory (frames, image counters, energies,
   the T1 log) as NumPy arrays.
 
+Softness analysis (the paper's Methods, "Calculation of softness"):
+
+* :class:`LinearSVM`: the hinge-loss linear SVM, solved by dual coordinate
+  descent (Hsieh et al. 2008), shaped like scikit-learn's ``LinearSVC``;
+* :func:`cross_validate` (stratified folds from :func:`stratified_folds`,
+  standardised inside each fold) and :func:`select_c` (``C`` by CV accuracy).
+
 Geometry failures (bad box, non-finite or coinciding points) raise
 :class:`GeometryError`, a subclass of ``ValueError``; bad parameters, array
 shapes and scene keys raise ``ValueError`` (naming the key); an existing run
@@ -56,15 +63,19 @@ from ._vmsoft import (
     HEXAGON_SHAPE_INDEX,
     Box,
     GeometryError,
+    LinearSVM,
     RunSummary,
     Simulation,
     Tessellation,
     Trajectory,
     VoronoiModel,
     __version__,
+    cross_validate,
     example_scene,
     resolve_scene,
+    select_c,
     simulate,
+    stratified_folds,
 )
 
 __all__ = [
@@ -72,14 +83,18 @@ __all__ = [
     "HEXAGON_SHAPE_INDEX",
     "Box",
     "GeometryError",
+    "LinearSVM",
     "RunSummary",
     "Simulation",
     "Tessellation",
     "Trajectory",
     "VoronoiModel",
     "__version__",
+    "cross_validate",
     "example_scene",
     "lattice",
     "resolve_scene",
+    "select_c",
     "simulate",
+    "stratified_folds",
 ]

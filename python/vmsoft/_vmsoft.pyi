@@ -257,3 +257,85 @@ def resolve_scene(
     **sections: Mapping[str, Any] | None,
 ) -> str: ...
 def example_scene(kind: Literal["thermal", "active", "minimize"]) -> str: ...
+
+class LinearSVM:
+    def __init__(
+        self,
+        C: float = 1.0,
+        tol: float = 1e-4,
+        max_iter: int = 1000,
+        fit_intercept: bool = True,
+        intercept_scaling: float = 1.0,
+        shrinking: bool = True,
+        random_state: int = 0,
+    ) -> None: ...
+    def fit(self, X: npt.ArrayLike, y: npt.ArrayLike) -> Self: ...
+    def decision_function(self, X: npt.ArrayLike) -> npt.NDArray[np.float64]: ...
+    def predict(self, X: npt.ArrayLike) -> npt.NDArray[Any]: ...
+    def score(self, X: npt.ArrayLike, y: npt.ArrayLike) -> float: ...
+    @property
+    def coef_(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def intercept_(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def classes_(self) -> npt.NDArray[Any]: ...
+    @property
+    def n_iter_(self) -> int: ...
+    @property
+    def converged_(self) -> bool: ...
+    @property
+    def n_features_in_(self) -> int: ...
+    @property
+    def C(self) -> float: ...
+    @property
+    def tol(self) -> float: ...
+    @property
+    def max_iter(self) -> int: ...
+    @property
+    def fit_intercept(self) -> bool: ...
+    @property
+    def intercept_scaling(self) -> float: ...
+    @property
+    def shrinking(self) -> bool: ...
+    @property
+    def random_state(self) -> int: ...
+
+class CrossValidation(TypedDict):
+    C: float
+    accuracy: float
+    accuracy_std: float
+    balanced_accuracy: float
+    balanced_accuracy_std: float
+    recall_rearranging: float
+    recall_rearranging_std: float
+    fold_accuracy: list[float]
+    fold_balanced_accuracy: list[float]
+    fold_recall_rearranging: list[float]
+    fold_recall_non_rearranging: list[float]
+    fold_n_test: list[int]
+
+class CSelection(TypedDict):
+    best_c: float
+    grid: list[CrossValidation]
+
+def stratified_folds(y: npt.ArrayLike, folds: int = 10, seed: int = 0) -> npt.NDArray[np.int64]: ...
+def cross_validate(
+    X: npt.ArrayLike,
+    y: npt.ArrayLike,
+    C: float = 1.0,
+    folds: int = 10,
+    seed: int = 0,
+    *,
+    tol: float = 1e-4,
+    max_iter: int = 1000,
+) -> CrossValidation: ...
+def select_c(
+    X: npt.ArrayLike,
+    y: npt.ArrayLike,
+    grid: Sequence[float] | None = None,
+    folds: int = 10,
+    seed: int = 0,
+    *,
+    tol: float = 1e-4,
+    max_iter: int = 1000,
+) -> CSelection: ...
