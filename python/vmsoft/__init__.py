@@ -33,6 +33,22 @@ Softness analysis (the paper's Methods, "Calculation of softness"):
 * :func:`cross_validate` (stratified folds from :func:`stratified_folds`,
   standardised inside each fold) and :func:`select_c` (``C`` by CV accuracy).
 
+The softness study (:mod:`vmsoft.analysis`, like ``vmsoft train``, ``analyze``
+and ``isoconf``):
+
+* :func:`train` fits a :class:`Softness` model ``S = w . z + b`` to a balanced
+  set of rearranging / non-rearranging (cell, frame) samples of trajectories
+  (:func:`build_training_set` returns the set);
+* :func:`analyze` measures ``<P_R>``, ``P(S)``, ``P_R(S)``, the information
+  ``I_X``, correlations, relaxation times, the Arrhenius decomposition and
+  ``I_iso`` into a :class:`Report` (:func:`load_report`);
+* :func:`isoconf` runs isoconfigurational ensembles (:func:`load_isoconf`);
+* building blocks on arrays: :func:`hop_indicator`, :func:`t1_participation`,
+  :func:`binned_rate`, :func:`information`, :func:`isoconf_information`,
+  :func:`bootstrap_correlation`, :func:`arrhenius`, :func:`self_overlap`, ...
+  A model applied to features of another layout raises
+  :class:`FeatureMismatchError` (a ``ValueError``).
+
 Geometry failures (bad box, non-finite or coinciding points) raise
 :class:`GeometryError`, a subclass of ``ValueError``; bad parameters, array
 shapes and scene keys raise ``ValueError`` (naming the key); an existing run
@@ -97,4 +113,94 @@ __all__ = [
     "select_c",
     "simulate",
     "stratified_folds",
+]
+
+from . import analysis
+from .analysis import (
+    ArrheniusFit,
+    BinnedRate,
+    Correlation,
+    Correlator,
+    FeatureMismatchError,
+    Histogram,
+    Information,
+    Isoconf,
+    IsoconfInformation,
+    LinearFit,
+    Record,
+    Report,
+    Softness,
+    T1Participation,
+    TrainingSet,
+    analyze,
+    arrhenius,
+    binary_entropy,
+    binned_rate,
+    bootstrap_correlation,
+    build_training_set,
+    histogram,
+    hop_indicator,
+    information,
+    information_of_rates,
+    isoconf,
+    isoconf_information,
+    load_isoconf,
+    load_report,
+    log_spaced_lags,
+    mean_squared_displacement,
+    pearson,
+    percentile_ranks,
+    rate_by_percentile,
+    relaxation_time,
+    self_intermediate_scattering,
+    self_overlap,
+    spearman,
+    t1_participation,
+    train,
+    weighted_linear_fit,
+)
+
+__all__ += [
+    "ArrheniusFit",
+    "BinnedRate",
+    "Correlation",
+    "Correlator",
+    "FeatureMismatchError",
+    "Histogram",
+    "Information",
+    "Isoconf",
+    "IsoconfInformation",
+    "LinearFit",
+    "Record",
+    "Report",
+    "Softness",
+    "T1Participation",
+    "TrainingSet",
+    "analysis",
+    "analyze",
+    "arrhenius",
+    "binary_entropy",
+    "binned_rate",
+    "bootstrap_correlation",
+    "build_training_set",
+    "histogram",
+    "hop_indicator",
+    "information",
+    "information_of_rates",
+    "isoconf",
+    "isoconf_information",
+    "load_isoconf",
+    "load_report",
+    "log_spaced_lags",
+    "mean_squared_displacement",
+    "pearson",
+    "percentile_ranks",
+    "rate_by_percentile",
+    "relaxation_time",
+    "self_intermediate_scattering",
+    "self_overlap",
+    "spearman",
+    "t1_participation",
+    "train",
+    "weighted_linear_fit",
 ]

@@ -4,12 +4,16 @@ use numpy::ndarray::{Array2, Ix2};
 use numpy::{
     Element, IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods,
 };
-use pyo3::exceptions::{PyFileExistsError, PyOSError, PyRuntimeError, PyValueError};
+use pyo3::exceptions::{
+    PyFileExistsError, PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError,
+};
 use pyo3::prelude::*;
+use vmsoft_analysis::AnalysisError;
 use vmsoft_dynamics::DynamicsError;
 use vmsoft_geometry::GeometryError;
 use vmsoft_io::IoError;
 use vmsoft_run::RunError;
+use vmsoft_study::StudyError;
 
 use crate::errors;
 
@@ -63,6 +67,35 @@ pub fn run_error(e: RunError) -> PyErr {
         RunError::Resume(_) | RunError::Interrupted(_) => PyRuntimeError::new_err(e.to_string()),
         RunError::Dynamics(d) => dynamics_error(d),
         RunError::Io(io) => io_error(io),
+    }
+}
+
+/// An analysis error: a tessellation failure as `vmsoft.GeometryError`, a
+/// model applied to features of another layout as
+/// `vmsoft.FeatureMismatchError` (a `ValueError`), bad arguments, too few
+/// samples and unreadable model files as `ValueError`.
+pub fn analysis_error(e: AnalysisError) -> PyErr {
+    match e {
+        AnalysisError::Geometry(g) => geometry_error(g),
+        AnalysisError::FeatureMismatch(_) => {
+            crate::analysis::FeatureMismatchError::new_err(e.to_string())
+        }
+        AnalysisError::InvalidInput(_)
+        | AnalysisError::TooFewSamples(_)
+        | AnalysisError::Model(_) => PyValueError::new_err(e.to_string()),
+    }
+}
+
+/// A study error: file failures as in [`io_error`], analysis errors as in
+/// [`analysis_error`], replay failures as in [`run_error`], missing data or
+/// bad arguments as `ValueError`, an interruption as `KeyboardInterrupt`.
+pub fn study_error(e: StudyError) -> PyErr {
+    match e {
+        StudyError::Io(io) => io_error(io),
+        StudyError::Analysis(a) => analysis_error(a),
+        StudyError::Run(r) => run_error(r),
+        StudyError::Input(_) => PyValueError::new_err(e.to_string()),
+        StudyError::Interrupted(_) => PyKeyboardInterrupt::new_err(e.to_string()),
     }
 }
 

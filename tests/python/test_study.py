@@ -1,0 +1,400 @@
+"""The softness study end to end on a small simulated run: vmsoft.train,
+build_training_set, Softness, analyze and isoconf, checked against
+independent NumPy computations from the trajectory, a refit of the SVM, and
+their error cases."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import vmsoft
+
+# 64 cells at p0 = 3.8, T = 0.006 (kA = kP = 2, the paper's convention):
+# fluid enough for thousands of T1s in 400 time units; one frame per unit.
+SCENE = {
+    "system": {"n": 64, "p0": 3.8, "ka": 2.0, "kp": 2.0},
+    "dynamics": {"kind": "thermal", "temperature": 0.006, "dt": 0.02},
+    "run": {"steps": 20000, "equilibrate": 2000, "seed": 3},
+    "output": {"every": 50, "record": ["positions", "t1"]},
+}
+# A short quiet window so that enough non-rearranging samples exist.
+TRAIN = {"per_class": 300, "quiet_window": 20.0, "seed": 1}
+FOLDS = 5
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("study")
+
+
+@pytest.fixture(scope="module")
+def run(workdir: Path) -> Path:
+    path = workdir / "run.h5"
+    vmsoft.simulate(SCENE, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def trained(run: Path, workdir: Path) -> tuple[vmsoft.Softness, Path]:
+    path = workdir / "model.json"
+    model = vmsoft.train(run, path, folds=FOLDS, **TRAIN)
+    return model, path
+
+
+@pytest.fixture(scope="module")
+def training_set(run: Path) -> vmsoft.TrainingSet:
+    return vmsoft.build_training_set([run], **TRAIN)
+
+
+def t1_log(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    with vmsoft.Trajectory(run) as t:
+        log = t.t1
+        return t.times, log["time"], log["cells"], t.n
+
+
+def takes_part(event_times, event_cells, n, begin, end) -> np.ndarray:
+    """(n,) bool: which cells appear in an event with begin <= time < end."""
+    inside = event_cells[(event_times >= begin) & (event_times < end)].ravel()
+    flags = np.zeros(n, dtype=bool)
+    flags[inside[inside >= 0]] = True
+    return flags
+
+
+# ---------------------------------------------------------------------------
+# Training and the model
+# ---------------------------------------------------------------------------
+
+
+def test_model_file_round_trips(trained) -> None:
+    model, path = trained
+    assert isinstance(model, vmsoft.Softness)
+    assert model.n_features == 34 and model.feature_set == "vmsoft-paper-34-v1"
+    assert model.weights.shape == model.mean.shape == model.std.shape == (34,)
+    assert np.all(model.std > 0) and np.isfinite(model.bias)
+    assert model.per_class == TRAIN["per_class"] and model.seed == TRAIN["seed"]
+    assert model.labels == {
+        "kind": "t1",
+        "positive_window": [4.0, 8.0],
+        "quiet_window": 20.0,
+        "min_lifetime": 0.0,
+    }
+    cv = model.cross_validation
+    assert len(cv["folds"]) == FOLDS and 0.5 < cv["accuracy"] <= 1.0
+    assert model.c_selection["best_c"] == model.C
+    (info,) = model.training_runs
+    assert info["positives"] == info["negatives"] == TRAIN["per_class"]
+    assert info["n_cells"] == 64 and info["effective_temperature"] == 0.006
+    # The file holds the model exactly.
+    loaded = vmsoft.Softness.load(path)
+    assert loaded.to_json() == model.to_json() == path.read_text()
+    assert vmsoft.Softness.from_json(path.read_text()).to_json() == model.to_json()
+    assert pickle.loads(pickle.dumps(model)).to_json() == model.to_json()
+    np.testing.assert_array_equal(loaded.weights, model.weights)
+    # An existing output is refused before any work; force overwrites.
+    with pytest.raises(FileExistsError, match="force=True"):
+        vmsoft.train(path.parent / "run.h5", path, **TRAIN)
+    copy = path.parent / "copy.json"
+    loaded.save(copy)
+    with pytest.raises(FileExistsError):
+        loaded.save(copy)
+    loaded.save(copy, force=True)
+    assert copy.read_text() == model.to_json()
+
+
+def test_training_set_labels(run: Path, training_set: vmsoft.TrainingSet) -> None:
+    ts = training_set
+    n = 2 * TRAIN["per_class"]
+    assert ts.X.shape == (n, 34) and ts.y.shape == (n,) and ts.samples.shape == (n, 3)
+    assert len(ts.feature_names) == 34 and ts.feature_names[24] == "edge_count"
+    assert np.sum(ts.y == 1) == np.sum(ts.y == -1) == TRAIN["per_class"]
+    assert ts.positives_available >= TRAIN["per_class"]
+    assert ts.negatives_available >= TRAIN["per_class"]
+    # Every label checked against the T1 log: positives rearrange during
+    # [t + 4, t + 8), negatives take part in no T1 during [t - 10, t + 10).
+    times, event_times, event_cells, n_cells = t1_log(run)
+    assert np.all(ts.samples[:, 0] == 0)
+    for (_, frame, cell), label in zip(ts.samples, ts.y):
+        t = times[frame]
+        if label == 1:
+            assert t + 8 <= times[-1]
+            assert takes_part(event_times, event_cells, n_cells, t + 4, t + 8)[cell]
+        else:
+            assert times[0] <= t - 10 and t + 10 <= times[-1]
+            assert not takes_part(event_times, event_cells, n_cells, t - 10, t + 10)[cell]
+    # Edge counts of Voronoi cells: integers, mean 6.
+    assert np.all(ts.X[:, 24] == np.round(ts.X[:, 24]))
+    assert abs(ts.X[:, 24].mean() - 6.0) < 0.2
+    # Same seed, same set.
+    again = vmsoft.build_training_set(run, **TRAIN)
+    np.testing.assert_array_equal(again.samples, ts.samples)
+    np.testing.assert_array_equal(again.X, ts.X)
+
+
+def test_hop_labels(run: Path) -> None:
+    ts = vmsoft.build_training_set(
+        run, labels="hop", per_class=100, inactive_quantile=0.5, inactive_duration=10.0
+    )
+    assert ts.labels["kind"] == "hop" and len(ts) == 200
+    with vmsoft.Trajectory(run) as t:
+        unwrapped = np.array([t.unwrapped(f) for f in range(t.n_frames)])
+        frames, values = vmsoft.hop_indicator(unwrapped, t.times, 5.0)
+    ordered = np.sort(values.ravel())
+    active = ordered[round((ordered.size - 1) * 0.95)]
+    inactive = ordered[round((ordered.size - 1) * 0.5)]
+    row_of = {f: k for k, f in enumerate(frames)}
+    for (_, frame, cell), label in zip(ts.samples, ts.y):
+        value = values[row_of[frame], cell]
+        assert value > active if label == 1 else value < inactive
+
+
+def test_softness_reproduces_a_refit_svm(trained, training_set) -> None:
+    model, _ = trained
+    ts = training_set
+    mean = ts.X.mean(axis=0)
+    std = ts.X.std(axis=0)
+    std[std == 0] = 1.0
+    np.testing.assert_allclose(model.mean, mean, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(model.std, std, rtol=1e-10)
+    # Refit on the model's own standardisation (equal to NumPy's to rounding).
+    z = (ts.X - model.mean) / model.std
+    svm = vmsoft.LinearSVM(C=model.C, random_state=TRAIN["seed"]).fit(z, ts.y)
+    s = model(ts.X)
+    np.testing.assert_allclose(s, svm.decision_function(z), rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(model.decision_function(ts.X), s)
+    np.testing.assert_allclose(model.weights, svm.coef_[0], rtol=1e-9, atol=1e-12)
+    # The same problem solved by scikit-learn: the same classifier, to its tolerance.
+    svm_module = pytest.importorskip("sklearn.svm")
+    ref = svm_module.LinearSVC(loss="hinge", C=model.C, dual=True, tol=1e-6, max_iter=10**6)
+    ref.fit(z, ts.y)
+    s_ref = ref.decision_function(z)
+    assert np.corrcoef(s, s_ref)[0, 1] > 0.999
+    assert np.mean(np.sign(s) == np.sign(s_ref)) > 0.98
+    # Rearranging samples are softer on average.
+    assert s[ts.y == 1].mean() > s[ts.y == -1].mean()
+
+
+def test_softness_of_configurations(run: Path, trained, training_set) -> None:
+    model, _ = trained
+    ts = training_set
+    s = model(ts.X)
+    with vmsoft.Trajectory(run) as t:
+        box = vmsoft.Box(*t.box)
+        for row in (0, len(ts) // 2, len(ts) - 1):
+            _, frame, cell = ts.samples[row]
+            of_frame = model.of_configuration(t.positions(int(frame)), box)
+            assert of_frame.shape == (64,)
+            assert of_frame[cell] == pytest.approx(s[row], rel=1e-12, abs=1e-12)
+    with pytest.raises(vmsoft.FeatureMismatchError, match=r"33 columns.*34 features"):
+        model(np.zeros((3, 33)))
+    with pytest.raises(ValueError, match=r"shape \(n, 34\)"):
+        model(np.zeros(34))
+    assert model(np.zeros((0, 34))).shape == (0,)
+
+
+# ---------------------------------------------------------------------------
+# The report
+# ---------------------------------------------------------------------------
+
+
+def test_analyze_matches_numpy(run: Path, trained, workdir: Path) -> None:
+    model, model_path = trained
+    out = workdir / "report.json"
+    report = vmsoft.analyze(run, model_path, out, window=(0.0, 4.0), bootstrap=20)
+    assert isinstance(report, vmsoft.Report)
+    assert report.format == "vmsoft-analysis-report"
+    assert vmsoft.load_report(out) == report
+    assert json.loads(out.read_text()) == report.to_dict()
+    with pytest.raises(FileExistsError):
+        vmsoft.analyze(run, model, out)
+    group = report.group()
+    assert group.effective_temperature == 0.006
+    # <P_R> from the T1 log: every frame whose window [t, t + 4) lies in the
+    # recorded span is an origin, every cell a sample.
+    times, event_times, event_cells, n_cells = t1_log(run)
+    origins = np.flatnonzero(times + 4.0 <= times[-1] + 1e-9)
+    flags = np.array(
+        [takes_part(event_times, event_cells, n_cells, times[f], times[f] + 4) for f in origins]
+    )
+    assert group.samples == flags.size == len(origins) * 64
+    assert group.runs[0].origins == len(origins)
+    assert group.mean_rate == pytest.approx(flags.mean(), rel=1e-14)
+    assert group.h_max == pytest.approx(vmsoft.binary_entropy(flags.mean()), rel=1e-14)
+    # Softness of every sample, and its information, from the building blocks.
+    with vmsoft.Trajectory(run) as t:
+        box = vmsoft.Box(*t.box)
+        s = np.array([model.of_configuration(t.positions(int(f)), box) for f in origins])
+    assert group.mean_softness == pytest.approx(s.mean(), rel=1e-9)
+    rate = group.rate_by_softness
+    np.testing.assert_array_equal(rate.edges, report.softness_edges)
+    np.testing.assert_array_equal(rate.counts, np.histogram(s, rate.edges)[0])
+    np.testing.assert_array_equal(rate.events, np.histogram(s[flags], rate.edges)[0])
+    density = group.softness_distribution.density
+    assert np.sum(density * np.diff(rate.edges)) == pytest.approx(1.0)
+    quantities = {q.name: q for q in group.quantities}
+    info = vmsoft.information(s.ravel(), flags.ravel(), bins=24)
+    assert quantities["softness"].information == info
+    assert info.information > 0
+    # Relaxation functions on the equally spaced frames.
+    assert group.relaxation.frame_interval == pytest.approx(1.0)
+    q = group.relaxation.overlap
+    assert 1.0 >= q.values[0] > q.values[-1] >= 0.0
+    (arrhenius,) = report.arrhenius
+    assert arrhenius.family == group.family and arrhenius.fit is None
+    assert "two or more temperatures" in arrhenius.note
+    assert report.group(0.006, family=group.family) is group
+    with pytest.raises(KeyError):
+        report.group(0.007)
+    assert report.model.weights.tolist() == model.weights.tolist()
+
+
+# ---------------------------------------------------------------------------
+# Isoconfigurational ensembles
+# ---------------------------------------------------------------------------
+
+
+def test_isoconf_reproducible_and_resumable(run: Path, trained, workdir: Path) -> None:
+    h5py = pytest.importorskip("h5py")
+    settings = {"frames": [5, -10], "replicas": 3, "window": 4.0, "seed": 7}
+    a = vmsoft.isoconf(run, workdir / "iso_a.h5", **settings)
+    assert isinstance(a, vmsoft.Isoconf) and a.complete
+    assert a.rearranged.shape == (2, 64) and a.positions.shape == (2, 64, 2)
+    np.testing.assert_array_equal(a.frames, [5, 391])
+    np.testing.assert_allclose(a.propensity, a.rearranged / 3)
+    assert a.rearranged.max() <= 3 and a.rearranged.sum() > 0
+    with vmsoft.Trajectory(run) as t:
+        np.testing.assert_array_equal(a.positions[1], t.positions(391))
+        np.testing.assert_array_equal(a.times, t.times[[5, 391]])
+    # Reproducible from the seed; another seed gives other noise.
+    b = vmsoft.isoconf(run, workdir / "iso_b.h5", **settings)
+    np.testing.assert_array_equal(b.rearranged, a.rearranged)
+    np.testing.assert_array_equal(b.events, a.events)
+    other = vmsoft.isoconf(run, workdir / "iso_c.h5", **{**settings, "seed": 8})
+    assert not np.array_equal(other.rearranged, a.rearranged)
+    # An existing file needs resume or force.
+    with pytest.raises(FileExistsError, match="resume=True"):
+        vmsoft.isoconf(run, workdir / "iso_b.h5", **settings)
+    with pytest.raises(ValueError, match="cannot resume"):
+        vmsoft.isoconf(run, workdir / "iso_b.h5", **{**settings, "seed": 9}, resume=True)
+    # Cut the file back to its first frame, as an interruption leaves it, and resume.
+    with h5py.File(workdir / "iso_b.h5", "r+") as f:
+        for name in ("frames", "times", "positions", "rearranged", "events"):
+            first = f[name][:1]
+            del f[name]
+            f[name] = first
+    partial = vmsoft.load_isoconf(workdir / "iso_b.h5")
+    assert not partial.complete and partial.frames.tolist() == [5]
+    resumed = vmsoft.isoconf(run, workdir / "iso_b.h5", **settings, resume=True)
+    assert resumed.complete
+    np.testing.assert_array_equal(resumed.rearranged, a.rearranged)
+    np.testing.assert_array_equal(vmsoft.load_isoconf(workdir / "iso_b.h5").events, a.events)
+    # The report's I_iso is that of the counts.
+    model, _ = trained
+    report = vmsoft.analyze(run, model, iso=workdir / "iso_a.h5", stride=20, bootstrap=10)
+    (iso_report,) = report.isoconf
+    assert iso_report.information == vmsoft.isoconf_information(a.rearranged, 3)
+    assert iso_report.information == a.information()
+    assert set(iso_report.table.over_iso) == {q.name for q in report.group().quantities}
+
+
+ISOCONF_SCRIPT = """
+import signal, sys, vmsoft
+# A child of a non-interactive shell may start with SIGINT ignored.
+signal.signal(signal.SIGINT, signal.default_int_handler)
+try:
+    vmsoft.isoconf(sys.argv[1], sys.argv[2], **{settings!r})
+except KeyboardInterrupt as e:
+    print("interrupted:", e)
+    sys.exit(3)
+"""
+
+
+def test_isoconf_ctrl_c_stops_after_a_frame_and_resumes(run: Path, workdir: Path) -> None:
+    settings = {"frames": list(range(12)), "replicas": 2, "window": 20.0, "seed": 5}
+    out = workdir / "iso_interrupted.h5"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ISOCONF_SCRIPT.format(settings=settings), str(run), str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    # The file appears when the first frame is done: interrupt then.
+    deadline = time.time() + 60
+    while not out.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 3, (stdout, stderr)
+    assert "resume=True" in stdout
+    partial = vmsoft.load_isoconf(out)
+    assert 1 <= len(partial.frames) < 12 and not partial.complete
+    resumed = vmsoft.isoconf(run, out, **settings, resume=True)
+    reference = vmsoft.isoconf(run, workdir / "iso_reference.h5", **settings)
+    assert resumed.complete
+    np.testing.assert_array_equal(resumed.frames, reference.frames)
+    np.testing.assert_array_equal(resumed.rearranged, reference.rearranged)
+    np.testing.assert_array_equal(resumed.events, reference.events)
+
+
+# ---------------------------------------------------------------------------
+# Errors
+# ---------------------------------------------------------------------------
+
+
+def test_trajectory_without_t1_log(workdir: Path, trained) -> None:
+    path = workdir / "no_t1.h5"
+    scene = {
+        **SCENE,
+        "run": {"steps": 500, "equilibrate": 0, "seed": 1},
+        "output": {"every": 50, "record": ["positions"]},
+    }
+    vmsoft.simulate(scene, path)
+    with pytest.raises(ValueError, match="no T1 log"):
+        vmsoft.train(path, **TRAIN)
+    with pytest.raises(ValueError, match="no T1 log"):
+        vmsoft.analyze(path, trained[0])
+    with pytest.raises(FileNotFoundError, match=r"missing\.h5: no such file"):
+        vmsoft.train(workdir / "missing.h5")
+
+
+def test_model_of_another_feature_set(trained, run: Path, workdir: Path) -> None:
+    _, path = trained
+    raw = json.loads(path.read_text())
+    raw["feature_set"] = "someone-elses-40-v2"
+    edited = workdir / "edited.json"
+    edited.write_text(json.dumps(raw))
+    with pytest.raises(vmsoft.FeatureMismatchError, match="someone-elses-40-v2"):
+        vmsoft.Softness.from_json(edited.read_text())
+    with pytest.raises(ValueError, match=r"edited\.json.*someone-elses-40-v2.*vmsoft-paper-34-v1"):
+        vmsoft.Softness.load(edited)
+    with pytest.raises(ValueError, match="someone-elses-40-v2"):
+        vmsoft.analyze(run, edited)
+    raw["format"] = "not-a-model"
+    with pytest.raises(ValueError, match="not-a-model"):
+        vmsoft.Softness.from_json(json.dumps(raw))
+
+
+def test_too_few_positives(run: Path, training_set) -> None:
+    with pytest.raises(ValueError, match="requested") as error:
+        vmsoft.train(run, per_class=10**6, quiet_window=20.0)
+    counts = [int(c) for c in re.findall(r"\d+", str(error.value))]
+    assert training_set.positives_available in counts
+    assert training_set.negatives_available in counts
+    assert 10**6 in counts
+
+
+def test_windows_longer_than_the_run(run: Path, trained) -> None:
+    with pytest.raises(ValueError, match=r"no \(cell, origin\) samples"):
+        vmsoft.analyze(run, trained[0], window=(0.0, 1000.0))
+    with pytest.raises(ValueError, match="found 0 rearranging"):
+        vmsoft.train(run, positive_window=(4.0, 1000.0), **TRAIN)
+    with pytest.raises(ValueError, match="labels must be"):
+        vmsoft.train(run, labels="t2")
