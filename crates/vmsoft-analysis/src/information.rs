@@ -536,12 +536,14 @@ pub fn information_of_rates(rates: &[f64], mean_rate: f64) -> Result<f64, Analys
 fn average_ranks(x: &[f64]) -> Vec<f64> {
     let n = x.len();
     let mut order: Vec<usize> = (0..n).collect();
-    order.sort_by(|&a, &b| x[a].total_cmp(&x[b]));
+    // `+ 0.0` maps -0.0 to 0.0, so signed zeros tie as they compare equal.
+    let key = |i: usize| x[i] + 0.0;
+    order.sort_by(|&a, &b| key(a).total_cmp(&key(b)));
     let mut ranks = vec![0.0; n];
     let mut start = 0;
     while start < n {
         let mut end = start + 1;
-        while end < n && x[order[end]].total_cmp(&x[order[start]]) == Ordering::Equal {
+        while end < n && key(order[end]).total_cmp(&key(order[start])) == Ordering::Equal {
             end += 1;
         }
         let rank = 0.5 * ((start + end - 1) as f64);
@@ -558,7 +560,8 @@ fn average_ranks(x: &[f64]) -> Vec<f64> {
 /// the 0-based rank of `x_i` in ascending order, ties getting the average
 /// of their ranks, so the smallest value has rank 0 and the largest rank 1.
 /// A single value gets 0.5; an empty input gives an empty vector. Values
-/// are ordered by `f64::total_cmp` (`NaN` last); pass finite values.
+/// are ordered by `f64::total_cmp` (`NaN` last, `-0.0` tied with `0.0`);
+/// pass finite values.
 pub fn percentile_ranks(x: &[f64]) -> Vec<f64> {
     match x.len() {
         0 => Vec::new(),

@@ -271,6 +271,8 @@ fn percentile_ranks_average_ties() {
     assert_eq!(percentile_ranks(&[2.0]), vec![0.5]);
     assert!(percentile_ranks(&[]).is_empty());
     assert_eq!(percentile_ranks(&[7.0, 7.0, 7.0]), vec![0.5, 0.5, 0.5]);
+    // Signed zeros are equal values, so they tie.
+    assert_eq!(percentile_ranks(&[-0.0, 0.0, 1.0]), vec![0.25, 0.25, 1.0]);
 
     // P_R against percentile: cells above the median all rearrange.
     let x: Vec<f64> = (0..100).map(|i| (i as f64 * 0.37).sin()).collect();

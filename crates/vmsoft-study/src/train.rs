@@ -5,9 +5,10 @@
 //! 2. draw a balanced set with the seed;
 //! 3. compute the 34 features of the drawn samples (one tessellation per
 //!    frame that holds a sample);
-//! 4. choose `C` by stratified cross-validation over a log grid (or take
-//!    the given one), cross-validate at that `C`, and fit on the whole set
-//!    standardised by its own mean and deviation.
+//! 4. choose `C` by stratified cross-validation over a log grid with the
+//!    one-standard-error rule (or take the given one), cross-validate at
+//!    that `C`, and fit on the whole set standardised by its own mean and
+//!    deviation, solved to the tolerance.
 
 use rayon::prelude::*;
 
@@ -15,7 +16,7 @@ use vmsoft_analysis::features::{features, FEATURE_NAMES, FEATURE_SET, N_FEATURES
 use vmsoft_analysis::rearrangements::hop_indicator;
 use vmsoft_analysis::softness::{SoftnessModel, TrainingRun, MODEL_FORMAT, MODEL_FORMAT_VERSION};
 use vmsoft_analysis::svm::{
-    cross_validate, default_c_grid, select_c, LinearSvm, Standardizer, SvmOptions,
+    cross_validate, default_c_grid, select_c, CSelection, LinearSvm, Standardizer, SvmOptions,
 };
 use vmsoft_analysis::training::{sample_balanced, FrameLabels, LabelRule, SampleRef};
 
@@ -31,7 +32,9 @@ pub struct TrainOptions {
     pub per_class: usize,
     /// `C`; `None` chooses it by cross-validation over `c_grid`.
     pub c: Option<f64>,
-    /// Grid searched when `c` is `None`.
+    /// Grid searched when `c` is `None` (default: half-decades from 1e-3
+    /// to 10; larger `C` neither helps on standardised features nor
+    /// converges in reasonable time, see docs/benchmarks.md).
     pub c_grid: Vec<f64>,
     /// Cross-validation folds (paper: 10).
     pub folds: usize,
@@ -45,7 +48,10 @@ impl Default for TrainOptions {
             labels: LabelRule::paper_t1(),
             per_class: 4000,
             c: None,
-            c_grid: default_c_grid(),
+            c_grid: default_c_grid()
+                .into_iter()
+                .filter(|&c| c <= 10.0)
+                .collect(),
             folds: 10,
             seed: 0,
         }
@@ -159,6 +165,29 @@ pub fn build_training_set(
     })
 }
 
+/// Pass cap of the final fit (cross-validation fits keep the solver default).
+pub const FINAL_FIT_MAX_ITERATIONS: usize = 200_000;
+
+/// The one-standard-error rule (Hastie, Tibshirani & Friedman, *Elements of
+/// Statistical Learning*, sec. 7.10): the smallest `C` whose mean CV
+/// accuracy is within one standard error (`std / sqrt(folds)`) of the best.
+/// Accuracy is flat over decades of `C` on softness data, and the smallest
+/// such `C` gives the most regularised, best-conditioned softness scale.
+pub fn one_standard_error_c(selection: &CSelection, folds: usize) -> f64 {
+    let best = selection
+        .grid
+        .iter()
+        .max_by(|a, b| a.accuracy.total_cmp(&b.accuracy).then(b.c.total_cmp(&a.c)))
+        .expect("a non-empty grid");
+    let threshold = best.accuracy - best.accuracy_std / (folds as f64).sqrt();
+    selection
+        .grid
+        .iter()
+        .filter(|s| s.accuracy >= threshold)
+        .map(|s| s.c)
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// Fit a softness model on a training set (steps 4 of the module doc).
 pub fn fit_model(
     set: &TrainingSet,
@@ -189,7 +218,10 @@ pub fn fit_model(
                 options.folds,
                 options.seed,
             )?;
-            (selection.best_c, Some(selection))
+            (
+                one_standard_error_c(&selection, options.folds),
+                Some(selection),
+            )
         }
     };
     let svm = SvmOptions { c, ..svm };
@@ -218,7 +250,12 @@ pub fn fit_model(
     }
     let standardizer = Standardizer::fit(&set.features, N_FEATURES)?;
     let z = standardizer.transform(&set.features);
-    let fit = LinearSvm::fit(&z, N_FEATURES, &set.labels, &svm)?;
+    // The model that is kept is solved to the tolerance, not to a pass cap.
+    let final_options = SvmOptions {
+        max_iterations: FINAL_FIT_MAX_ITERATIONS,
+        ..svm
+    };
+    let fit = LinearSvm::fit(&z, N_FEATURES, &set.labels, &final_options)?;
     let training_runs = runs
         .iter()
         .enumerate()
