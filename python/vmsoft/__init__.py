@@ -75,6 +75,8 @@ True
 
 from . import lattice
 from ._vmsoft import (
+    FEATURE_NAMES,
+    FEATURE_SET,
     GRID_BITS,
     HEXAGON_SHAPE_INDEX,
     Box,
@@ -87,7 +89,9 @@ from ._vmsoft import (
     VoronoiModel,
     __version__,
     cross_validate,
+    descriptors,
     example_scene,
+    features,
     resolve_scene,
     select_c,
     simulate,
@@ -95,6 +99,8 @@ from ._vmsoft import (
 )
 
 __all__ = [
+    "FEATURE_NAMES",
+    "FEATURE_SET",
     "GRID_BITS",
     "HEXAGON_SHAPE_INDEX",
     "Box",
@@ -107,7 +113,9 @@ __all__ = [
     "VoronoiModel",
     "__version__",
     "cross_validate",
+    "descriptors",
     "example_scene",
+    "features",
     "lattice",
     "resolve_scene",
     "select_c",

@@ -11,6 +11,8 @@ from typing_extensions import Self, TypeAlias
 __version__: str
 HEXAGON_SHAPE_INDEX: float
 GRID_BITS: int
+FEATURE_NAMES: tuple[str, ...]
+FEATURE_SET: str
 
 class GeometryError(ValueError): ...
 
@@ -257,6 +259,12 @@ def resolve_scene(
     **sections: Mapping[str, Any] | None,
 ) -> str: ...
 def example_scene(kind: Literal["thermal", "active", "minimize"]) -> str: ...
+def features(
+    points: npt.ArrayLike | Tessellation, box: Box | None = None
+) -> npt.NDArray[np.float64]: ...
+def descriptors(
+    points: npt.ArrayLike | Tessellation, box: Box | None = None
+) -> dict[str, npt.NDArray[np.float64]]: ...
 
 class LinearSVM:
     def __init__(
