@@ -44,6 +44,7 @@
 //! `j` of sample `i`.
 
 use rayon::prelude::*;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 use crate::error::invalid;
@@ -73,7 +74,7 @@ const FOLD_STREAM: u64 = 0x5EED_F01D_5EED_F01D;
 /// `StandardScaler`). A constant feature (all training values equal) gets
 /// `mean` = that value and `std = 1`, so it standardises to exactly 0 instead
 /// of dividing by zero.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct Standardizer {
     /// Training mean of each feature.
     pub mean: Vec<f64>,
@@ -687,7 +688,7 @@ pub fn stratified_folds(y: &[bool], folds: usize, seed: u64) -> Result<Vec<usize
 }
 
 /// Scores of the machine trained on all folds but one, on that fold.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct FoldScore {
     /// Fraction of test samples classified correctly.
     pub accuracy: f64,
@@ -706,7 +707,7 @@ pub struct FoldScore {
 /// `folds`-fold cross-validation scores at one `C` (paper, "ten-fold CV
 /// accuracy"): per-fold scores and their means and population standard
 /// deviations (`ddof = 0`) over folds.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct CvScores {
     /// The penalty `C`.
     pub c: f64,
@@ -863,7 +864,7 @@ pub fn default_c_grid() -> Vec<f64> {
 
 /// The cross-validated choice of `C` (paper, Methods; `docs/physics.md`
 /// sec. 6: "parameter C chosen by cross-validation").
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct CSelection {
     /// The `C` of highest mean CV accuracy (the smallest such `C` on ties).
     pub best_c: f64,

@@ -119,8 +119,7 @@ pub struct ModelSummary {
     pub c: f64,
     /// The training labels and windows.
     pub labels: LabelRule,
-    /// Cross-validation scores of the model (see the model file format).
-    #[schemars(with = "serde_json::Value")]
+    /// Cross-validation scores of the model.
     pub cross_validation: CvScores,
     /// Paths of the training runs.
     pub training_runs: Vec<String>,
