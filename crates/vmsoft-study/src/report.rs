@@ -546,7 +546,7 @@ fn run_samples(
     run: &RunData,
     model: &SoftnessModel,
     options: &AnalyzeOptions,
-    counter: &(dyn Fn() + Sync),
+    counter: &(dyn Fn() -> bool + Sync),
 ) -> Result<(Vec<FrameSamples>, RunSummary), StudyError> {
     let (participation, flip_backs) = run.participation(options.min_lifetime)?;
     let coverage = run.coverage();
@@ -564,7 +564,11 @@ fn run_samples(
             for (row, &s) in x.chunks_exact(N_FEATURES).zip(&quantities[0]) {
                 feature_sums.add(row, s);
             }
-            counter();
+            if !counter() {
+                return Err(StudyError::Interrupted(
+                    "analysis stopped by the caller".to_string(),
+                ));
+            }
             Ok(FrameSamples {
                 quantities,
                 rearranged,
@@ -745,13 +749,13 @@ pub fn analyze(
     let done = std::sync::atomic::AtomicUsize::new(0);
     let counter = || {
         let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-        if let Some(cb) = progress {
+        progress.is_none_or(|cb| {
             cb(&Progress {
                 stage: "frames",
                 done: d,
                 total: total_origins,
-            });
-        }
+            })
+        })
     };
     // Pass 1: samples of every group.
     let mut pooled: Vec<GroupSamples> = Vec::with_capacity(groups.len());

@@ -143,11 +143,15 @@ pub fn build_training_set(
             let all = features(&tess);
             let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             if let Some(cb) = progress {
-                cb(&Progress {
+                if !cb(&Progress {
                     stage: "features",
                     done: d,
                     total: groups.len(),
-                });
+                }) {
+                    return Err(StudyError::Interrupted(
+                        "training stopped by the caller".to_string(),
+                    ));
+                }
             }
             Ok(samples[range.clone()]
                 .iter()

@@ -436,3 +436,15 @@ fn committed_report_schema_matches_the_code() {
         "docs/report.schema.json is stale: regenerate it with `vmsoft analyze --schema > docs/report.schema.json`"
     );
 }
+
+#[test]
+fn a_caller_can_stop_training_and_analysis() {
+    let f = fixture();
+    let runs = load_runs(&[f.cold.clone()]).unwrap();
+    let stop = |_: &vmsoft_study::Progress| false;
+    let err = train(&runs, &small_options(), Some(&stop)).unwrap_err();
+    assert!(matches!(err, StudyError::Interrupted(_)), "{err}");
+    let (model, _) = trained();
+    let err = analyze(&runs, model, &[], &AnalyzeOptions::default(), Some(&stop)).unwrap_err();
+    assert!(matches!(err, StudyError::Interrupted(_)), "{err}");
+}
