@@ -729,8 +729,8 @@ def train(
     Notes
     -----
     The GIL is released for the whole call and results do not depend on the
-    number of threads. The study has no safe point to stop training at, so
-    Ctrl-C takes effect when the call returns.
+    number of threads. Ctrl-C stops the feature computation at its next
+    frame and raises ``KeyboardInterrupt`` (nothing is written).
 
     Examples
     --------
@@ -934,8 +934,9 @@ def analyze(
 
     Notes
     -----
-    The GIL is released for the whole call (Ctrl-C takes effect when it
-    returns); results do not depend on the number of threads.
+    The GIL is released for the whole call; Ctrl-C stops it at the next
+    frame with ``KeyboardInterrupt`` (nothing is written). Results do not
+    depend on the number of threads.
 
     Examples
     --------

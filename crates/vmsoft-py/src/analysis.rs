@@ -563,9 +563,9 @@ fn _train(
         seed,
         ..TrainOptions::default()
     };
-    let (model, _) = py
-        .detach(|| vmsoft_study::train::train(&runs, &options, None))
-        .map_err(study_error)?;
+    let (model, _) = interruptible(py, |progress| {
+        vmsoft_study::train::train(&runs, &options, Some(progress))
+    })?;
     if let Some(path) = &output {
         write_atomically(path, &model.to_json())?;
     }
@@ -583,9 +583,9 @@ fn _build_training_set<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let rule: LabelRule = from_json("labels", labels)?;
     let data = load(py, runs)?;
-    let set = py
-        .detach(|| vmsoft_study::train::build_training_set(&data, &rule, per_class, seed, None))
-        .map_err(study_error)?;
+    let set = interruptible(py, |progress| {
+        vmsoft_study::train::build_training_set(&data, &rule, per_class, seed, Some(progress))
+    })?;
     let n = set.samples.len();
     let d = PyDict::new(py);
     d.set_item("X", matrix(py, n, N_FEATURES, set.features)?)?;
@@ -630,16 +630,42 @@ fn _analyze(
         })
         .map_err(io_error)?;
     let model = &model.get().model;
-    let text = py
-        .detach(|| {
-            vmsoft_study::report::analyze(&data, model, &ensembles, &options, None)
-                .map(|r| r.to_json())
-        })
-        .map_err(study_error)?;
+    let text = interruptible(py, |progress| {
+        vmsoft_study::report::analyze(&data, model, &ensembles, &options, Some(progress))
+            .map(|r| r.to_json())
+    })?;
     if let Some(path) = &output {
         write_atomically(path, &text)?;
     }
     Ok(text)
+}
+
+/// Run `work` with the GIL released on a helper thread while this thread
+/// polls Python's signal handlers every 50 ms; Ctrl-C sets the stop flag
+/// that `work`'s progress callback returns, and the Rust side stops at its
+/// next frame and reports [`StudyError::Interrupted`] (a `KeyboardInterrupt`).
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(vmsoft_study::ProgressFn) -> Result<T, StudyError> + Send,
+) -> PyResult<T> {
+    let stop = AtomicBool::new(false);
+    let check = |_: &Progress| !stop.load(Ordering::Relaxed);
+    let result = py.detach(|| {
+        std::thread::scope(|scope| {
+            let handle = scope.spawn(|| work(&check));
+            while !handle.is_finished() {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+                if Python::attach(|py| py.check_signals().is_err()) {
+                    stop.store(true, Ordering::Relaxed);
+                }
+            }
+            handle.join().expect("the study thread does not panic")
+        })
+    });
+    result.map_err(|e| match e {
+        StudyError::Interrupted(m) => PyKeyboardInterrupt::new_err(format!("interrupted: {m}")),
+        e => study_error(e),
+    })
 }
 
 /// An ensemble as a dict of its attributes and arrays.
