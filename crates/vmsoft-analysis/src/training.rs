@@ -290,7 +290,9 @@ impl FrameLabels {
 }
 
 /// One drawn training sample: cell `cell` of frame `frame` of run `run`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, JsonSchema)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, JsonSchema,
+)]
 pub struct SampleRef {
     /// Index of the run in the list given to [`sample_balanced`].
     pub run: u32,

@@ -28,7 +28,12 @@ pub struct Checkpoint {
 }
 
 /// One 1-D dataset.
-pub(crate) fn put<T: hdf5::H5Type>(file: &File, path: &Path, name: &str, data: &[T]) -> Result<(), IoError> {
+pub(crate) fn put<T: hdf5::H5Type>(
+    file: &File,
+    path: &Path,
+    name: &str,
+    data: &[T],
+) -> Result<(), IoError> {
     file.new_dataset::<T>()
         .shape(data.len())
         .create(name)
@@ -37,7 +42,11 @@ pub(crate) fn put<T: hdf5::H5Type>(file: &File, path: &Path, name: &str, data: &
 }
 
 /// One 1-D dataset back.
-pub(crate) fn get<T: hdf5::H5Type>(file: &File, path: &Path, name: &str) -> Result<Vec<T>, IoError> {
+pub(crate) fn get<T: hdf5::H5Type>(
+    file: &File,
+    path: &Path,
+    name: &str,
+) -> Result<Vec<T>, IoError> {
     file.dataset(name)
         .and_then(|d| d.read_raw::<T>())
         .map_err(h5err(path, name))
