@@ -161,7 +161,7 @@ fn training_gives_a_consistent_model_file() {
 fn hop_labels_train_a_model() {
     use vmsoft_analysis::training::HopThreshold;
     let f = fixture();
-    let runs = load_runs(&[f.cold.clone()]).unwrap();
+    let runs = load_runs(std::slice::from_ref(&f.cold)).unwrap();
     let options = TrainOptions {
         labels: LabelRule::Hop {
             window: 2.0,
@@ -189,7 +189,7 @@ fn hop_labels_train_a_model() {
 #[test]
 fn training_is_reproducible_for_any_thread_count() {
     let f = fixture();
-    let runs = load_runs(&[f.cold.clone()]).unwrap();
+    let runs = load_runs(std::slice::from_ref(&f.cold)).unwrap();
     let opts = TrainOptions {
         c: Some(0.1),
         ..small_options()
@@ -348,7 +348,7 @@ fn bad_input_is_refused_with_a_clear_message() {
     let err = RunData::load(&f.no_t1).unwrap_err().to_string();
     assert!(err.contains("no T1 log"), "{err}");
 
-    let runs = load_runs(&[f.cold.clone()]).unwrap();
+    let runs = load_runs(std::slice::from_ref(&f.cold)).unwrap();
     let too_many = TrainOptions {
         per_class: 1_000_000,
         ..small_options()
@@ -440,7 +440,7 @@ fn committed_report_schema_matches_the_code() {
 #[test]
 fn a_caller_can_stop_training_and_analysis() {
     let f = fixture();
-    let runs = load_runs(&[f.cold.clone()]).unwrap();
+    let runs = load_runs(std::slice::from_ref(&f.cold)).unwrap();
     let stop = |_: &vmsoft_study::Progress| false;
     let err = train(&runs, &small_options(), Some(&stop)).unwrap_err();
     assert!(matches!(err, StudyError::Interrupted(_)), "{err}");
