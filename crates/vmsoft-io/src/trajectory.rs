@@ -68,9 +68,13 @@ pub struct TrajectoryWriter {
     events: usize,
     dt: f64,
     pending: Vec<T1Event>,
+    t1_complete: Option<u64>,
 }
 
 const CHUNK_FRAMES: usize = 1;
+
+/// Root attribute: the log holds every flip of the steps before this one.
+const T1_COMPLETE_ATTR: &str = "t1_complete_steps";
 const CHUNK_EVENTS: usize = 4096;
 
 fn flatten2<T: Copy>(v: &[[T; 2]]) -> &[T] {
@@ -198,17 +202,20 @@ impl TrajectoryWriter {
             events: 0,
             dt: header.dt,
             pending: Vec::new(),
+            t1_complete: None,
         })
     }
 
     /// Reopen a trajectory to continue it after a checkpoint, dropping any
     /// frame and event written after the checkpoint was taken; `pending` are
-    /// the checkpoint's events not yet in the file.
+    /// the checkpoint's events not yet in the file, `steps_done` the
+    /// checkpoint's step.
     pub fn reopen(
         path: &Path,
         frames: usize,
         events: usize,
         pending: Vec<T1Event>,
+        steps_done: u64,
     ) -> Result<Self, IoError> {
         let reader = Trajectory::open(path)?;
         if reader.n_frames() < frames || reader.t1_len() < events {
@@ -224,7 +231,7 @@ impl TrajectoryWriter {
         let (n, record, dt) = (reader.n, reader.record, reader.dt);
         drop(reader);
         let file = File::open_rw(path).map_err(h5err(path, "cannot reopen the trajectory"))?;
-        let writer = Self {
+        let mut writer = Self {
             path: path.to_path_buf(),
             file,
             n,
@@ -233,8 +240,14 @@ impl TrajectoryWriter {
             events,
             dt,
             pending,
+            t1_complete: None,
         };
         writer.truncate()?;
+        if record.t1 {
+            // Events after the checkpoint were dropped: so is their claim.
+            let complete = writer.pending.first().map_or(steps_done, |e| e.step);
+            writer.mark_t1_complete(complete)?;
+        }
         Ok(writer)
     }
 
@@ -361,12 +374,15 @@ impl TrajectoryWriter {
         &self.pending
     }
 
-    /// Queue T1 events (no-op if the run does not record them). Whole chunks
-    /// of `CHUNK_EVENTS` go to the file at once, so a chunk, once written, is
-    /// never rewritten: a kill while appending cannot damage events that an
-    /// earlier checkpoint counted. The tail waits for [`Self::finish_t1`].
-    pub fn write_t1(&mut self, events: &[T1Event]) -> Result<(), IoError> {
-        if !self.record.t1 || events.is_empty() {
+    /// Queue T1 events (no-op if the run does not record them): every flip
+    /// of the steps before `steps_done` that has not been queued yet. Whole
+    /// chunks of `CHUNK_EVENTS` go to the file at once, so a chunk, once
+    /// written, is never rewritten: a kill while appending cannot damage
+    /// events that an earlier checkpoint counted. The tail waits for
+    /// [`Self::finish_t1`]. The root attribute `t1_complete_steps` tells
+    /// readers up to which step the file's log is complete.
+    pub fn write_t1(&mut self, events: &[T1Event], steps_done: u64) -> Result<(), IoError> {
+        if !self.record.t1 {
             return Ok(());
         }
         self.pending.extend_from_slice(events);
@@ -375,16 +391,43 @@ impl TrajectoryWriter {
             let batch: Vec<T1Event> = self.pending.drain(..whole).collect();
             self.append_t1(&batch)?;
         }
-        Ok(())
+        // Steps before the first queued event are complete in the file.
+        let complete = self.pending.first().map_or(steps_done, |e| e.step);
+        self.mark_t1_complete(complete)
     }
 
-    /// Write every queued event (at the end of a run).
-    pub fn finish_t1(&mut self) -> Result<(), IoError> {
-        let batch = std::mem::take(&mut self.pending);
-        if batch.is_empty() {
+    /// Write every queued event (at the end of a run, or when it stops):
+    /// the file's log is then complete for the steps before `steps_done`.
+    pub fn finish_t1(&mut self, steps_done: u64) -> Result<(), IoError> {
+        if !self.record.t1 {
             return Ok(());
         }
-        self.append_t1(&batch)
+        let batch = std::mem::take(&mut self.pending);
+        if !batch.is_empty() {
+            self.append_t1(&batch)?;
+        }
+        self.mark_t1_complete(steps_done)
+    }
+
+    /// Record that the log holds every flip of the steps before `steps`
+    /// (written after the events themselves, so it never claims more).
+    fn mark_t1_complete(&mut self, steps: u64) -> Result<(), IoError> {
+        if self.t1_complete == Some(steps) {
+            return Ok(());
+        }
+        let err = |what: &str| h5err(&self.path, what);
+        let attr = match self.file.attr(T1_COMPLETE_ATTR) {
+            Ok(a) => a,
+            Err(_) => self
+                .file
+                .new_attr::<u64>()
+                .create(T1_COMPLETE_ATTR)
+                .map_err(err("create t1_complete_steps"))?,
+        };
+        attr.write_scalar(&steps)
+            .map_err(err("write t1_complete_steps"))?;
+        self.t1_complete = Some(steps);
+        self.file.flush().map_err(err("flush"))
     }
 
     fn append_t1(&mut self, events: &[T1Event]) -> Result<(), IoError> {
@@ -448,6 +491,10 @@ pub struct Trajectory {
     pub vmsoft_version: String,
     /// What the file records.
     pub record: Record,
+    /// The T1 log holds every flip of the steps before this one (counted
+    /// from the start of the run); `None` in files written before vmsoft
+    /// recorded it. A killed or still-running run has frames beyond it.
+    pub t1_complete_steps: Option<u64>,
     frames: usize,
     events: usize,
 }
@@ -509,6 +556,12 @@ impl Trajectory {
         };
         let frames = len("frames/step")?;
         let events = if record.t1 { len("t1/step")? } else { 0 };
+        let t1_complete_steps = file
+            .attr(T1_COMPLETE_ATTR)
+            .ok()
+            .map(|a| a.read_scalar::<u64>())
+            .transpose()
+            .map_err(h5err(path, "attribute t1_complete_steps"))?;
         Ok(Self {
             path: path.to_path_buf(),
             file,
@@ -519,6 +572,7 @@ impl Trajectory {
             effective_temperature,
             vmsoft_version,
             record,
+            t1_complete_steps,
             frames,
             events,
         })

@@ -111,12 +111,14 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 ckpt_path.display()
             )));
         }
+        let checkpoint_step = c.state.step;
         let sim = Simulation::resume(init.periodic_box, &init.model, dynamics, c.state)?;
         let writer = TrajectoryWriter::reopen(
             &output,
             c.frames_written,
             c.events_written,
             c.pending_events,
+            checkpoint_step,
         )?;
         (sim, writer)
     } else {
@@ -209,7 +211,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 .into_iter()
                 .filter(|e| e.step >= equilibrate)
                 .collect();
-            writer.write_t1(&events)?;
+            writer.write_t1(&events, sim.step_count())?;
             Ok(())
         };
     let checkpoint = |sim: &Simulation, writer: &TrajectoryWriter| -> Result<(), RunError> {
@@ -243,7 +245,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         }
         let report = sim.minimize(scene.dynamics.tolerance, scene.run.steps)?;
         flush_events(&mut sim, &mut writer)?;
-        writer.finish_t1()?;
+        writer.finish_t1(sim.step_count())?;
         write_frame(&sim, &mut writer)?;
         checkpoint(&sim, &writer)?;
         return Ok(RunSummary {
@@ -281,7 +283,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         if let Err(e) = sim.step() {
             // Keep every frame and event written so far; the error says why it stopped.
             flush_events(&mut sim, &mut writer)?;
-            writer.finish_t1()?;
+            writer.finish_t1(sim.step_count())?;
             return Err(e.into());
         }
         if s % 64 == 0 {
@@ -308,7 +310,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         }
     }
     flush_events(&mut sim, &mut writer)?;
-    writer.finish_t1()?;
+    writer.finish_t1(sim.step_count())?;
     checkpoint(&sim, &writer)?;
     let _ = t1_count;
     let taken = sim.step_count() - first_step;

@@ -550,16 +550,17 @@ fn run_samples(
 ) -> Result<(Vec<FrameSamples>, RunSummary), StudyError> {
     let (participation, flip_backs) = run.participation(options.min_lifetime)?;
     let coverage = run.coverage();
+    let t1_origins = run.t1_origins();
     let origins: Vec<usize> = (0..run.n_frames())
         .step_by(options.stride.max(1))
-        .filter(|&f| window_inside(run.times[f], options.window, coverage))
+        .filter(|&f| window_inside(t1_origins[f], options.window, coverage))
         .collect();
     let frames: Vec<FrameSamples> = origins
         .par_iter()
         .map(|&f| {
             let tess = run.tessellation(f)?;
             let (quantities, x) = quantities_of(&tess, model)?;
-            let rearranged = participation.rearranging_at(run.times[f], options.window);
+            let rearranged = participation.rearranging_at(t1_origins[f], options.window);
             let mut feature_sums = FeatureMoments::new(N_FEATURES);
             for (row, &s) in x.chunks_exact(N_FEATURES).zip(&quantities[0]) {
                 feature_sums.add(row, s);

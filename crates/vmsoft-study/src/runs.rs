@@ -34,6 +34,9 @@ pub struct RunData {
     pub t1_times: Vec<f64>,
     /// T1 cells `[i, j, k, l]`: edge i-j lost, k-l gained.
     pub t1_cells: Vec<[i32; 4]>,
+    /// The T1 log holds every flip of the steps before this time (`steps
+    /// * dt`); the last frame's time for files that do not record it.
+    pub t1_complete_time: f64,
 }
 
 impl RunData {
@@ -67,6 +70,15 @@ impl RunData {
             images.push(traj.images(f as isize)?);
         }
         let t1 = traj.t1()?;
+        let last = *times.last().unwrap();
+        let t1_complete_time = traj
+            .t1_complete_steps
+            .map_or(last, |steps| (steps as f64 * traj.dt).min(last));
+        if t1_complete_time <= times[0] {
+            return Err(StudyError::Input(format!(
+                "{name}: the T1 log is not complete past the first frame (a run killed or                  still running: resume it with `vmsoft simulate ... --resume` first)"
+            )));
+        }
         Ok(Self {
             path: path.to_path_buf(),
             scene: traj.scene.clone(),
@@ -79,6 +91,7 @@ impl RunData {
             images,
             t1_times: t1.time,
             t1_cells: t1.cells,
+            t1_complete_time,
         })
     }
 
@@ -87,10 +100,27 @@ impl RunData {
         self.times.len()
     }
 
-    /// The span of time the T1 log covers: from the first to the last frame
-    /// (the engine logs every flip of the recorded part of the run).
+    /// Frame times shifted by half a step, the time origins of T1 windows.
+    ///
+    /// A flip of step `s` is logged at time `(s + 1) dt`, and frame `f` is
+    /// the configuration at `s_f dt`, before the flips of step `s_f`. With
+    /// origins at `s_f dt + dt/2`, the window `[t + a, t + b)` holds exactly
+    /// the flips of steps `s_f + a/dt ..= s_f + b/dt - 1`: those after the
+    /// frame, as the replicas of `vmsoft isoconf` count them, with half a
+    /// step of margin against rounding.
+    pub fn t1_origins(&self) -> Vec<f64> {
+        self.times.iter().map(|t| t + 0.5 * self.dt).collect()
+    }
+
+    /// The span the T1 log covers, in the shifted times of
+    /// [`Self::t1_origins`]: from the first frame to the last step whose
+    /// flips are all in the file (the last frame, unless the run was killed
+    /// or is still running).
     pub fn coverage(&self) -> (f64, f64) {
-        (self.times[0], *self.times.last().unwrap())
+        (
+            self.times[0] + 0.5 * self.dt,
+            self.t1_complete_time + 0.5 * self.dt,
+        )
     }
 
     /// The periodic box.

@@ -87,7 +87,7 @@ pub fn label_runs(runs: &[RunData], rule: &LabelRule) -> Result<Vec<FrameLabels>
                 let (participation, _) = run.participation(min_lifetime)?;
                 Ok(FrameLabels::from_t1(
                     &participation,
-                    &run.times,
+                    &run.t1_origins(),
                     run.coverage(),
                     positive_window,
                     quiet_window,

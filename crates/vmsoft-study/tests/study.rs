@@ -230,24 +230,27 @@ fn report_rate_matches_the_t1_log() {
     assert_eq!(report.groups.len(), 2, "two temperatures");
     let cold = &report.groups[0];
     assert_eq!(cold.runs.len(), 2);
-    // Independent <P_R>: a cell rearranges at origin t if one of its T1s
-    // lies in [t, t + 4); origins every 4th frame inside the run.
+    // Independent <P_R>, in integer steps: a cell rearranges at the frame of
+    // step s_f if it takes part in a flip of a step s_f <= s < s_f + 4/dt
+    // (a flip of step s is logged at time (s + 1) dt); origins every 4th
+    // frame whose window ends inside the run.
     let mut hits = 0usize;
     let mut samples = 0usize;
     for run in &runs[..2] {
-        let t_end = *run.times.last().unwrap();
+        let step_of = |t: f64| (t / run.dt).round() as i64;
+        let window = step_of(4.0);
+        let last = step_of(*run.times.last().unwrap());
         for f in (0..run.times.len()).step_by(4) {
-            let t = run.times[f];
-            if t + 4.0 > t_end + 1e-9 {
+            let s_f = step_of(run.times[f]);
+            if s_f + window > last {
                 continue;
             }
             for i in 0..run.n as i32 {
                 samples += 1;
-                let hit = run
-                    .t1_times
-                    .iter()
-                    .zip(&run.t1_cells)
-                    .any(|(&te, c)| te >= t && te < t + 4.0 && c.contains(&i));
+                let hit = run.t1_times.iter().zip(&run.t1_cells).any(|(&te, c)| {
+                    let s = step_of(te) - 1;
+                    s_f <= s && s < s_f + window && c.contains(&i)
+                });
                 hits += hit as usize;
             }
         }
@@ -447,4 +450,51 @@ fn a_caller_can_stop_training_and_analysis() {
     let (model, _) = trained();
     let err = analyze(&runs, model, &[], &AnalyzeOptions::default(), Some(&stop)).unwrap_err();
     assert!(matches!(err, StudyError::Interrupted(_)), "{err}");
+}
+
+#[test]
+fn a_killed_run_is_analysed_only_where_its_t1_log_is_complete() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = Scene::parse(SCENE, &["run.seed=21".to_string()]).unwrap();
+    let out = dir.path().join("part.h5");
+    let mut stop_late = |p: &vmsoft_run::Progress| p.step < 9000;
+    let err = run_scene(
+        &scene,
+        RunOptions {
+            output: out.clone(),
+            force: true,
+            resume: false,
+            progress: Some(&mut stop_late),
+        },
+    )
+    .unwrap_err();
+    assert!(err.to_string().contains("interrupted"), "{err}");
+    let part = RunData::load(&out).unwrap();
+    let last_frame = *part.times.last().unwrap();
+    assert!(part.t1_complete_time <= last_frame);
+    // Everything the partial log claims complete agrees with the finished run.
+    run_scene(
+        &scene,
+        RunOptions {
+            output: out.clone(),
+            force: false,
+            resume: true,
+            progress: None,
+        },
+    )
+    .unwrap();
+    let full = RunData::load(&out).unwrap();
+    assert_eq!(full.t1_complete_time, *full.times.last().unwrap());
+    let upto = |r: &RunData, t: f64| -> Vec<(u64, [i32; 4])> {
+        r.t1_times
+            .iter()
+            .zip(&r.t1_cells)
+            .filter(|(&te, _)| te <= t + 1e-9)
+            .map(|(&te, &c)| ((te / r.dt).round() as u64, c))
+            .collect()
+    };
+    let claimed = part.t1_complete_time;
+    assert_eq!(upto(&part, claimed), upto(&full, claimed));
+    let (_, hi) = part.coverage();
+    assert!(hi <= claimed + part.dt);
 }
