@@ -855,6 +855,7 @@ def analyze(
     iso: PathLike | Iterable[PathLike] | None = None,
     window: Sequence[float] = (0.0, 4.0),
     bins: int = 24,
+    information_bins: int = 50,
     percentile_bins: int = 20,
     min_lifetime: float = 0.0,
     stride: int = 1,
@@ -868,14 +869,16 @@ def analyze(
 ) -> Report:
     """Everything the paper measures, like ``vmsoft analyze``.
 
-    Runs are grouped by temperature (``T``, or ``T_eff`` for active runs).
+    Runs are grouped into state points: model family (dynamics kind and
+    cell parameters) and temperature (``T``, or ``T_eff`` for active runs).
     Every ``stride``-th frame whose window ``[t + a, t + b)``,
-    ``(a, b) = window``, lies in the recorded span is a time origin; every cell
-    at every origin is one sample with its softness ``S``, the other structure
-    quantities and whether it takes part in a T1 in the window. Per group:
+    ``(a, b) = window``, lies in the span the T1 log covers is a time origin;
+    every cell at every origin is one sample with its softness ``S``, the
+    other structure quantities and whether it takes part in a T1 of the
+    steps after the frame within the window. Per group:
     ``<P_R>``, ``H_max = H(<P_R>)``, ``P(S)``, ``P(S|R)``, ``P_R(S)`` on
     ``bins`` equal-width softness bins common to all groups,
-    ``I_X = (1/N) sum_i [H_max - H(P_R(X_i))]`` on ``bins`` equal-count bins
+    ``I_X = (1/N) sum_i [H_max - H(P_R(X_i))]`` on ``information_bins`` equal-count bins
     of each quantity (softness, ``p``, ``p_hn``, mean neighbour ``p``,
     ``1/l_min``), ``P_R`` against percentile rank, Pearson correlations of
     every feature with ``S``, ``Q(t)``, ``F_s(k, t)`` and the MSD (also
@@ -897,6 +900,9 @@ def analyze(
     window : (float, float), default (0.0, 4.0)
         The ``P_R`` window ``[t + a, t + b)``.
     bins : int, default 24
+        Softness bins of ``P(S)``, ``P_R(S)`` and the Arrhenius fits.
+    information_bins : int, default 50
+        Equal-count bins of each quantity for ``I_X``.
     percentile_bins : int, default 20
     min_lifetime : float, default 0.0
         Drop T1 flip-backs shorter than this.
@@ -950,6 +956,7 @@ def analyze(
     options = {
         "window": _window("window", window),
         "bins": _count("bins", bins, 2),
+        "information_bins": _count("information_bins", information_bins, 2),
         "percentile_bins": _count("percentile_bins", percentile_bins, 2),
         "min_lifetime": float(min_lifetime),
         "stride": _count("stride", stride, 1),

@@ -308,6 +308,13 @@ pub fn hop_indicator(
             2.0 * w
         )));
     }
+    let interval = times.windows(2).map(|p| p[1] - p[0]).fold(0.0, f64::max);
+    if w < interval * (1.0 - 1e-9) {
+        return Err(invalid(format!(
+            "hop indicator: window {w} is shorter than the largest frame interval {interval}: \
+             each window must hold frames besides t itself"
+        )));
+    }
     let mut values = vec![0.0; frames.len() * n];
     values
         .par_chunks_mut(n.max(1))

@@ -110,6 +110,15 @@ impl LabelRule {
                     )));
                 }
                 positive("quiet_window", quiet_window)?;
+                // A quiet window that does not hold the positive window would
+                // let one (cell, frame) be drawn into both classes.
+                if a < -0.5 * quiet_window || b > 0.5 * quiet_window {
+                    return Err(invalid(format!(
+                        "labels: the positive window [{a}, {b}) must lie inside the quiet window \
+                         [-{h}, {h}) (quiet_window = {quiet_window})",
+                        h = 0.5 * quiet_window
+                    )));
+                }
                 if !(min_lifetime >= 0.0 && min_lifetime.is_finite()) {
                     return Err(invalid(format!(
                         "labels: min_lifetime must be >= 0, got {min_lifetime}"

@@ -139,9 +139,15 @@ pub struct AnalyzeArgs {
     /// P_R window: a cell rearranges at t if it takes part in a T1 during [t + A, t + B).
     #[arg(long, value_name = "A,B", default_value = "0,4")]
     window: String,
-    /// Softness bins for P(S) and P_R(S).
+    /// Softness bins of P(S), P_R(S) and the Arrhenius fits.
     #[arg(long, default_value_t = 24)]
     bins: usize,
+    /// Equal-count bins of each quantity for the information I_X.
+    #[arg(long, default_value_t = 50)]
+    information_bins: usize,
+    /// Bins of the percentile view P_R(percentile of X).
+    #[arg(long, default_value_t = 20)]
+    percentile_bins: usize,
     /// Drop T1 flip-backs shorter than this (time units).
     #[arg(long, default_value_t = 0.0)]
     min_lifetime: f64,
@@ -241,7 +247,9 @@ fn check_output(path: &Path, force: bool) -> Result<()> {
 /// Write `text` to `path` through a temporary file and a rename, so a
 /// failure never leaves a half-written file.
 fn write_atomically(path: &Path, text: &str) -> Result<()> {
-    let tmp = path.with_extension("tmp-write");
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".tmp-write");
+    let tmp = path.with_file_name(name);
     std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
     std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
 }
@@ -406,6 +414,8 @@ pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
     let options = AnalyzeOptions {
         window: parse_pair(&args.window, "--window")?,
         bins: args.bins,
+        information_bins: args.information_bins,
+        percentile_bins: args.percentile_bins,
         min_lifetime: args.min_lifetime,
         stride: args.stride,
         bootstrap: args.bootstrap,

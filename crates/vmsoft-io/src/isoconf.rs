@@ -7,7 +7,8 @@
 //! frame, so an interrupted ensemble resumes at the first missing frame.
 //! Layout (docs/format.md): root attributes `format = "vmsoft-isoconf"`,
 //! `vmsoft_version`, `source`, `scene`, `n`, `box`, `dt`,
-//! `effective_temperature`, `window`, `replicas`, `seed`, `frames_planned`;
+//! `effective_temperature`, `window`, `min_lifetime`, `replicas`, `seed`,
+//! `frames_planned`;
 //! datasets `frames (F,)`, `times (F,)`, `positions (F, N, 2)`,
 //! `rearranged (F, N)` (replica counts), `events (F,)` (T1 events summed
 //! over replicas).
@@ -39,8 +40,12 @@ pub struct Isoconf {
     pub dt: f64,
     /// `T` or `T_eff` of the source run.
     pub effective_temperature: f64,
-    /// Observation window after the frame, in time units.
+    /// Observation window after the frame, in time units (the replicas' steps
+    /// times `dt`).
     pub window: f64,
+    /// Flip-backs shorter than this were dropped from each replica's log
+    /// (the replicas ran this much longer than the window to see them).
+    pub min_lifetime: f64,
     /// Replicas per frame, `M`.
     pub replicas: usize,
     /// Seed of the replicas' noise.
@@ -90,6 +95,7 @@ pub fn write_isoconf(path: &Path, iso: &Isoconf) -> Result<(), IoError> {
             ("dt", iso.dt),
             ("effective_temperature", iso.effective_temperature),
             ("window", iso.window),
+            ("min_lifetime", iso.min_lifetime),
         ] {
             file.new_attr::<f64>()
                 .create(name)
@@ -199,6 +205,7 @@ pub fn read_isoconf(path: &Path) -> Result<Isoconf, IoError> {
         dt: real("dt")?,
         effective_temperature: real("effective_temperature")?,
         window: real("window")?,
+        min_lifetime: real("min_lifetime")?,
         replicas,
         seed: int("seed")?,
         frames_planned: get(&file, path, "frames_planned")?,

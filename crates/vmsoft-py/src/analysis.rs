@@ -679,6 +679,7 @@ fn isoconf_dict<'py>(py: Python<'py>, iso: Isoconf) -> PyResult<Bound<'py, PyDic
     d.set_item("dt", iso.dt)?;
     d.set_item("effective_temperature", iso.effective_temperature)?;
     d.set_item("window", iso.window)?;
+    d.set_item("min_lifetime", iso.min_lifetime)?;
     d.set_item("replicas", iso.replicas)?;
     d.set_item("seed", iso.seed)?;
     d.set_item("frames_planned", PyArray1::from_vec(py, iso.frames_planned))?;

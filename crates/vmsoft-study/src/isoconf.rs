@@ -37,27 +37,32 @@ pub struct IsoconfOptions {
     pub min_lifetime: f64,
 }
 
-/// The seed of replica `r` of frame `f`.
-fn replica_seed(seed: u64, frame: i64, replica: usize) -> u64 {
-    let mut g = SplitMix64::stream(seed ^ (frame as u64).rotate_left(32), replica as u64);
-    g.next_u64()
+/// The seed of replica `r` of frame `f` of a run with seed `run_seed`: the
+/// run's own seed is mixed in so that ensembles of different runs never
+/// share noise.
+fn replica_seed(seed: u64, run_seed: u64, frame: i64, replica: usize) -> u64 {
+    let mut mix = SplitMix64::stream(seed, run_seed);
+    let base = mix.next_u64() ^ (frame as u64).rotate_left(32);
+    SplitMix64::stream(base, replica as u64).next_u64()
 }
 
-/// Run one replica: which cells take part in a (kept) T1 during the window,
-/// and how many events there were.
+/// Run one replica: which cells take part in a (kept) T1 during the first
+/// `steps` steps, and how many such events there were. With a flip-back
+/// filter the replica runs `extra` steps longer, so that a flip undone just
+/// after the window is recognised as in the trajectories.
 fn run_replica(
     positions: &[[f64; 2]],
     periodic_box: PeriodicBox,
     model: &VoronoiModel,
     dynamics: Dynamics,
-    steps: u64,
+    (steps, extra): (u64, u64),
     min_lifetime: f64,
 ) -> Result<(Vec<bool>, u64), StudyError> {
     let mut sim = Simulation::new(positions, periodic_box, model, dynamics)
         .map_err(vmsoft_run::RunError::from)?;
     sim.set_t1_logging(true);
     let mut events = Vec::new();
-    for s in 0..steps {
+    for s in 0..steps + extra {
         sim.step().map_err(vmsoft_run::RunError::from)?;
         if s % 4096 == 4095 {
             events.append(&mut sim.take_t1_events());
@@ -80,7 +85,13 @@ fn run_replica(
     let kept = filter_flip_backs(&times, &cells, min_lifetime)?.kept;
     let mut rearranged = vec![false; positions.len()];
     let mut count = 0;
-    for (c, _) in cells.iter().zip(&kept).filter(|(_, &k)| k) {
+    let inside = events.iter().map(|e| e.step < steps);
+    for ((c, _), _) in cells
+        .iter()
+        .zip(&kept)
+        .zip(inside)
+        .filter(|((_, &k), inside)| k && *inside)
+    {
         count += 1;
         for &x in c {
             if x >= 0 {
@@ -145,6 +156,13 @@ pub fn isoconf(
         )));
     }
     let steps = (options.window / base.dt).round() as u64;
+    if !(options.min_lifetime >= 0.0 && options.min_lifetime.is_finite()) {
+        return Err(StudyError::Input(format!(
+            "min_lifetime must be >= 0, got {}",
+            options.min_lifetime
+        )));
+    }
+    let extra = (options.min_lifetime / base.dt).ceil() as u64;
     if steps == 0 {
         return Err(StudyError::Input(format!(
             "window {} is shorter than the time step {}",
@@ -158,7 +176,8 @@ pub fn isoconf(
         box_size: traj.box_size,
         dt: base.dt,
         effective_temperature: traj.effective_temperature,
-        window: options.window,
+        window: steps as f64 * base.dt,
+        min_lifetime: options.min_lifetime,
         replicas: options.replicas,
         seed: options.seed,
         frames_planned: planned.clone(),
@@ -173,6 +192,7 @@ pub fn isoconf(
             let old = read_isoconf(output)?;
             let same = old.scene == fresh.scene
                 && old.window == fresh.window
+                && old.min_lifetime == fresh.min_lifetime
                 && old.replicas == fresh.replicas
                 && old.seed == fresh.seed
                 && old.frames_planned == fresh.frames_planned;
@@ -210,7 +230,7 @@ pub fn isoconf(
             .into_par_iter()
             .map(|r| {
                 let dynamics = Dynamics {
-                    seed: replica_seed(options.seed, frame, r),
+                    seed: replica_seed(options.seed, scene.run.seed, frame, r),
                     ..base
                 };
                 let out = run_replica(
@@ -218,7 +238,7 @@ pub fn isoconf(
                     periodic_box,
                     &model,
                     dynamics,
-                    steps,
+                    (steps, extra),
                     options.min_lifetime,
                 )?;
                 let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;

@@ -55,16 +55,19 @@ pub const QUANTITY_NAMES: [&str; 5] = [
     "inverse_min_edge_length",
 ];
 
-/// What `vmsoft analyze` computes, with its defaults.
+/// What `vmsoft analyze` computes, with its defaults (missing keys take
+/// them when read from JSON).
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+#[serde(default)]
 pub struct AnalyzeOptions {
     /// `P_R` window: a cell rearranges at origin `t` when it takes part in a
     /// T1 during `[t + window.0, t + window.1)` (default `[0, 4)` tau).
     pub window: (f64, f64),
     /// Softness bins of `P(S)`, `P_R(S)` and the Arrhenius fits (equal
-    /// widths over the range of all samples), and equal-count bins of each
-    /// quantity for `I_X`.
+    /// widths over the range of all samples).
     pub bins: usize,
+    /// Equal-count bins of each quantity for `I_X`.
+    pub information_bins: usize,
     /// Bins of the percentile view.
     pub percentile_bins: usize,
     /// Drop T1 flip-backs shorter than this.
@@ -91,6 +94,7 @@ impl Default for AnalyzeOptions {
         Self {
             window: (0.0, 4.0),
             bins: 24,
+            information_bins: 50,
             percentile_bins: 20,
             min_lifetime: 0.0,
             stride: 1,
@@ -149,13 +153,21 @@ pub struct RunSummary {
 pub struct QuantityReport {
     /// One of [`QUANTITY_NAMES`].
     pub name: String,
-    /// `I_X` with `P_R(X)` on `bins` equal-count bins of `X` (paper Eq. for `I_S`).
+    /// `I_X` with `P_R(X)` on `information_bins` equal-count bins of `X`
+    /// (paper Eq. for `I_S`); `1/l_min` is binned by `-l_min`, so cells on a
+    /// zero-length edge (`1/l_min = inf`) fall in its top bin.
     pub information: Option<Information>,
+    /// The plug-in bias of `information` for an uninformative `X`,
+    /// `(bins - 1) / (2 N ln 2)` bits: values of `I_X` this small are noise.
+    pub information_bias_estimate: Option<f64>,
     /// `P_R` against the percentile rank of `X` (paper Fig. "Qpercentile").
     pub rate_by_percentile: Option<BinnedRate>,
-    /// Mean of `X` over the samples.
+    /// Mean of `X` over the samples where it is finite.
     pub mean: Option<f64>,
-    /// Pearson correlation of `X` with `S`.
+    /// Samples where `X` is infinite (`1/l_min` on a zero-length edge),
+    /// left out of `mean` and `pearson_with_softness` only.
+    pub non_finite: usize,
+    /// Pearson correlation of `X` with `S` (finite samples).
     pub pearson_with_softness: Option<f64>,
 }
 
@@ -224,8 +236,9 @@ pub struct GroupReport {
     pub fraction_soft: Option<f64>,
     /// `P(S)` (paper Fig. "PS_vs_T" a, b).
     pub softness_distribution: Histogram,
-    /// `P(S | R)`: softness of the rearranging samples.
-    pub softness_distribution_rearranging: Histogram,
+    /// `P(S | R)`: softness of the rearranging samples; `null` when no
+    /// sample rearranges (a state point too cold for its window and length).
+    pub softness_distribution_rearranging: Option<Histogram>,
     /// `P_R(S)` on the report's common softness bins (paper Figs.
     /// "CVM_softness" c, "PS_vs_T" c, d).
     pub rate_by_softness: BinnedRate,
@@ -372,8 +385,8 @@ struct FrameSamples {
     feature_sums: FeatureMoments,
 }
 
-/// Sums for Pearson correlations of each feature with `S`, shifted by a
-/// reference value per feature for conditioning.
+/// Sums for Pearson correlations of each feature with `S` (features are
+/// O(1-10) and `S` O(1), so raw sums keep ample precision).
 #[derive(Clone)]
 struct FeatureMoments {
     n: f64,
@@ -482,17 +495,18 @@ fn rate_at(rate: &BinnedRate, s: f64) -> Option<f64> {
 }
 
 /// The model family of a resolved scene: the dynamics kind and every cell
-/// parameter (`n`, `p0`, `a0`, `ka`, `kp`, species, mobility, `Dr`, time
-/// step), leaving out what varies along a temperature series (`T`, `v0`) and
-/// what does not change the physics (seeds, lengths, output).
-pub fn family_of(scene: &str) -> String {
+/// parameter (`n`, `p0`, `a0`, `ka`, `kp`, species, mobility, `Dr`),
+/// leaving out what varies along a temperature series (`T`, `v0`, and the
+/// time step, which the paper adapts to `T`) and what does not change the
+/// physics (seeds, lengths, output).
+pub fn family_of(scene: &str) -> Result<String, StudyError> {
     match vmsoft_run::Scene::parse(scene, &[]) {
         Ok(s) => {
             let sys = &s.system;
             let d = &s.dynamics;
             let mut f = format!(
-                "{:?}, n = {}, p0 = {}, a0 = {}, ka = {}, kp = {}, mu = {}, dt = {}",
-                d.kind, sys.n, sys.p0, sys.a0, sys.ka, sys.kp, d.mu, d.dt
+                "{:?}, n = {}, p0 = {}, a0 = {}, ka = {}, kp = {}, mu = {}",
+                d.kind, sys.n, sys.p0, sys.a0, sys.ka, sys.kp, d.mu
             )
             .to_lowercase();
             if let Some(sp) = &sys.species {
@@ -504,9 +518,11 @@ pub fn family_of(scene: &str) -> String {
             if matches!(d.kind, vmsoft_run::Kind::Active) {
                 f += &format!(", dr = {}", d.dr);
             }
-            f
+            Ok(f)
         }
-        Err(_) => "unknown scene".to_string(),
+        Err(e) => Err(StudyError::Input(format!(
+            "the scene stored in the file does not parse ({e}); was it written by another vmsoft version?"
+        ))),
     }
 }
 
@@ -711,16 +727,21 @@ struct GroupSamples {
     runs: Vec<RunSummary>,
 }
 
-fn information_of(x: &[f64], rearranged: &[bool], bins: usize) -> Option<Information> {
-    let finite: Vec<(f64, bool)> = x
-        .iter()
-        .zip(rearranged)
-        .filter(|(v, _)| v.is_finite())
-        .map(|(&v, &r)| (v, r))
-        .collect();
-    let (xs, rs): (Vec<f64>, Vec<bool>) = finite.into_iter().unzip();
-    let binning = Binning::quantile(&xs, bins).ok()?;
-    information(&xs, &rs, &binning).ok()
+/// `I_X` on `bins` equal-count bins of `key`, a monotone image of `X`
+/// that is finite for every sample (quantile bins depend on the order only).
+fn information_of(key: &[f64], rearranged: &[bool], bins: usize) -> Option<Information> {
+    let binning = Binning::quantile(key, bins).ok()?;
+    information(key, rearranged, &binning).ok()
+}
+
+/// An order-preserving, finite key of a quantity: `1/l_min` is infinite on a
+/// zero-length edge (a T1 in progress), so it is ranked by `-l_min`.
+fn ranking_key(name: &str, x: &[f64]) -> Vec<f64> {
+    if name == "inverse_min_edge_length" {
+        x.iter().map(|&v| -1.0 / v).collect()
+    } else {
+        x.to_vec()
+    }
 }
 
 /// Run the analysis.
@@ -738,10 +759,15 @@ pub fn analyze(
             "the P_R window [{a}, {b}) is empty"
         )));
     }
-    if options.bins < 2 || options.percentile_bins < 2 {
+    if options.bins < 2 || options.percentile_bins < 2 || options.information_bins < 2 {
         return Err(StudyError::Input("bins must be at least 2".to_string()));
     }
-    let families: Vec<String> = runs.iter().map(|r| family_of(&r.scene)).collect();
+    let families: Vec<String> = runs
+        .iter()
+        .map(|r| {
+            family_of(&r.scene).map_err(|e| StudyError::Input(format!("{}: {e}", r.path.display())))
+        })
+        .collect::<Result<_, _>>()?;
     let groups = group_runs(runs, &families);
     let total_origins: usize = runs
         .iter()
@@ -818,24 +844,30 @@ pub fn analyze(
             .iter()
             .zip(&p.quantities)
             .map(|(name, x)| {
-                let finite: Vec<(f64, bool)> = x
-                    .iter()
-                    .zip(rearranged)
-                    .filter(|(v, _)| v.is_finite())
-                    .map(|(&v, &r)| (v, r))
-                    .collect();
-                let (xs, rs): (Vec<f64>, Vec<bool>) = finite.into_iter().unzip();
-                let s_finite: Vec<f64> = x
+                let key = ranking_key(name, x);
+                let (xs, s_finite): (Vec<f64>, Vec<f64>) = x
                     .iter()
                     .zip(s)
                     .filter(|(v, _)| v.is_finite())
-                    .map(|(_, &sv)| sv)
-                    .collect();
+                    .map(|(&v, &sv)| (v, sv))
+                    .unzip();
+                let information = information_of(&key, rearranged, options.information_bins);
+                let bias = information.as_ref().map(|i| {
+                    (options.information_bins as f64 - 1.0)
+                        / (2.0 * i.n as f64 * std::f64::consts::LN_2)
+                });
                 QuantityReport {
                     name: name.to_string(),
-                    information: information_of(x, rearranged, options.bins),
-                    rate_by_percentile: rate_by_percentile(&xs, &rs, options.percentile_bins).ok(),
+                    information,
+                    information_bias_estimate: bias,
+                    rate_by_percentile: rate_by_percentile(
+                        &key,
+                        rearranged,
+                        options.percentile_bins,
+                    )
+                    .ok(),
                     mean: mean_std(&xs).0,
+                    non_finite: x.len() - xs.len(),
                     pearson_with_softness: pearson(&xs, &s_finite),
                 }
             })
@@ -866,7 +898,11 @@ pub fn analyze(
             fraction_soft: (n > 0)
                 .then(|| s.iter().filter(|&&v| v > 0.0).count() as f64 / n as f64),
             softness_distribution: histogram(s, &softness_bins)?,
-            softness_distribution_rearranging: histogram(&soft_r, &softness_bins)?,
+            softness_distribution_rearranging: if soft_r.is_empty() {
+                None
+            } else {
+                Some(histogram(&soft_r, &softness_bins)?)
+            },
             rate_by_softness,
             rate_at_mean_softness: rate_at_mean,
             predicted_tau: rate_at_mean.map(|r| 1.0 / r),
@@ -973,6 +1009,12 @@ fn iso_report(
             iso.frames_planned.len()
         ));
     }
+    if iso.min_lifetime != options.min_lifetime {
+        notes.push(format!(
+            "the ensemble dropped flip-backs shorter than {}, the report those shorter than {}",
+            iso.min_lifetime, options.min_lifetime
+        ));
+    }
     let width = options.window.1 - options.window.0;
     if options.window.0 != 0.0 || (iso.window - width).abs() > 1e-9 * width {
         notes.push(format!(
@@ -1033,7 +1075,8 @@ fn iso_report(
         })
         .collect();
     let t = iso.effective_temperature;
-    let family = family_of(&iso.scene);
+    let family = family_of(&iso.scene)
+        .map_err(|e| StudyError::Input(format!("ensemble of {}: {e}", iso.source)))?;
     let group = groups
         .iter()
         .find(|g| g.family == family && same_temperature(g.effective_temperature, t));

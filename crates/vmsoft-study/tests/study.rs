@@ -327,6 +327,30 @@ fn isoconf_is_reproducible_and_resumes() {
         ..options.clone()
     };
     assert!(isoconf(&f.cold, &part, &other, true, false, None).is_err());
+    let other = IsoconfOptions {
+        min_lifetime: 0.5,
+        ..options.clone()
+    };
+    assert!(isoconf(&f.cold, &part, &other, true, false, None).is_err());
+    // A flip-back filter can only remove rearrangements.
+    let filtered = isoconf(
+        &f.cold,
+        &dir.path().join("f.h5"),
+        &other,
+        false,
+        false,
+        None,
+    )
+    .unwrap();
+    assert_eq!(filtered.min_lifetime, 0.5);
+    for (k, kf) in a
+        .rearranged
+        .iter()
+        .flatten()
+        .zip(filtered.rearranged.iter().flatten())
+    {
+        assert!(kf <= k);
+    }
     // The report uses the ensemble.
     let (model, _) = trained();
     let runs = load_runs(&[f.cold.clone(), f.cold_b.clone()]).unwrap();
