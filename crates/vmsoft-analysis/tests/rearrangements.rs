@@ -165,7 +165,12 @@ fn hop_indicator_rejects_bad_input() {
     ));
     assert!(hop_indicator(&frames, &times, 0.0).is_err());
     let coarse = hop_indicator(&frames, &times, 0.5).unwrap_err();
-    assert!(coarse.to_string().contains("shorter than the largest frame interval"), "{coarse}");
+    assert!(
+        coarse
+            .to_string()
+            .contains("shorter than the largest frame interval"),
+        "{coarse}"
+    );
     assert!(hop_indicator(&frames[..3], &times, 1.0).is_err());
 }
 
