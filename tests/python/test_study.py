@@ -55,15 +55,17 @@ def training_set(run: Path) -> vmsoft.TrainingSet:
     return vmsoft.build_training_set([run], **TRAIN)
 
 
-def t1_log(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+def t1_log(run: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, float]:
+    """Frame steps, event steps, event cells, N and dt of a run."""
     with vmsoft.Trajectory(run) as t:
         log = t.t1
-        return t.times, log["time"], log["cells"], t.n
+        dt = (t.times[1] - t.times[0]) / (t.steps[1] - t.steps[0])
+        return t.steps, log["step"], log["cells"], t.n, float(dt)
 
 
-def takes_part(event_times, event_cells, n, begin, end) -> np.ndarray:
-    """(n,) bool: which cells appear in an event with begin <= time < end."""
-    inside = event_cells[(event_times >= begin) & (event_times < end)].ravel()
+def takes_part(event_steps, event_cells, n, begin, end) -> np.ndarray:
+    """(n,) bool: which cells take part in a flip of a step begin <= s < end."""
+    inside = event_cells[(event_steps >= begin) & (event_steps < end)].ravel()
     flags = np.zeros(n, dtype=bool)
     flags[inside[inside >= 0]] = True
     return flags
@@ -89,7 +91,12 @@ def test_model_file_round_trips(trained) -> None:
     }
     cv = model.cross_validation
     assert len(cv["folds"]) == FOLDS and 0.5 < cv["accuracy"] <= 1.0
-    assert model.c_selection["best_c"] == model.C
+    # C: the smallest grid value within one standard error of the best.
+    grid = model.c_selection["grid"]
+    best = max(grid, key=lambda g: g["accuracy"])
+    assert model.c_selection["best_c"] == best["c"] and model.C <= best["c"]
+    chosen = next(g for g in grid if g["c"] == model.C)
+    assert chosen["accuracy"] >= best["accuracy"] - best["accuracy_std"] / np.sqrt(FOLDS)
     (info,) = model.training_runs
     assert info["positives"] == info["negatives"] == TRAIN["per_class"]
     assert info["n_cells"] == 64 and info["effective_temperature"] == 0.006
@@ -118,18 +125,20 @@ def test_training_set_labels(run: Path, training_set: vmsoft.TrainingSet) -> Non
     assert np.sum(ts.y == 1) == np.sum(ts.y == -1) == TRAIN["per_class"]
     assert ts.positives_available >= TRAIN["per_class"]
     assert ts.negatives_available >= TRAIN["per_class"]
-    # Every label checked against the T1 log: positives rearrange during
-    # [t + 4, t + 8), negatives take part in no T1 during [t - 10, t + 10).
-    times, event_times, event_cells, n_cells = t1_log(run)
+    # Every label checked against the T1 log, in steps: positives take part
+    # in a flip of the steps s_f + 4/dt ... s_f + 8/dt - 1 after their frame,
+    # negatives in none of the steps s_f - 10/dt ... s_f + 10/dt - 1.
+    steps, event_steps, event_cells, n_cells, dt = t1_log(run)
+    k = round(1 / dt)
     assert np.all(ts.samples[:, 0] == 0)
     for (_, frame, cell), label in zip(ts.samples, ts.y):
-        t = times[frame]
+        s = steps[frame]
         if label == 1:
-            assert t + 8 <= times[-1]
-            assert takes_part(event_times, event_cells, n_cells, t + 4, t + 8)[cell]
+            assert s + 8 * k <= steps[-1]
+            assert takes_part(event_steps, event_cells, n_cells, s + 4 * k, s + 8 * k)[cell]
         else:
-            assert times[0] <= t - 10 and t + 10 <= times[-1]
-            assert not takes_part(event_times, event_cells, n_cells, t - 10, t + 10)[cell]
+            assert steps[0] <= s - 10 * k and s + 10 * k <= steps[-1]
+            assert not takes_part(event_steps, event_cells, n_cells, s - 10 * k, s + 10 * k)[cell]
     # Edge counts of Voronoi cells: integers, mean 6.
     assert np.all(ts.X[:, 24] == np.round(ts.X[:, 24]))
     assert abs(ts.X[:, 24].mean() - 6.0) < 0.2
@@ -217,12 +226,13 @@ def test_analyze_matches_numpy(run: Path, trained, workdir: Path) -> None:
         vmsoft.analyze(run, model, out)
     group = report.group()
     assert group.effective_temperature == 0.006
-    # <P_R> from the T1 log: every frame whose window [t, t + 4) lies in the
-    # recorded span is an origin, every cell a sample.
-    times, event_times, event_cells, n_cells = t1_log(run)
-    origins = np.flatnonzero(times + 4.0 <= times[-1] + 1e-9)
+    # <P_R> from the T1 log: every frame whose window of 4 tau of steps after
+    # it lies in the recorded span is an origin, every cell a sample.
+    steps, event_steps, event_cells, n_cells, dt = t1_log(run)
+    k = round(4 / dt)
+    origins = np.flatnonzero(steps + k <= steps[-1])
     flags = np.array(
-        [takes_part(event_times, event_cells, n_cells, times[f], times[f] + 4) for f in origins]
+        [takes_part(event_steps, event_cells, n_cells, steps[f], steps[f] + k) for f in origins]
     )
     assert group.samples == flags.size == len(origins) * 64
     assert group.runs[0].origins == len(origins)
@@ -240,7 +250,7 @@ def test_analyze_matches_numpy(run: Path, trained, workdir: Path) -> None:
     density = group.softness_distribution.density
     assert np.sum(density * np.diff(rate.edges)) == pytest.approx(1.0)
     quantities = {q.name: q for q in group.quantities}
-    info = vmsoft.information(s.ravel(), flags.ravel(), bins=24)
+    info = vmsoft.information(s.ravel(), flags.ravel(), bins=50)
     assert quantities["softness"].information == info
     assert info.information > 0
     # Relaxation functions on the equally spaced frames.
@@ -395,6 +405,8 @@ def test_windows_longer_than_the_run(run: Path, trained) -> None:
     with pytest.raises(ValueError, match=r"no \(cell, origin\) samples"):
         vmsoft.analyze(run, trained[0], window=(0.0, 1000.0))
     with pytest.raises(ValueError, match="found 0 rearranging"):
-        vmsoft.train(run, positive_window=(4.0, 1000.0), **TRAIN)
+        vmsoft.train(run, positive_window=(4.0, 1000.0), **{**TRAIN, "quiet_window": 2000.0})
+    with pytest.raises(ValueError, match="inside the quiet window"):
+        vmsoft.train(run, positive_window=(4.0, 30.0), **TRAIN)
     with pytest.raises(ValueError, match="labels must be"):
         vmsoft.train(run, labels="t2")
