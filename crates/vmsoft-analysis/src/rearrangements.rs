@@ -55,8 +55,15 @@ pub fn filter_flip_backs(
         return Ok(FlipBackFilter { kept, flip_backs });
     }
     let edge = |a: i32, b: i32| (a.min(b), a.max(b));
-    // Latest kept event for each (lost edge, gained edge).
+    // Kept events whose gained edge still exists, by (lost, gained) edge,
+    // and the same events by their gained edge: an edge is gained only
+    // while absent, so at most one open event gains a given edge.
     let mut open: std::collections::HashMap<(Edge, Edge), usize> = std::collections::HashMap::new();
+    let mut by_gained: std::collections::HashMap<Edge, Edge> = std::collections::HashMap::new();
+    // For an open event that destroyed the edge another open event had
+    // created: that other event, revived if this one turns out a flip-back.
+    let mut shadowed: std::collections::HashMap<usize, ((Edge, Edge), usize)> =
+        std::collections::HashMap::new();
     for (e, c) in cells.iter().enumerate() {
         if c.contains(&-1) {
             continue;
@@ -69,10 +76,24 @@ pub fn filter_flip_backs(
                 kept[e] = false;
                 flip_backs += 1;
                 open.remove(&(gained, lost));
+                by_gained.remove(&gained);
+                // With the pair gone, the edge it destroyed lives on.
+                if let Some((key, event)) = shadowed.remove(&earlier) {
+                    open.insert(key, event);
+                    by_gained.insert(key.1, key.0);
+                }
                 continue;
             }
         }
+        // The edge this event destroys ends the life of whatever event
+        // created it: a later reversal of that event is no flip-back.
+        if let Some(other_lost) = by_gained.remove(&lost) {
+            if let Some(other) = open.remove(&(other_lost, lost)) {
+                shadowed.insert(e, ((other_lost, lost), other));
+            }
+        }
         open.insert((lost, gained), e);
+        by_gained.insert(gained, lost);
     }
     Ok(FlipBackFilter { kept, flip_backs })
 }

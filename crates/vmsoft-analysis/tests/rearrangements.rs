@@ -31,6 +31,24 @@ fn flip_back_pairs_are_dropped_only_within_the_lifetime() {
 }
 
 #[test]
+fn flip_backs_nest_and_a_destroyed_edge_ends_its_life() {
+    // e0 makes 2-3 from 0-1; e1 destroys 2-3 by another flip (gaining 4-5);
+    // e2 undoes e1 (4-5 lived 0.1: a flip-back pair), so 2-3 lives on from
+    // e0, and e3 turning it back into 0-1 undoes e0: a second pair.
+    let times = [1.0, 1.2, 1.3, 1.4];
+    let cells = [[0, 1, 2, 3], [2, 3, 4, 5], [4, 5, 2, 3], [2, 3, 0, 1]];
+    let f = filter_flip_backs(&times, &cells, 1.0).unwrap();
+    assert_eq!(f.kept, vec![false, false, false, false]);
+    assert_eq!(f.flip_backs, 2);
+    // If e1 is not undone but 2-3 is made again from 6-7, the 2-3 that e3
+    // destroys was born at e2, so e3 reverses nothing of e0.
+    let cells = [[0, 1, 2, 3], [2, 3, 4, 5], [6, 7, 2, 3], [2, 3, 0, 1]];
+    let f = filter_flip_backs(&times, &cells, 1.0).unwrap();
+    assert_eq!(f.kept, vec![true, true, true, true]);
+    assert_eq!(f.flip_backs, 0);
+}
+
+#[test]
 fn participation_counts_every_cell_of_an_event_once() {
     let times = [0.5, 2.0, 3.0];
     let cells = [[0, 1, 2, 3], [2, 3, 0, 1], [4, 4, 5, -1]];
