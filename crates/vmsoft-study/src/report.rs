@@ -87,6 +87,10 @@ pub struct AnalyzeOptions {
     /// `a` of the `Beta(a, a)` prior of the Bayesian isoconfigurational
     /// entropy.
     pub isoconf_prior: f64,
+    /// Half-width `w` of the hop-indicator windows of `hop_distribution`.
+    pub hop_window: f64,
+    /// Bins of `log10(P_h / T)` in `hop_distribution`.
+    pub hop_bins: usize,
 }
 
 impl Default for AnalyzeOptions {
@@ -104,6 +108,8 @@ impl Default for AnalyzeOptions {
             wave_number: std::f64::consts::TAU,
             lags_per_decade: 10,
             isoconf_prior: 0.5,
+            hop_window: 5.0,
+            hop_bins: 40,
         }
     }
 }
@@ -256,6 +262,38 @@ pub struct GroupReport {
     pub relaxation: Option<RelaxationReport>,
     /// Why `relaxation` is missing, if it is.
     pub relaxation_note: Option<String>,
+    /// The distribution of `log10(P_h / T)` over every cell and every frame
+    /// where the hop indicator is defined (paper Fig. "fluidSoft", top: it
+    /// collapses across temperatures in the fluid regime; `P_h` itself when
+    /// `T = 0`); `null` when the frames are too sparse for the window
+    /// (see `hop_note`).
+    pub hop_distribution: Option<Histogram>,
+    /// Samples with `P_h = 0` (left out of the logarithmic histogram).
+    pub hop_zero: usize,
+    /// Why `hop_distribution` is missing, if it is.
+    pub hop_note: Option<String>,
+}
+
+/// `log10(P_h / T)` of every cell at every frame where `P_h` is defined,
+/// pooled over runs, and the number of zero values.
+fn hop_values(runs: &[&RunData], window: f64) -> Result<(Vec<f64>, usize), StudyError> {
+    let mut out = Vec::new();
+    let mut zero = 0;
+    for run in runs {
+        let unwrapped: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
+        let hop = vmsoft_analysis::rearrangements::hop_indicator(&unwrapped, &run.times, window)
+            .map_err(|e| StudyError::Input(format!("{}: {e}", run.path.display())))?;
+        let t = run.effective_temperature;
+        let scale = if t > 0.0 { 1.0 / t } else { 1.0 };
+        for &v in &hop.values {
+            if v > 0.0 {
+                out.push((v * scale).log10());
+            } else {
+                zero += 1;
+            }
+        }
+    }
+    Ok((out, zero))
 }
 
 /// A correlation over cells between `P_R^iso` and one quantity.
@@ -759,7 +797,11 @@ pub fn analyze(
             "the P_R window [{a}, {b}) is empty"
         )));
     }
-    if options.bins < 2 || options.percentile_bins < 2 || options.information_bins < 2 {
+    if options.bins < 2
+        || options.percentile_bins < 2
+        || options.information_bins < 2
+        || options.hop_bins < 2
+    {
         return Err(StudyError::Input("bins must be at least 2".to_string()));
     }
     let families: Vec<String> = runs
@@ -885,6 +927,28 @@ pub fn analyze(
             Ok(r) => (Some(r), None),
             Err(note) => (None, Some(note)),
         };
+        let (hop_distribution, hop_zero, hop_note) = match hop_values(&members, options.hop_window)
+        {
+            Ok((values, zero)) => {
+                let (lo, hi) = values
+                    .iter()
+                    .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                        (l.min(v), h.max(v))
+                    });
+                if values.is_empty() {
+                    (None, zero, Some("every P_h is 0".to_string()))
+                } else {
+                    let (lo, hi) = if hi > lo {
+                        (lo, hi)
+                    } else {
+                        (lo - 0.5, hi + 0.5)
+                    };
+                    let binning = Binning::linear(lo, hi, options.hop_bins)?;
+                    (Some(histogram(&values, &binning)?), zero, None)
+                }
+            }
+            Err(e) => (None, 0, Some(e.to_string())),
+        };
         group_reports.push(GroupReport {
             family: families[g[0]].clone(),
             effective_temperature: runs[g[0]].effective_temperature,
@@ -910,6 +974,9 @@ pub fn analyze(
             feature_correlations,
             relaxation,
             relaxation_note,
+            hop_distribution,
+            hop_zero,
+            hop_note,
         });
     }
 

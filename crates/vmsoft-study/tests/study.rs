@@ -269,6 +269,10 @@ fn report_rate_matches_the_t1_log() {
     );
     assert_eq!(report.groups[0].family, report.groups[1].family);
     assert_eq!(report.angell.len(), 2);
+    let hop = cold.hop_distribution.as_ref().expect("frames every tau");
+    // Every cell at every frame with both 5-tau windows inside the run.
+    let defined: usize = runs[..2].iter().map(|r| (r.n_frames() - 10) * r.n).sum();
+    assert_eq!(hop.total as usize + cold.hop_zero, defined);
     let relax = cold.relaxation.as_ref().expect("uniform frames");
     assert!(
         relax.overlap.values[0] <= 1.0 && relax.msd.values.windows(2).all(|w| w[1] >= w[0] * 0.5)
