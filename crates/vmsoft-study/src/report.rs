@@ -123,6 +123,9 @@ pub struct ModelSummary {
     pub feature_names: Vec<String>,
     /// Weights on the standardised features.
     pub weights: Vec<f64>,
+    /// `|w|`: `S / |w|` is the signed distance to the SVM's hyperplane in
+    /// standardised feature space (the scale of `S` itself depends on `C`).
+    pub weight_norm: f64,
     /// Bias of `S = w . z + b`.
     pub bias: f64,
     /// SVM penalty.
@@ -150,6 +153,9 @@ pub struct RunSummary {
     pub t1_events: usize,
     /// Flip-back pairs removed.
     pub flip_backs_removed: usize,
+    /// Flip-back pairs found at diagnostic lifetimes `[lifetime, pairs]`
+    /// (one and a half steps, 0.1 and 1 time units), filtered or not.
+    pub flip_back_census: Vec<(f64, usize)>,
     /// `<P_R>` of this run alone; `null` without origins.
     pub mean_rate: Option<f64>,
 }
@@ -645,6 +651,7 @@ fn run_samples(
             origins: origins.len(),
             t1_events: run.t1_times.len(),
             flip_backs_removed: flip_backs,
+            flip_back_census: run.flip_back_census(),
             mean_rate: (total > 0).then(|| hits as f64 / total as f64),
         },
     ))
@@ -813,7 +820,14 @@ pub fn analyze(
     let groups = group_runs(runs, &families);
     let total_origins: usize = runs
         .iter()
-        .map(|r| r.n_frames().div_ceil(options.stride.max(1)))
+        .map(|r| {
+            let t = r.t1_origins();
+            let c = r.coverage();
+            (0..r.n_frames())
+                .step_by(options.stride.max(1))
+                .filter(|&f| window_inside(t[f], options.window, c))
+                .count()
+        })
         .sum();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let counter = || {
@@ -1041,6 +1055,7 @@ pub fn analyze(
             feature_set: model.feature_set.clone(),
             feature_names: model.feature_names.clone(),
             weights: model.weights.clone(),
+            weight_norm: model.weights.iter().map(|w| w * w).sum::<f64>().sqrt(),
             bias: model.bias,
             c: model.c,
             labels: model.labels.clone(),

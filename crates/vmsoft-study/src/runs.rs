@@ -143,10 +143,29 @@ impl RunData {
     /// Per-cell T1 participation times, after dropping flip-backs shorter
     /// than `min_lifetime`; also returns the number of flip-back pairs removed.
     pub fn participation(&self, min_lifetime: f64) -> Result<(Participation, usize), StudyError> {
-        let filter = filter_flip_backs(&self.t1_times, &self.t1_cells, min_lifetime)?;
+        let named = |e: vmsoft_analysis::AnalysisError| {
+            StudyError::Input(format!("{}: {e}", self.path.display()))
+        };
+        let filter =
+            filter_flip_backs(&self.t1_times, &self.t1_cells, min_lifetime).map_err(named)?;
         let p =
-            Participation::from_events(self.n, &self.t1_times, &self.t1_cells, Some(&filter.kept))?;
+            Participation::from_events(self.n, &self.t1_times, &self.t1_cells, Some(&filter.kept))
+                .map_err(named)?;
         Ok((p, filter.flip_backs))
+    }
+
+    /// Flip-back pairs at a few diagnostic lifetimes (one step, 0.1 and 1
+    /// time units), whatever filter the analysis uses: how much of the T1
+    /// log is rapid back-and-forth flipping (physics.md sec. 4).
+    pub fn flip_back_census(&self) -> Vec<(f64, usize)> {
+        [self.dt * 1.5, 0.1, 1.0]
+            .into_iter()
+            .map(|life| {
+                let n = filter_flip_backs(&self.t1_times, &self.t1_cells, life)
+                    .map_or(0, |f| f.flip_backs);
+                (life, n)
+            })
+            .collect()
     }
 
     /// The frame interval when frames are equally spaced (to 1e-9
