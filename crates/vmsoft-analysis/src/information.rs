@@ -33,6 +33,8 @@ use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use crate::random::SplitMix64;
+
 use crate::error::invalid;
 use crate::AnalysisError;
 
@@ -658,38 +660,6 @@ pub struct Correlation {
     pub valid_resamples: usize,
 }
 
-/// SplitMix64 (Steele, Lea & Flood 2014): a small, fast generator used for
-/// the bootstrap so that results depend only on the seed.
-struct SplitMix64(u64);
-
-const GOLDEN_GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
-
-fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-impl SplitMix64 {
-    /// The independent stream for resample `index` of a run seeded `seed`.
-    fn stream(seed: u64, index: u64) -> Self {
-        Self(mix64(
-            seed ^ mix64(index.wrapping_add(1).wrapping_mul(GOLDEN_GAMMA)),
-        ))
-    }
-
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(GOLDEN_GAMMA);
-        mix64(self.0)
-    }
-
-    /// Uniform integer in `0..n` (Lemire's multiply-shift; bias below
-    /// `n / 2^64`).
-    fn below(&mut self, n: usize) -> usize {
-        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
-    }
-}
-
 /// Correlation of `x` and `y` with a bootstrap error (paper Appendix,
 /// Fig. "correlationwithS"): `resamples` times, draw `n` pairs `(x_j, y_j)`
 /// with replacement and recompute the coefficient; the error is the
@@ -723,7 +693,7 @@ pub fn bootstrap_correlation(
                 let mut xs = Vec::with_capacity(n);
                 let mut ys = Vec::with_capacity(n);
                 for _ in 0..n {
-                    let j = rng.below(n);
+                    let j = rng.below(n as u64) as usize;
                     xs.push(x[j]);
                     ys.push(y[j]);
                 }

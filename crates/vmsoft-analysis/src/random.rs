@@ -1,4 +1,5 @@
-//! A small counter-free deterministic generator for sampling and shuffles.
+//! The one small deterministic generator of the analysis: sample draws,
+//! fold assignments, solver orders and bootstrap resamples.
 //!
 //! SplitMix64 (Steele, Lea & Flood 2014): a 64-bit state advanced by a
 //! Weyl increment and finalised by a bijective mixer. It is not for physics
@@ -74,5 +75,44 @@ impl SplitMix64 {
         let mut out: Vec<u64> = chosen.into_iter().collect();
         out.sort_unstable();
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn deterministic_and_uniform_below() {
+        let (mut a, mut b) = (SplitMix64::new(42), SplitMix64::new(42));
+        for _ in 0..100 {
+            assert_eq!(a.next_u64(), b.next_u64());
+        }
+        let mut counts = [0usize; 7];
+        for _ in 0..7000 {
+            counts[a.below(7) as usize] += 1;
+        }
+        assert!(
+            counts.iter().all(|&c| (800..1200).contains(&c)),
+            "{counts:?}"
+        );
+        let u = a.uniform();
+        assert!((0.0..1.0).contains(&u));
+    }
+
+    #[test]
+    fn streams_differ_and_shuffles_permute() {
+        assert_ne!(
+            SplitMix64::stream(1, 0).next_u64(),
+            SplitMix64::stream(1, 1).next_u64()
+        );
+        let mut v: Vec<usize> = (0..50).collect();
+        SplitMix64::new(3).shuffle(&mut v);
+        assert_ne!(v, (0..50).collect::<Vec<_>>());
+        v.sort_unstable();
+        assert_eq!(v, (0..50).collect::<Vec<_>>());
+        let picks = SplitMix64::new(5).sample_indices(100, 30);
+        assert_eq!(picks.len(), 30);
+        assert!(picks.windows(2).all(|w| w[0] < w[1]) && picks[29] < 100);
     }
 }

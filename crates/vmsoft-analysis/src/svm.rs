@@ -47,6 +47,8 @@ use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
+use crate::random::SplitMix64;
+
 use crate::error::invalid;
 use crate::AnalysisError;
 
@@ -469,7 +471,7 @@ impl Problem {
 
         while iterations < options.max_iterations {
             iterations += 1;
-            shuffle(&mut active, &mut rng);
+            rng.shuffle(&mut active);
             let mut pg_max = f64::NEG_INFINITY;
             let mut pg_min = f64::INFINITY;
             let mut kept = 0;
@@ -559,38 +561,6 @@ fn axpy(w: &mut [f64], t: f64, x: &[f64]) {
     }
 }
 
-/// The splitmix64 generator (Steele, Lea and Flood 2014): tiny, seedable
-/// with any value, and owned by its caller (no global state).
-struct SplitMix64(u64);
-
-impl SplitMix64 {
-    fn new(seed: u64) -> Self {
-        Self(seed)
-    }
-
-    fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// An integer in `0..bound` (multiply-shift; the bias is below 2^-40
-    /// for the sizes used here).
-    fn below(&mut self, bound: usize) -> usize {
-        ((u128::from(self.next_u64()) * bound as u128) >> 64) as usize
-    }
-}
-
-/// Fisher-Yates shuffle.
-fn shuffle<T>(v: &mut [T], rng: &mut SplitMix64) {
-    for i in (1..v.len()).rev() {
-        let j = rng.below(i + 1);
-        v.swap(i, j);
-    }
-}
-
 // ---------------------------------------------------------------------------
 // Input checks
 // ---------------------------------------------------------------------------
@@ -674,8 +644,8 @@ pub fn stratified_folds(y: &[bool], folds: usize, seed: u64) -> Result<Vec<usize
         )));
     }
     let mut rng = SplitMix64::new(seed ^ FOLD_STREAM);
-    shuffle(&mut positives, &mut rng);
-    shuffle(&mut negatives, &mut rng);
+    rng.shuffle(&mut positives);
+    rng.shuffle(&mut negatives);
     let mut fold = vec![0; y.len()];
     for (k, &i) in positives.iter().enumerate() {
         fold[i] = k % folds;
@@ -907,32 +877,6 @@ pub fn select_c(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn splitmix_is_deterministic_and_below_is_in_range() {
-        let mut a = SplitMix64::new(42);
-        let mut b = SplitMix64::new(42);
-        for _ in 0..100 {
-            assert_eq!(a.next_u64(), b.next_u64());
-        }
-        let mut counts = [0usize; 7];
-        for _ in 0..7000 {
-            counts[a.below(7)] += 1;
-        }
-        assert!(
-            counts.iter().all(|&c| (800..1200).contains(&c)),
-            "{counts:?}"
-        );
-    }
-
-    #[test]
-    fn shuffle_is_a_permutation() {
-        let mut v: Vec<usize> = (0..50).collect();
-        shuffle(&mut v, &mut SplitMix64::new(3));
-        assert_ne!(v, (0..50).collect::<Vec<_>>());
-        v.sort_unstable();
-        assert_eq!(v, (0..50).collect::<Vec<_>>());
-    }
 
     #[test]
     fn padded_dot_matches_plain_sum() {
