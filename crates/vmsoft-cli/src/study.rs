@@ -12,7 +12,7 @@ use vmsoft_analysis::softness::SoftnessModel;
 use vmsoft_analysis::training::{HopThreshold, LabelRule};
 use vmsoft_study::isoconf::{isoconf, IsoconfOptions};
 use vmsoft_study::report::{analyze, AnalyzeOptions};
-use vmsoft_study::runs::load_runs;
+use vmsoft_study::runs::load_run_headers;
 use vmsoft_study::train::{train, TrainOptions};
 use vmsoft_study::Progress;
 
@@ -315,7 +315,7 @@ pub fn run_train(args: TrainArgs) -> Result<()> {
         seed: args.seed,
         ..TrainOptions::default()
     };
-    let runs = load_runs(&args.runs)?;
+    let runs = load_run_headers(&args.runs)?;
     let display = StageDisplay::new(args.quiet);
     let callback = |p: &Progress| display.update(p);
     let result = train(&runs, &options, Some(&callback));
@@ -422,7 +422,7 @@ pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
         seed: args.seed,
         ..AnalyzeOptions::default()
     };
-    let runs = load_runs(&args.runs)?;
+    let runs = load_run_headers(&args.runs)?;
     let isos = args
         .iso
         .iter()

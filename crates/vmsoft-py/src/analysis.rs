@@ -46,7 +46,7 @@ use vmsoft_analysis::AnalysisError;
 use vmsoft_io::Isoconf;
 use vmsoft_study::isoconf::IsoconfOptions;
 use vmsoft_study::report::AnalyzeOptions;
-use vmsoft_study::runs::load_runs;
+use vmsoft_study::runs::load_run_headers;
 use vmsoft_study::train::TrainOptions;
 use vmsoft_study::{Progress, StudyError};
 
@@ -168,7 +168,7 @@ fn matrix<'py, T: numpy::Element>(
 /// The training runs, loaded with the GIL released.
 fn load(py: Python<'_>, runs: Vec<PathBuf>) -> PyResult<Vec<vmsoft_study::runs::RunData>> {
     require_files(&runs)?;
-    py.detach(move || load_runs(&runs)).map_err(study_error)
+    py.detach(move || load_run_headers(&runs)).map_err(study_error)
 }
 
 /// A model: check that this build can apply it.

@@ -286,6 +286,7 @@ fn hop_values(runs: &[&RunData], window: f64) -> Result<(Vec<f64>, usize), Study
     let mut out = Vec::new();
     let mut zero = 0;
     for run in runs {
+        let run = &*run.with_frames()?;
         let unwrapped: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
         let hop = vmsoft_analysis::rearrangements::hop_indicator(&unwrapped, &run.times, window)
             .map_err(|e| StudyError::Input(format!("{}: {e}", run.path.display())))?;
@@ -608,6 +609,7 @@ fn run_samples(
     options: &AnalyzeOptions,
     counter: &(dyn Fn() -> bool + Sync),
 ) -> Result<(Vec<FrameSamples>, RunSummary), StudyError> {
+    let run = &*run.with_frames()?;
     let (participation, flip_backs) = run.participation(options.min_lifetime)?;
     let coverage = run.coverage();
     let t1_origins = run.t1_origins();
@@ -684,6 +686,7 @@ fn relaxation_of(
     }
     let mut sums: Vec<Option<Correlator>> = vec![None; 6];
     for run in runs {
+        let run = &*run.with_frames()?;
         let scale = (run.box_size[0] * run.box_size[1] / run.n as f64).sqrt();
         let frames: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
         let cages: Vec<CageNeighbours> = (0..run.n_frames())

@@ -43,6 +43,47 @@ impl RunData {
     /// Load a trajectory with its positions, images and T1 log; a file that
     /// lacks any of them is refused with the scene setting that records it.
     pub fn load(path: &Path) -> Result<Self, StudyError> {
+        Self::open(path, true)
+    }
+
+    /// Load everything but the frames (times, T1 log, attributes): a few
+    /// bytes per event instead of 24 per cell and frame. The analysis
+    /// reads the frames of such a run when it reaches it
+    /// ([`Self::with_frames`]), so only one run's frames are in memory.
+    pub fn load_header(path: &Path) -> Result<Self, StudyError> {
+        Self::open(path, false)
+    }
+
+    fn expect_frames(&self) {
+        assert!(
+            self.has_frames(),
+            "the frames of {} are not loaded: use with_frames()",
+            self.path.display()
+        );
+    }
+
+    /// Whether the frames are in memory.
+    pub fn has_frames(&self) -> bool {
+        self.positions.len() == self.times.len()
+    }
+
+    /// This run with its frames: itself if they are loaded, else a fresh
+    /// full load of its file (checked against the header).
+    pub fn with_frames(&self) -> Result<std::borrow::Cow<'_, RunData>, StudyError> {
+        if self.has_frames() {
+            return Ok(std::borrow::Cow::Borrowed(self));
+        }
+        let full = Self::load(&self.path)?;
+        if full.n != self.n || full.times != self.times || full.t1_times != self.t1_times {
+            return Err(StudyError::Input(format!(
+                "{} changed while it was being analysed",
+                self.path.display()
+            )));
+        }
+        Ok(std::borrow::Cow::Owned(full))
+    }
+
+    fn open(path: &Path, with_frames: bool) -> Result<Self, StudyError> {
         let traj = Trajectory::open(path)?;
         let name = path.display();
         if !traj.record.positions {
@@ -63,11 +104,13 @@ impl RunData {
             )));
         }
         let times = traj.times()?;
-        let mut positions = Vec::with_capacity(frames);
-        let mut images = Vec::with_capacity(frames);
-        for f in 0..frames {
-            positions.push(traj.positions(f as isize)?);
-            images.push(traj.images(f as isize)?);
+        let mut positions = Vec::new();
+        let mut images = Vec::new();
+        if with_frames {
+            for f in 0..frames {
+                positions.push(traj.positions(f as isize)?);
+                images.push(traj.images(f as isize)?);
+            }
         }
         let t1 = traj.t1()?;
         let last = *times.last().unwrap();
@@ -76,7 +119,8 @@ impl RunData {
             .map_or(last, |steps| (steps as f64 * traj.dt).min(last));
         if t1_complete_time <= times[0] {
             return Err(StudyError::Input(format!(
-                "{name}: the T1 log is not complete past the first frame (a run killed or                  still running: resume it with `vmsoft simulate ... --resume` first)"
+                "{name}: the T1 log is not complete past the first frame (a run killed or still \
+                 running: resume it with `vmsoft simulate ... --resume` first)"
             )));
         }
         Ok(Self {
@@ -131,12 +175,14 @@ impl RunData {
 
     /// Tessellation of frame `f`.
     pub fn tessellation(&self, f: usize) -> Result<Tessellation, StudyError> {
+        self.expect_frames();
         Tessellation::new(&self.positions[f], self.periodic_box()?)
             .map_err(|e| StudyError::Input(format!("{}: frame {f}: {e}", self.path.display())))
     }
 
     /// Unwrapped positions of frame `f`.
     pub fn unwrapped(&self, f: usize) -> Vec<[f64; 2]> {
+        self.expect_frames();
         unwrap_positions(&self.positions[f], &self.images[f], self.box_size)
     }
 
@@ -187,4 +233,13 @@ pub fn load_runs(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
         return Err(StudyError::Input("no trajectories given".to_string()));
     }
     paths.iter().map(|p| RunData::load(p)).collect()
+}
+
+/// The headers of several runs ([`RunData::load_header`]): what `train` and
+/// `analyze` take when the frames of every run would not fit in memory.
+pub fn load_run_headers(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
+    if paths.is_empty() {
+        return Err(StudyError::Input("no trajectories given".to_string()));
+    }
+    paths.iter().map(|p| RunData::load_header(p)).collect()
 }

@@ -94,6 +94,7 @@ pub fn label_runs(runs: &[RunData], rule: &LabelRule) -> Result<Vec<FrameLabels>
                 ))
             }
             LabelRule::Hop { window, .. } => {
+                let run = &*run.with_frames()?;
                 let unwrapped: Vec<Vec<[f64; 2]>> =
                     (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
                 let hop = hop_indicator(&unwrapped, &run.times, window)
@@ -136,29 +137,41 @@ pub fn build_training_set(
         }
     }
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let rows: Vec<Vec<[f64; N_FEATURES]>> = groups
-        .par_iter()
-        .map(|(run, frame, range)| {
-            let tess = runs[*run].tessellation(*frame)?;
-            let all = features(&tess);
-            let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            if let Some(cb) = progress {
-                if !cb(&Progress {
-                    stage: "features",
-                    done: d,
-                    total: groups.len(),
-                }) {
-                    return Err(StudyError::Interrupted(
-                        "training stopped by the caller".to_string(),
-                    ));
+    // Run by run, so that only one run's frames are read at a time when the
+    // runs were loaded as headers.
+    let mut rows: Vec<Vec<[f64; N_FEATURES]>> = Vec::with_capacity(groups.len());
+    for (r, run) in runs.iter().enumerate() {
+        let mine: Vec<&(usize, usize, std::ops::Range<usize>)> =
+            groups.iter().filter(|g| g.0 == r).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        let run = run.with_frames()?;
+        let part: Vec<Vec<[f64; N_FEATURES]>> = mine
+            .par_iter()
+            .map(|(_, frame, range)| {
+                let tess = run.tessellation(*frame)?;
+                let all = features(&tess);
+                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+                if let Some(cb) = progress {
+                    if !cb(&Progress {
+                        stage: "features",
+                        done: d,
+                        total: groups.len(),
+                    }) {
+                        return Err(StudyError::Interrupted(
+                            "training stopped by the caller".to_string(),
+                        ));
+                    }
                 }
-            }
-            Ok(samples[range.clone()]
-                .iter()
-                .map(|s| all[s.cell as usize])
-                .collect())
-        })
-        .collect::<Result<_, StudyError>>()?;
+                Ok(samples[range.clone()]
+                    .iter()
+                    .map(|s| all[s.cell as usize])
+                    .collect())
+            })
+            .collect::<Result<_, StudyError>>()?;
+        rows.extend(part);
+    }
     let features: Vec<f64> = rows.into_iter().flatten().flatten().collect();
     Ok(TrainingSet {
         labels: samples.iter().map(|s| s.rearranging).collect(),

@@ -526,3 +526,34 @@ fn a_killed_run_is_analysed_only_where_its_t1_log_is_complete() {
     let (_, hi) = part.coverage();
     assert!(hi <= claimed + part.dt);
 }
+
+#[test]
+fn runs_loaded_as_headers_give_identical_results() {
+    use vmsoft_study::runs::load_run_headers;
+    let f = fixture();
+    let paths = [f.cold.clone(), f.hot.clone()];
+    let full = load_runs(&paths).unwrap();
+    let headers = load_run_headers(&paths).unwrap();
+    assert!(full.iter().all(RunData::has_frames));
+    assert!(!headers.iter().any(RunData::has_frames));
+    let opts = TrainOptions {
+        c: Some(0.1),
+        ..small_options()
+    };
+    let a = train(&full[..1], &opts, None).unwrap().0.to_json();
+    let b = train(&headers[..1], &opts, None).unwrap().0.to_json();
+    assert!(a == b, "training from headers differs");
+    let (model, _) = trained();
+    let options = AnalyzeOptions {
+        stride: 6,
+        bootstrap: 10,
+        ..AnalyzeOptions::default()
+    };
+    let x = analyze(&full, model, &[], &options, None)
+        .unwrap()
+        .to_json();
+    let y = analyze(&headers, model, &[], &options, None)
+        .unwrap()
+        .to_json();
+    assert!(x == y, "analysis from headers differs");
+}
