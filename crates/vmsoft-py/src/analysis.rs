@@ -168,7 +168,8 @@ fn matrix<'py, T: numpy::Element>(
 /// The training runs, loaded with the GIL released.
 fn load(py: Python<'_>, runs: Vec<PathBuf>) -> PyResult<Vec<vmsoft_study::runs::RunData>> {
     require_files(&runs)?;
-    py.detach(move || load_run_headers(&runs)).map_err(study_error)
+    py.detach(move || load_run_headers(&runs))
+        .map_err(study_error)
 }
 
 /// A model: check that this build can apply it.
