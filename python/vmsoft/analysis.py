@@ -865,6 +865,8 @@ def analyze(
     wave_number: float = 2 * math.pi,
     lags_per_decade: int = 10,
     isoconf_prior: float = 0.5,
+    hop_window: float = 5.0,
+    hop_bins: int = 40,
     force: bool = False,
 ) -> Report:
     """Everything the paper measures, like ``vmsoft analyze``.
@@ -919,6 +921,10 @@ def analyze(
     lags_per_decade : int, default 10
     isoconf_prior : float, default 0.5
         ``a`` of the ``Beta(a, a)`` prior of the Bayesian ``I_iso``.
+    hop_window : float, default 5.0
+        Half-width ``w`` of the hop indicator behind ``hop_distribution``.
+    hop_bins : int, default 40
+        Bins of ``log10(P_h / T)``.
     force : bool, default False
         Overwrite an existing ``output``.
 
@@ -966,6 +972,8 @@ def analyze(
         "wave_number": float(wave_number),
         "lags_per_decade": _count("lags_per_decade", lags_per_decade, 1),
         "isoconf_prior": float(isoconf_prior),
+        "hop_window": float(hop_window),
+        "hop_bins": _count("hop_bins", hop_bins, 2),
     }
     text = _vmsoft._analyze(
         _paths("runs", runs),

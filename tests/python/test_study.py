@@ -256,6 +256,16 @@ def test_analyze_matches_numpy(run: Path, trained, workdir: Path) -> None:
     # Relaxation functions on the equally spaced frames.
     assert group.relaxation.frame_interval == pytest.approx(1.0)
     q = group.relaxation.overlap
+    # log10(P_h / T) of every cell at every frame with both 5-tau windows.
+    with vmsoft.Trajectory(run) as t:
+        unwrapped = np.array([t.unwrapped(f) for f in range(t.n_frames)])
+        _, hop = vmsoft.hop_indicator(unwrapped, t.times, 5.0)
+    assert group.hop_distribution.total + group.hop_zero == hop.size
+    positive = hop[hop > 0] / group.effective_temperature
+    np.testing.assert_array_equal(
+        group.hop_distribution.counts,
+        np.histogram(np.log10(positive), group.hop_distribution.edges)[0],
+    )
     assert 1.0 >= q.values[0] > q.values[-1] >= 0.0
     (arrhenius,) = report.arrhenius
     assert arrhenius.family == group.family and arrhenius.fit is None
