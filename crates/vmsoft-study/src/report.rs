@@ -18,7 +18,7 @@ use rayon::prelude::*;
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
-use vmsoft_analysis::arrhenius::{arrhenius, ArrheniusFit};
+use vmsoft_analysis::arrhenius::{arrhenius, weighted_linear_fit, ArrheniusFit, LinearFit};
 use vmsoft_analysis::features::{descriptors, features, FEATURE_NAMES, FEATURE_SET, N_FEATURES};
 use vmsoft_analysis::information::{
     binned_rate, bootstrap_correlation, histogram, information, isoconf_information, pearson,
@@ -366,6 +366,60 @@ pub struct ArrheniusFamily {
     pub note: Option<String>,
 }
 
+/// The temperature scale of the paper's Angell plot (Fig. "StrDyn" c):
+/// `T_g` where `tau_alpha = 5e4`, from an Arrhenius line
+/// `ln tau_alpha = a + b / T` through the family's measured `tau_alpha`
+/// (from `Q(t) = 1/e`). The Voronoi model is sub-Arrhenius, so an
+/// extrapolated `T_g` is a scale for plotting, not a measurement; it is
+/// `null` when the line is not increasing in `1/T`.
+#[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+pub struct GlassTemperature {
+    /// The model family.
+    pub family: String,
+    /// State points with a measured `tau_alpha`.
+    pub points: usize,
+    /// The fit of `ln tau_alpha` against `1/T` (unit weights; with exactly
+    /// two points the line through them, without meaningful errors).
+    pub fit: Option<LinearFit>,
+    /// `T_g = b / (ln 5e4 - a)`.
+    pub glass_temperature: Option<f64>,
+    /// Why `fit` or `glass_temperature` is missing, if it is.
+    pub note: Option<String>,
+}
+
+/// `tau_alpha` that defines the glass temperature of the Angell plot.
+pub const GLASS_TAU: f64 = 5e4;
+
+/// [`GlassTemperature`] of one family from its `(T, tau_alpha)` points.
+fn glass_temperature(family: &str, points: &[(f64, f64)]) -> GlassTemperature {
+    let x: Vec<f64> = points.iter().map(|p| 1.0 / p.0).collect();
+    let y: Vec<f64> = points.iter().map(|p| p.1.ln()).collect();
+    let fit = match points.len() {
+        0 | 1 => Err("needs measured tau_alpha at two or more temperatures".to_string()),
+        2 => weighted_linear_fit(&x, &y, Some(&[1.0, 1.0])).map_err(|e| e.to_string()),
+        _ => weighted_linear_fit(&x, &y, None).map_err(|e| e.to_string()),
+    };
+    let (fit, note) = match fit {
+        Ok(f) => (Some(f), None),
+        Err(e) => (None, Some(e)),
+    };
+    let tg = fit.as_ref().and_then(|f| {
+        let t = f.slope / (GLASS_TAU.ln() - f.intercept);
+        (f.slope > 0.0 && t > 0.0 && t.is_finite()).then_some(t)
+    });
+    let note = note.or_else(|| {
+        tg.is_none()
+            .then(|| "ln tau_alpha does not grow with 1/T over these points".to_string())
+    });
+    GlassTemperature {
+        family: family.to_string(),
+        points: points.len(),
+        fit,
+        glass_temperature: tg,
+        note,
+    }
+}
+
 /// One point of the Angell plot (paper Fig. "StrDyn" c).
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
 pub struct AngellPoint {
@@ -404,6 +458,8 @@ pub struct Report {
     pub arrhenius: Vec<ArrheniusFamily>,
     /// Angell-plot data, one point per group.
     pub angell: Vec<AngellPoint>,
+    /// Per family, the glass temperature of the Angell normalisation.
+    pub glass_temperature: Vec<GlassTemperature>,
     /// Isoconfigurational ensembles.
     pub isoconf: Vec<IsoReport>,
 }
@@ -1043,6 +1099,18 @@ pub fn analyze(
             mean_softness: g.mean_softness,
         })
         .collect();
+    let mut glass = Vec::new();
+    for family in arrhenius_families.iter().map(|f| f.family.clone()) {
+        let points: Vec<(f64, f64)> = group_reports
+            .iter()
+            .filter(|g| g.family == family)
+            .filter_map(|g| {
+                let tau = g.relaxation.as_ref()?.tau_alpha_overlap?;
+                (g.effective_temperature > 0.0).then_some((g.effective_temperature, tau))
+            })
+            .collect();
+        glass.push(glass_temperature(&family, &points));
+    }
 
     let isoconf = isos
         .iter()
@@ -1068,6 +1136,7 @@ pub fn analyze(
         softness_edges: softness_bins.edges.clone(),
         groups: group_reports,
         arrhenius: arrhenius_families,
+        glass_temperature: glass,
         angell,
         isoconf,
     })
@@ -1208,4 +1277,25 @@ fn iso_report(
         table,
         notes,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn glass_temperature_of_an_exact_arrhenius_law() {
+        let tau = |t: f64| (1.0 + 0.01 / t).exp();
+        let want = 0.01 / (GLASS_TAU.ln() - 1.0);
+        for temps in [vec![0.002, 0.003, 0.004], vec![0.002, 0.004]] {
+            let points: Vec<(f64, f64)> = temps.iter().map(|&t| (t, tau(t))).collect();
+            let g = glass_temperature("f", &points);
+            let tg = g.glass_temperature.unwrap();
+            assert!((tg - want).abs() < 1e-12 * want, "{tg} vs {want}");
+        }
+        let one = glass_temperature("f", &[(0.003, 10.0)]);
+        assert!(one.fit.is_none() && one.note.is_some());
+        let falling = glass_temperature("f", &[(0.002, 10.0), (0.004, 20.0)]);
+        assert!(falling.glass_temperature.is_none() && falling.note.is_some());
+    }
 }
