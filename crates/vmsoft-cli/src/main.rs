@@ -1,12 +1,11 @@
 //! `vmsoft`: the command line over the vmsoft library crates.
 
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use vmsoft_run::{example, run_scene, Progress, RunOptions, Scene};
 
 mod study;
@@ -157,22 +156,13 @@ struct ProgressDisplay {
 
 impl ProgressDisplay {
     fn new(quiet: bool) -> Self {
-        let terminal = std::io::stderr().is_terminal();
-        let bar = (!quiet && terminal).then(|| {
-            let bar = ProgressBar::new(0);
-            bar.set_style(
-                ProgressStyle::with_template(
-                    "{prefix:>11} [{bar:30}] {pos}/{len} steps  {msg}  ETA {eta}",
-                )
-                .expect("valid template")
-                .progress_chars("=> "),
-            );
-            bar.enable_steady_tick(Duration::from_millis(250));
-            bar
-        });
+        let (bar, plain) = study::terminal_bar(
+            quiet,
+            "{prefix:>11} [{bar:30}] {pos}/{len} steps  {msg}  ETA {eta}",
+        );
         Self {
             bar,
-            plain: !quiet && !terminal,
+            plain,
             started: Instant::now(),
             last_line: Instant::now(),
             last_step: 0,

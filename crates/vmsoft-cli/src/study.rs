@@ -193,22 +193,29 @@ struct StageDisplay {
     last_line: Mutex<(Instant, String)>,
 }
 
+/// A progress bar on stderr when it is a terminal and output is not quiet
+/// (`None` otherwise, with `true` when plain lines should be printed instead).
+pub fn terminal_bar(quiet: bool, template: &str) -> (Option<ProgressBar>, bool) {
+    let terminal = std::io::stderr().is_terminal();
+    let bar = (!quiet && terminal).then(|| {
+        let bar = ProgressBar::new(0);
+        bar.set_style(
+            ProgressStyle::with_template(template)
+                .expect("valid template")
+                .progress_chars("=> "),
+        );
+        bar.enable_steady_tick(Duration::from_millis(250));
+        bar
+    });
+    (bar, !quiet && !terminal)
+}
+
 impl StageDisplay {
     fn new(quiet: bool) -> Self {
-        let terminal = std::io::stderr().is_terminal();
-        let bar = (!quiet && terminal).then(|| {
-            let bar = ProgressBar::new(0);
-            bar.set_style(
-                ProgressStyle::with_template("{prefix:>16} [{bar:30}] {pos}/{len}  ETA {eta}")
-                    .expect("valid template")
-                    .progress_chars("=> "),
-            );
-            bar.enable_steady_tick(Duration::from_millis(250));
-            bar
-        });
+        let (bar, plain) = terminal_bar(quiet, "{prefix:>16} [{bar:30}] {pos}/{len}  ETA {eta}");
         Self {
             bar,
-            plain: !quiet && !terminal,
+            plain,
             last_line: Mutex::new((Instant::now() - Duration::from_secs(60), String::new())),
         }
     }
