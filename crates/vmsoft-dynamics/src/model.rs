@@ -18,7 +18,7 @@
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    parallel, DisjointSlices, PeriodicTriangulation, VoronoiGeometry, PARALLEL_GRAIN,
+    circumcentre_from_origin, parallel, DisjointSlices, PeriodicTriangulation, PARALLEL_GRAIN,
 };
 
 use crate::DynamicsError;
@@ -100,20 +100,49 @@ impl VoronoiModel {
     }
 }
 
+/// The circumcentre of one triangle relative to each of its three corners:
+/// the Voronoi vertex as each of the three cells sees it. Corner 0's entry is
+/// the circumcentre `u` itself; the edge vectors the Jacobian needs are
+/// `b = w[0] - w[1]` and `c = w[0] - w[2]`. Padded to four entries, one
+/// cache line: a corner index (two bits) then needs no bounds check.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(align(64))]
+struct TriangleFrame {
+    vertex_from: [[f64; 2]; 4],
+}
+
 /// Buffers for [`VoronoiModel::compute`], reused across time steps so the
 /// step does not allocate.
 #[derive(Debug, Clone, Default)]
 pub struct ForceWorkspace {
-    /// Cell geometry of the last evaluation.
-    pub geometry: VoronoiGeometry,
+    frames: Vec<TriangleFrame>,
+    areas: Vec<f64>,
+    perimeters: Vec<f64>,
     cell_energy: Vec<f64>,
     vertex_gradient: Vec<[f64; 2]>,
     corner_gradient: Vec<[[f64; 2]; 3]>,
 }
 
+impl ForceWorkspace {
+    /// Cell areas `A_i` of the last evaluation.
+    pub fn areas(&self) -> &[f64] {
+        &self.areas
+    }
+
+    /// Cell perimeters `P_i` of the last evaluation.
+    pub fn perimeters(&self) -> &[f64] {
+        &self.perimeters
+    }
+}
+
 impl VoronoiModel {
     /// Energy and forces `F_i = -dE/dr_i` of the current triangulation;
     /// `forces` must have one entry per cell. Returns the energy.
+    ///
+    /// Three passes, each a map (so the result is the same for any thread
+    /// count): circumcentres per triangle; per cell, its polygon's area,
+    /// perimeter, energy and `dE/dh` at each vertex; per triangle, the
+    /// Jacobian pull-back onto its corners; then a gather per cell.
     pub fn compute(
         &self,
         tri: &PeriodicTriangulation,
@@ -128,66 +157,85 @@ impl VoronoiModel {
                 forces.len()
             )));
         }
-        ws.geometry.compute(tri);
-        let geometry = &ws.geometry;
         let fans = tri.fans();
         let slots = fans.corners.len();
         let nt = tri.triangles().len();
+        ws.frames.resize(nt, TriangleFrame::default());
+        ws.areas.resize(n, 0.0);
+        ws.perimeters.resize(n, 0.0);
         ws.cell_energy.resize(n, 0.0);
         ws.vertex_gradient.resize(slots, [0.0; 2]);
         ws.corner_gradient.resize(nt, [[0.0; 2]; 3]);
 
-        // Per cell: the energy, and dE/dh at every vertex of its polygon:
-        // dA/dh_s = (y_+ - y_-, x_- - x_+)/2 and
-        // dP/dh_s = unit(h_s - h_-) + unit(h_s - h_+) = units[s-1] - units[s].
         {
-            let (w, units) = (&geometry.vertices, &geometry.edge_units);
-            let gradient = DisjointSlices::new(&mut ws.vertex_gradient);
-            let model = self;
-            let kernel = |(i, e): (usize, &mut f64)| {
-                let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
-                let da = geometry.areas[i] - model.a0[i];
-                let dp = geometry.perimeters[i] - model.p0[i];
-                *e = 0.5 * (model.ka * da * da + model.kp * dp * dp);
-                let (ca, cp) = (0.5 * model.ka * da, model.kp * dp);
-                // SAFETY: cells own disjoint slot ranges.
-                let g = unsafe { gradient.range(begin, end) };
-                let (w, units) = (&w[begin..end], &units[begin..end]);
-                let m = w.len();
-                for s in 0..m {
-                    let before = if s == 0 { m - 1 } else { s - 1 };
-                    let after = if s + 1 == m { 0 } else { s + 1 };
-                    let (prev, next) = (w[before], w[after]);
-                    g[s] = [
-                        ca * (next[1] - prev[1]) + cp * (units[before][0] - units[s][0]),
-                        ca * (prev[0] - next[0]) + cp * (units[before][1] - units[s][1]),
-                    ];
-                }
+            let coords = tri.triangle_coordinates();
+            let kernel = |(t, frame): (usize, &mut TriangleFrame)| {
+                let c = &coords[t];
+                let b = [c[1][0] - c[0][0], c[1][1] - c[0][1]];
+                let e = [c[2][0] - c[0][0], c[2][1] - c[0][1]];
+                let u = circumcentre_from_origin(b, e);
+                *frame = TriangleFrame {
+                    vertex_from: [
+                        u,
+                        [u[0] - b[0], u[1] - b[1]],
+                        [u[0] - e[0], u[1] - e[1]],
+                        [0.0; 2],
+                    ],
+                };
             };
-            if parallel(n) {
-                ws.cell_energy
-                    .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(PARALLEL_GRAIN / 8)
-                    .for_each(kernel);
-            } else {
-                ws.cell_energy.iter_mut().enumerate().for_each(kernel);
-            }
+            for_each_indexed(&mut ws.frames, PARALLEL_GRAIN, kernel);
+        }
+
+        // Per cell, with w_s its polygon's vertices relative to its centre:
+        // A = 1/2 sum w_s x w_{s+1}, P = sum |w_{s+1} - w_s|, and
+        // dA/dh_s = (y_+ - y_-, x_- - x_+)/2,
+        // dP/dh_s = unit(w_s - w_-) + unit(w_s - w_+) = units[s-1] - units[s].
+        {
+            let frames = &ws.frames;
+            let gradient = DisjointSlices::new(&mut ws.vertex_gradient);
+            let areas = DisjointSlices::new(&mut ws.areas);
+            let perimeters = DisjointSlices::new(&mut ws.perimeters);
+            let model = self;
+            let kernel = |(i, energy): (usize, &mut f64)| {
+                let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+                let corners = &fans.corners[begin..end];
+                let vertex = |s: usize| {
+                    let (t, k) = PeriodicTriangulation::unpack_corner(corners[s]);
+                    frames[t].vertex_from[k]
+                };
+                // SAFETY: cells own disjoint slot ranges and one entry each.
+                let (g, area, perimeter) = unsafe {
+                    (
+                        gradient.range(begin, end),
+                        &mut areas.range(i, i + 1)[0],
+                        &mut perimeters.range(i, i + 1)[0],
+                    )
+                };
+                let cell = CellTargets {
+                    a0: model.a0[i],
+                    p0: model.p0[i],
+                    ka: model.ka,
+                    kp: model.kp,
+                };
+                *energy = polygon_gradient(corners.len(), vertex, cell, g, area, perimeter);
+            };
+            for_each_indexed(&mut ws.cell_energy, PARALLEL_GRAIN / 8, kernel);
         }
         // Summed in cell order: the same total whatever the thread count.
         let energy: f64 = ws.cell_energy.iter().sum();
 
         // Through the circumcentre Jacobians onto the three corners of each triangle.
         {
-            let vertex_gradient = &ws.vertex_gradient;
+            let (vertex_gradient, frames) = (&ws.vertex_gradient, &ws.frames);
             let kernel = |(t, out): (usize, &mut [[f64; 2]; 3])| {
                 let slot = fans.slot_of_corner[t];
                 let g0 = vertex_gradient[slot[0] as usize];
                 let g1 = vertex_gradient[slot[1] as usize];
                 let g2 = vertex_gradient[slot[2] as usize];
                 let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
-                let [b, c] = geometry.edge_vectors[t];
-                let u = geometry.circumcentres[t];
+                let [u, from_b, from_c, _] = frames[t].vertex_from;
+                let b = [u[0] - from_b[0], u[1] - from_b[1]];
+                let c = [u[0] - from_c[0], u[1] - from_c[1]];
                 let (grad_b, grad_c) = circumcentre_pullback(b, c, u, g);
                 *out = [
                     [g[0] - grad_b[0] - grad_c[0], g[1] - grad_b[1] - grad_c[1]],
@@ -195,15 +243,7 @@ impl VoronoiModel {
                     grad_c,
                 ];
             };
-            if parallel(nt) {
-                ws.corner_gradient
-                    .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(PARALLEL_GRAIN)
-                    .for_each(kernel);
-            } else {
-                ws.corner_gradient.iter_mut().enumerate().for_each(kernel);
-            }
+            for_each_indexed(&mut ws.corner_gradient, PARALLEL_GRAIN, kernel);
         }
 
         // Gather per cell in fan order: the same sums whatever the thread count.
@@ -220,18 +260,87 @@ impl VoronoiModel {
                 }
                 *f = sum;
             };
-            if parallel(n) {
-                forces
-                    .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(PARALLEL_GRAIN / 8)
-                    .for_each(kernel);
-            } else {
-                forces.iter_mut().enumerate().for_each(kernel);
-            }
+            for_each_indexed(forces, PARALLEL_GRAIN / 8, kernel);
         }
         Ok(energy)
     }
+}
+
+/// Run `kernel` over `(index, &mut item)`, on rayon's pool in chunks of at
+/// least `grain` items when the pass is long enough to pay.
+fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(
+    data: &mut [T],
+    grain: usize,
+    kernel: F,
+) {
+    if parallel(data.len()) {
+        data.par_iter_mut()
+            .enumerate()
+            .with_min_len(grain)
+            .for_each(kernel);
+    } else {
+        data.iter_mut().enumerate().for_each(kernel);
+    }
+}
+
+/// One cell's energy parameters.
+#[derive(Clone, Copy)]
+struct CellTargets {
+    a0: f64,
+    p0: f64,
+    ka: f64,
+    kp: f64,
+}
+
+/// Area, perimeter and energy of the polygon with vertices `vertex(0..m)`
+/// (relative to the cell centre, counter-clockwise), and `dE/dh_s` into `g`:
+/// `A = 1/2 sum w_s x w_{s+1}`, `P = sum |w_{s+1} - w_s|`,
+/// `dA/dh_s = (y_+ - y_-, x_- - x_+)/2`,
+/// `dP/dh_s = unit(w_s - w_-) + unit(w_s - w_+)`. The edge directions of the
+/// first loop wait in `g` for the second, which overwrites them in order.
+#[inline(always)]
+fn polygon_gradient(
+    m: usize,
+    vertex: impl Fn(usize) -> [f64; 2],
+    cell: CellTargets,
+    g: &mut [[f64; 2]],
+    area: &mut f64,
+    perimeter: &mut f64,
+) -> f64 {
+    let (mut twice_area, mut length) = (0.0, 0.0);
+    let first = vertex(0);
+    let mut w = first;
+    for (s, unit) in g.iter_mut().enumerate().take(m) {
+        let next = if s + 1 == m { first } else { vertex(s + 1) };
+        twice_area += w[0] * next[1] - w[1] * next[0];
+        let d = [next[0] - w[0], next[1] - w[1]];
+        let l = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        length += l;
+        // A zero-length edge contributes its subgradient 0.
+        let inv = if l > 0.0 { 1.0 / l } else { 0.0 };
+        *unit = [d[0] * inv, d[1] * inv];
+        w = next;
+    }
+    *area = 0.5 * twice_area;
+    *perimeter = length;
+    let da = *area - cell.a0;
+    let dp = length - cell.p0;
+    let (ca, cp) = (0.5 * cell.ka * da, cell.kp * dp);
+    // Rolling window: `before` = w_{s-1}, `here` = w_s.
+    let (mut before, mut here) = (vertex(m - 1), first);
+    let mut unit_before = g[m - 1];
+    for s in 0..m {
+        let after = if s + 1 == m { first } else { vertex(s + 1) };
+        let unit_here = g[s];
+        g[s] = [
+            ca * (after[1] - before[1]) + cp * (unit_before[0] - unit_here[0]),
+            ca * (before[0] - after[0]) + cp * (unit_before[1] - unit_here[1]),
+        ];
+        before = here;
+        here = after;
+        unit_before = unit_here;
+    }
+    0.5 * (cell.ka * da * da + cell.kp * dp * dp)
 }
 
 /// `(du/db)^T g` and `(du/dc)^T g` for the circumcentre `u` of `(0, b, c)`.

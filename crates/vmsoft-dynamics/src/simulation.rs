@@ -733,19 +733,13 @@ impl Simulation {
 
     /// Cell areas (caller's order).
     pub fn areas(&self) -> Vec<f64> {
-        self.to_user(&self.ws.geometry.areas)
+        self.to_user(self.ws.areas())
     }
 
     /// Shape indices `p_i = P_i / sqrt(<A>)` (caller's order).
     pub fn shape_indices(&self) -> Vec<f64> {
         let scale = 1.0 / (self.periodic_box().area() / self.n_cells() as f64).sqrt();
-        let p: Vec<f64> = self
-            .ws
-            .geometry
-            .perimeters
-            .iter()
-            .map(|x| x * scale)
-            .collect();
+        let p: Vec<f64> = self.ws.perimeters().iter().map(|x| x * scale).collect();
         self.to_user(&p)
     }
 }
