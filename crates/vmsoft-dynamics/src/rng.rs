@@ -57,15 +57,163 @@ fn open_unit(hi: u32, lo: u32) -> f64 {
     ((bits & ((1 << 53) - 1)) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
-/// Two independent standard normal variates (Box-Muller) for one key.
+/// Layers of the ziggurat.
+const LAYERS: usize = 128;
+/// Start of the tail, `r`, and the area `v` of each layer, for 128 layers
+/// (Marsaglia and Tsang, "The ziggurat method for generating random
+/// variables", J. Stat. Softw. 5, 2000).
+const TAIL_START: f64 = 3.442_619_855_899;
+const LAYER_AREA: f64 = 9.912_563_035_262_17e-3;
+
+/// Layer edges `x_i` (with `x_0 = v / f(r)` the base's pseudo-width and
+/// `x_128 = 0`) and the rectangle acceptance ratios `x_{i+1} / x_i`, for
+/// `f(x) = exp(-x^2 / 2)` (Doornik's ZIGNOR layout, 2005).
+struct Ziggurat {
+    edge: [f64; LAYERS + 1],
+    ratio: [f64; LAYERS],
+}
+
+fn ziggurat() -> &'static Ziggurat {
+    static TABLES: std::sync::OnceLock<Ziggurat> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| {
+        let mut edge = [0.0; LAYERS + 1];
+        let mut f = (-0.5 * TAIL_START * TAIL_START).exp();
+        edge[0] = LAYER_AREA / f;
+        edge[1] = TAIL_START;
+        for i in 2..LAYERS {
+            edge[i] = (-2.0 * (LAYER_AREA / edge[i - 1] + f).ln()).sqrt();
+            f = (-0.5 * edge[i] * edge[i]).exp();
+        }
+        let mut ratio = [0.0; LAYERS];
+        for i in 0..LAYERS {
+            ratio[i] = edge[i + 1] / edge[i];
+        }
+        Ziggurat { edge, ratio }
+    })
+}
+
+/// A uniform variate in `(-1, 1)` from the top 53 of 64 bits.
+#[inline]
+fn symmetric_unit(bits: u64) -> f64 {
+    ((bits >> 11) as f64 + 0.5) * (1.0 / (1u64 << 52) as f64) - 1.0
+}
+
+/// One standard normal variate by the ziggurat from 64 random bits (7 pick
+/// the layer, 53 the abscissa). About 99% of draws end in the first
+/// comparison; the rest take more bits from `more`.
+#[inline]
+fn ziggurat_normal(bits: u64, more: &mut impl FnMut() -> u64) -> f64 {
+    let z = ziggurat();
+    let layer = (bits & (LAYERS as u64 - 1)) as usize;
+    let u = symmetric_unit(bits);
+    if u.abs() < z.ratio[layer] {
+        return u * z.edge[layer];
+    }
+    ziggurat_slow(z, layer, u, more)
+}
+
+/// The base layer's tail and the wedges of the ziggurat, with redraws.
+#[cold]
+fn ziggurat_slow(
+    z: &Ziggurat,
+    mut layer: usize,
+    mut u: f64,
+    more: &mut impl FnMut() -> u64,
+) -> f64 {
+    let unit = |bits: u64| ((bits >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64);
+    loop {
+        if layer == 0 {
+            // Marsaglia's tail method beyond r.
+            loop {
+                let x = unit(more()).ln() / TAIL_START;
+                let y = unit(more()).ln();
+                if -2.0 * y >= x * x {
+                    return if u < 0.0 {
+                        x - TAIL_START
+                    } else {
+                        TAIL_START - x
+                    };
+                }
+            }
+        }
+        let x = u * z.edge[layer];
+        let f0 = (-0.5 * (z.edge[layer] * z.edge[layer] - x * x)).exp();
+        let f1 = (-0.5 * (z.edge[layer + 1] * z.edge[layer + 1] - x * x)).exp();
+        if f1 + unit(more()) * (f0 - f1) < 1.0 {
+            return x;
+        }
+        let bits = more();
+        layer = (bits & (LAYERS as u64 - 1)) as usize;
+        u = symmetric_unit(bits);
+        if u.abs() < z.ratio[layer] {
+            return u * z.edge[layer];
+        }
+    }
+}
+
+/// Two independent standard normal variates for one key, by the ziggurat:
+/// one Philox block gives both in about 98% of calls; the rare redraws read
+/// further blocks at counters no other key uses.
 #[inline]
 pub fn normal_pair(seed: u64, stream: Stream, step: u64, cell: u32) -> [f64; 2] {
     let r = philox(seed, stream, step, cell);
-    let u1 = open_unit(r[0], r[1]);
-    let u2 = open_unit(r[2], r[3]);
-    let radius = (-2.0 * u1.ln()).sqrt();
-    let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-    [radius * c, radius * s]
+    let (first, second) = (
+        ((r[0] as u64) << 32) | r[1] as u64,
+        ((r[2] as u64) << 32) | r[3] as u64,
+    );
+    let mut extra = ExtraBits::new(seed, stream, step, cell);
+    let mut more = || extra.next();
+    [
+        ziggurat_normal(first, &mut more),
+        ziggurat_normal(second, &mut more),
+    ]
+}
+
+/// Further random words for one key: Philox blocks at counters whose stream
+/// word carries an attempt number (streams use only the low byte).
+struct ExtraBits {
+    seed: u64,
+    stream: u32,
+    step: u64,
+    cell: u32,
+    attempt: u32,
+    block: [u32; 4],
+    used: usize,
+}
+
+impl ExtraBits {
+    #[inline]
+    fn new(seed: u64, stream: Stream, step: u64, cell: u32) -> Self {
+        Self {
+            seed,
+            stream: stream as u32,
+            step,
+            cell,
+            attempt: 0,
+            block: [0; 4],
+            used: 2,
+        }
+    }
+
+    fn next(&mut self) -> u64 {
+        if self.used == 2 {
+            self.attempt += 1;
+            self.block = philox4x32_10(
+                [
+                    self.cell,
+                    self.step as u32,
+                    (self.step >> 32) as u32,
+                    self.stream | (self.attempt << 8),
+                ],
+                [self.seed as u32, (self.seed >> 32) as u32],
+            );
+            self.used = 0;
+        }
+        let word =
+            ((self.block[2 * self.used] as u64) << 32) | self.block[2 * self.used + 1] as u64;
+        self.used += 1;
+        word
+    }
 }
 
 /// Two independent uniform variates in `(0, 1]` for one key.
@@ -106,6 +254,91 @@ mod tests {
         assert!((s1 / nf).abs() < tol && (s2 / nf).abs() < tol);
         assert!((s11 / nf - 1.0).abs() < 3.0 * tol && (s22 / nf - 1.0).abs() < 3.0 * tol);
         assert!((s12 / nf).abs() < tol);
+    }
+
+    /// The standard normal CDF, from erfc by W. J. Cody's rational
+    /// approximations would be overkill here: Abramowitz and Stegun 7.1.26
+    /// (absolute error below 1.5e-7) is far below the test's resolution.
+    fn normal_cdf(x: f64) -> f64 {
+        let z = x.abs() / std::f64::consts::SQRT_2;
+        let t = 1.0 / (1.0 + 0.327_591_1 * z);
+        let poly = t
+            * (0.254_829_592
+                + t * (-0.284_496_736
+                    + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+        let erfc = poly * (-z * z).exp();
+        if x >= 0.0 {
+            1.0 - 0.5 * erfc
+        } else {
+            0.5 * erfc
+        }
+    }
+
+    #[test]
+    fn ziggurat_matches_the_normal_distribution() {
+        // Kolmogorov-Smirnov against the exact CDF: with 4e6 draws the 1%
+        // critical distance is 8.2e-4; an error in a table, a wedge or the
+        // tail moves the CDF by more.
+        let mut x: Vec<f64> = (0..2_000_000u32)
+            .flat_map(|i| normal_pair(7, Stream::Translation, u64::from(i / 1000), i % 1000))
+            .collect();
+        x.sort_by(f64::total_cmp);
+        let n = x.len() as f64;
+        let d = x
+            .iter()
+            .enumerate()
+            .map(|(k, &v)| {
+                let c = normal_cdf(v);
+                (c - k as f64 / n).abs().max(((k + 1) as f64 / n - c).abs())
+            })
+            .fold(0.0, f64::max);
+        assert!(d < 8.2e-4, "KS distance {d}");
+        // The tail beyond r = 3.4426 (drawn by the slow path): expected
+        // 2 (1 - Phi(r)) n = 2306 +- 48.
+        let tail = x.iter().filter(|v| v.abs() > TAIL_START).count() as f64;
+        let expected = 2.0 * (1.0 - normal_cdf(TAIL_START)) * n;
+        assert!(
+            (tail - expected).abs() < 5.0 * expected.sqrt(),
+            "tail {tail} vs {expected}"
+        );
+        // Chi-square on 120 bins of width 0.05 over [-3, 3] plus the two
+        // tails (df = 121, 0.1% critical value 170): resolves each layer's
+        // rectangle and wedge.
+        let edges: Vec<f64> = (0..=120).map(|k| -3.0 + 0.05 * k as f64).collect();
+        let mut counts = vec![0.0; edges.len() + 1];
+        for &v in &x {
+            counts[edges.partition_point(|&e| e <= v)] += 1.0;
+        }
+        let chi2: f64 = (0..counts.len())
+            .map(|b| {
+                let lo = if b == 0 {
+                    0.0
+                } else {
+                    normal_cdf(edges[b - 1])
+                };
+                let hi = if b == edges.len() {
+                    1.0
+                } else {
+                    normal_cdf(edges[b])
+                };
+                let e = (hi - lo) * n;
+                (counts[b] - e).powi(2) / e
+            })
+            .sum();
+        assert!(chi2 < 170.0, "chi-square {chi2} on 121 degrees of freedom");
+        // The tail's shape: E[|x| - r | |x| > r] = phi(r) / (1 - Phi(r)) - r.
+        let excess: Vec<f64> = x
+            .iter()
+            .filter(|v| v.abs() > TAIL_START)
+            .map(|v| v.abs() - TAIL_START)
+            .collect();
+        let mean = excess.iter().sum::<f64>() / excess.len() as f64;
+        let phi = (-0.5 * TAIL_START * TAIL_START).exp() / (2.0 * std::f64::consts::PI).sqrt();
+        let exact = phi / (1.0 - normal_cdf(TAIL_START)) - TAIL_START;
+        assert!((mean - exact).abs() < 0.03, "tail excess {mean} vs {exact}");
+        // Beyond 4.5 sigma: expected 27.
+        let far = x.iter().filter(|v| v.abs() > 4.5).count();
+        assert!((10..=50).contains(&far), "{far} draws beyond 4.5");
     }
 
     #[test]

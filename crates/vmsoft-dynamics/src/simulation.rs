@@ -170,6 +170,11 @@ pub struct Simulation {
     images: Vec<[i32; 2]>,
     angles: Vec<f64>,
     displacement: Vec<[f64; 2]>,
+    // Leimkuhler-Matthews uses xi_{n+1} in step n and again in step n+1: the
+    // draw is kept (for the step it belongs to) instead of being made twice.
+    // A pure function of (seed, step, cell), so it is a cache, never state.
+    next_noise: Vec<[f64; 2]>,
+    next_noise_step: Option<u64>,
     step: u64,
     t1_events: Vec<T1Event>,
     log_t1: bool,
@@ -301,6 +306,8 @@ impl Simulation {
             images,
             angles,
             displacement: vec![[0.0; 2]; n],
+            next_noise: Vec::new(),
+            next_noise_step: None,
             step,
             t1_events: Vec::new(),
             log_t1: true,
@@ -351,20 +358,48 @@ impl Simulation {
                 integrator,
             } => {
                 let amplitude = (2.0 * mu * temperature * dt).sqrt();
-                let lm = integrator == Integrator::LeimkuhlerMatthews;
-                let kernel = |(i, d): (usize, &mut [f64; 2])| {
-                    let u = order[i];
-                    let mut xi = normal_pair(seed, Stream::Translation, step, u);
-                    if lm {
+                if integrator == Integrator::LeimkuhlerMatthews {
+                    let cached = self.next_noise_step == Some(step);
+                    self.next_noise.resize(self.displacement.len(), [0.0; 2]);
+                    let kernel = |(i, (d, pending)): (usize, (&mut [f64; 2], &mut [f64; 2]))| {
+                        let u = order[i];
+                        let now = if cached {
+                            *pending
+                        } else {
+                            normal_pair(seed, Stream::Translation, step, u)
+                        };
                         let next = normal_pair(seed, Stream::Translation, step + 1, u);
-                        xi = [0.5 * (xi[0] + next[0]), 0.5 * (xi[1] + next[1])];
+                        *pending = next;
+                        *d = [
+                            mu * forces[i][0] * dt + amplitude * 0.5 * (now[0] + next[0]),
+                            mu * forces[i][1] * dt + amplitude * 0.5 * (now[1] + next[1]),
+                        ];
+                    };
+                    if parallel(self.displacement.len()) {
+                        self.displacement
+                            .par_iter_mut()
+                            .zip(self.next_noise.par_iter_mut())
+                            .enumerate()
+                            .with_min_len(PARALLEL_GRAIN)
+                            .for_each(kernel);
+                    } else {
+                        self.displacement
+                            .iter_mut()
+                            .zip(self.next_noise.iter_mut())
+                            .enumerate()
+                            .for_each(kernel);
                     }
-                    *d = [
-                        mu * forces[i][0] * dt + amplitude * xi[0],
-                        mu * forces[i][1] * dt + amplitude * xi[1],
-                    ];
-                };
-                for_each_indexed(&mut self.displacement, kernel);
+                    self.next_noise_step = Some(step + 1);
+                } else {
+                    let kernel = |(i, d): (usize, &mut [f64; 2])| {
+                        let xi = normal_pair(seed, Stream::Translation, step, order[i]);
+                        *d = [
+                            mu * forces[i][0] * dt + amplitude * xi[0],
+                            mu * forces[i][1] * dt + amplitude * xi[1],
+                        ];
+                    };
+                    for_each_indexed(&mut self.displacement, kernel);
+                }
             }
             Motion::Active {
                 v0,
