@@ -98,15 +98,13 @@ fn main() {
             })
             .fold(f64::INFINITY, f64::min)
     };
-    let (tests_before, flips_before, steps_before) =
-        (tri.incircle_tests(), flips.get(), counter.get());
+    let (flips_before, steps_before) = (flips.get(), counter.get());
     let whole = best(&mut || {
         for _ in 0..iterations {
             step(&mut tri, &mut ws);
         }
     });
     let steps = (counter.get() - steps_before) as f64;
-    let tests = (tri.incircle_tests() - tests_before) as f64 / (steps * 3.0 * n as f64);
     let flip_rate = (flips.get() - flips_before) as f64 / steps;
     let mut out = vec![[0.0; 2]; n];
     let forces_only = best(&mut || {
@@ -116,7 +114,7 @@ fn main() {
     });
     println!(
         "N={n} threads={}: update+forces {:.1} ns/cell, forces {:.1}, update {:.1} \
-         (best of 7 x {iterations}); flips per step {flip_rate:.2}, in-circle tests per edge per update {tests:.3}",
+         (best of 7 x {iterations}); flips per step {flip_rate:.2}",
         rayon::current_num_threads(),
         per_cell(whole),
         per_cell(forces_only),

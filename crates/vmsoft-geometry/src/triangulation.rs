@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
 use crate::predicates::{in_circle_perturbed, orient2d};
-use crate::voronoi::{parallel, PARALLEL_GRAIN};
+use crate::voronoi::{parallel, DisjointSlices, PARALLEL_GRAIN};
 use crate::{GeometryError, PeriodicBox};
 
 /// A pair of cells whose Delaunay edge changed in one update.
@@ -150,85 +150,15 @@ pub struct PeriodicTriangulation {
     candidate: Vec<[f64; 2]>,
     remaining: Vec<[f64; 2]>,
     stack: Vec<u32>,
-    edge_list: Vec<u32>,
+    edge_flags: Vec<u8>,
+    wraps: Vec<[i32; 2]>,
     flags: Vec<u8>,
-    fresh_slack: Vec<f64>,
     inverted: Vec<u32>,
     marked: Vec<u32>,
     level: Vec<u8>,
     cell_stamp: Vec<u32>,
     triangle_stamp: Vec<u32>,
     stamp: u32,
-    certificates: EdgeCertificates,
-}
-
-/// Sweeps between moves of the reference configuration of [`EdgeCertificates`].
-const REFERENCE_SWEEPS: u32 = 8;
-
-/// Certificates that let the Lawson sweep skip edges that provably stayed
-/// locally Delaunay.
-///
-/// For an edge `p-q` with apexes `r` and `s`, the edge is locally Delaunay
-/// while the opposite angles satisfy `alpha + beta < pi`. If each of the four
-/// points moves by at most `delta`, an edge vector of length `l` turns by at
-/// most `asin(2 delta / l) <= pi delta / l`, so `alpha + beta` changes by at
-/// most `pi delta K` with `K = 1/|rp| + 1/|rq| + 1/|sp| + 1/|sq|`. A legal edge
-/// with margin `theta = pi - (alpha + beta)` therefore stays legal while every
-/// one of its cells has moved less than `delta = theta / (pi K)` since the
-/// edge was tested (computed with a lower bound on `theta` and a safety factor
-/// for rounding; see [`delaunay_margin`]).
-///
-/// Motion is measured from a reference configuration that is moved forward
-/// every [`REFERENCE_SWEEPS`] sweeps, so thermal noise, which is mostly
-/// back-and-forth, consumes the margin at its diffusive rate rather than its
-/// path length. An edge's `slack` is `delta` minus the largest distance any of
-/// its cells had moved from the reference when it was certified; it is skipped
-/// while the largest distance now is below that. A skipped edge is one the
-/// exact test would have passed, so the flips, their order and every later
-/// result are the same with or without certificates.
-#[derive(Debug, Clone)]
-struct EdgeCertificates {
-    enabled: bool,
-    /// Per half-edge (same value on both sides), or negative if uncertified.
-    slack: Vec<[f64; 3]>,
-    /// Per cell: committed displacement since the reference configuration.
-    moved: Vec<[f64; 2]>,
-    /// Per cell: `|moved|`.
-    travel: Vec<f64>,
-    /// Per triangle: the largest `travel` of its corners (scratch).
-    reach: Vec<f64>,
-    sweeps: u32,
-    /// Exact in-circle tests made (for benchmarks).
-    tests: u64,
-}
-
-impl Default for EdgeCertificates {
-    fn default() -> Self {
-        Self {
-            enabled: true,
-            slack: Vec::new(),
-            moved: Vec::new(),
-            travel: Vec::new(),
-            reach: Vec::new(),
-            sweeps: 0,
-            tests: 0,
-        }
-    }
-}
-
-impl EdgeCertificates {
-    /// Forget every certificate (after a rebuild, when triangles are new).
-    fn clear(&mut self, n: usize, nt: usize) {
-        self.slack.clear();
-        self.slack.resize(nt, [-1.0; 3]);
-        self.moved.clear();
-        self.moved.resize(n, [0.0; 2]);
-        self.travel.clear();
-        self.travel.resize(n, 0.0);
-        self.reach.clear();
-        self.reach.resize(nt, 0.0);
-        self.sweeps = 0;
-    }
 }
 
 /// The complete state of a triangulation, for exact checkpoints: restoring it
@@ -301,16 +231,15 @@ impl PeriodicTriangulation {
             candidate: Vec::new(),
             remaining: Vec::new(),
             stack: Vec::new(),
-            edge_list: Vec::new(),
+            edge_flags: Vec::new(),
+            wraps: Vec::new(),
             flags: Vec::new(),
-            fresh_slack: Vec::new(),
             inverted: Vec::new(),
             marked: Vec::new(),
             level: Vec::new(),
             cell_stamp: Vec::new(),
             triangle_stamp: Vec::new(),
             stamp: 0,
-            certificates: EdgeCertificates::default(),
         }
     }
 
@@ -361,21 +290,6 @@ impl PeriodicTriangulation {
     #[inline]
     pub fn counters(&self) -> TopologyCounters {
         self.counters
-    }
-
-    /// Whether the Lawson sweep may skip edges certified to have stayed
-    /// locally Delaunay (on by default). The triangulation and its flips are
-    /// the same either way; turning it off is for tests and benchmarks.
-    pub fn set_edge_certificates(&mut self, on: bool) {
-        self.certificates.enabled = on;
-        let (n, nt) = (self.positions.len(), self.triangles.len());
-        self.certificates.clear(n, nt);
-    }
-
-    /// Exact in-circle tests made by updates so far (each sweep tests the
-    /// edges it cannot skip, plus those around every flip).
-    pub fn incircle_tests(&self) -> u64 {
-        self.certificates.tests
     }
 
     /// The topology changes made by the last [`Self::displace`] call.
@@ -486,7 +400,6 @@ impl PeriodicTriangulation {
             counters: parts.counters,
             ..Self::blank(periodic_box)
         };
-        tri.certificates.clear(n, nt);
         tri.refresh_coordinates();
         tri.rebuild_fans()?;
         tri.validate().map_err(|e| bad(&e))?;
@@ -506,7 +419,6 @@ impl PeriodicTriangulation {
                 self.triangles = triangles;
                 self.offsets = offsets;
                 if self.link_adjacency(known) {
-                    self.certificates.clear(n, 2 * n);
                     self.refresh_coordinates();
                     self.rebuild_fans()?;
                     return Ok(());
@@ -989,20 +901,44 @@ impl PeriodicTriangulation {
     /// triangles around every wrapped point.
     fn commit_candidate(&mut self, image_shifts: &mut Option<&mut [[i32; 2]]>) {
         let b = self.periodic_box;
-        for i in 0..self.positions.len() {
-            let c = self.candidate[i];
-            let old = self.positions[i];
-            let step = [c[0] - old[0], c[1] - old[1]];
-            self.remaining[i][0] -= step[0];
-            self.remaining[i][1] -= step[1];
-            if self.certificates.enabled {
-                let moved = &mut self.certificates.moved[i];
-                moved[0] += step[0];
-                moved[1] += step[1];
-                self.certificates.travel[i] = (moved[0] * moved[0] + moved[1] * moved[1]).sqrt();
+        let n = self.positions.len();
+        self.wraps.resize(n, [0; 2]);
+        {
+            // One map over cells in fixed chunks (each task owns one range of
+            // every per-cell array); the rare wraps are applied serially after.
+            let candidate = &self.candidate;
+            let positions = DisjointSlices::new(&mut self.positions);
+            let remaining = DisjointSlices::new(&mut self.remaining);
+            let wraps = DisjointSlices::new(&mut self.wraps);
+            let chunk = PARALLEL_GRAIN;
+            let run = |c: usize| {
+                let (begin, end) = (c * chunk, ((c + 1) * chunk).min(n));
+                // SAFETY: chunks are disjoint ranges of the per-cell arrays.
+                let (positions, remaining, wraps) = unsafe {
+                    (
+                        positions.range(begin, end),
+                        remaining.range(begin, end),
+                        wraps.range(begin, end),
+                    )
+                };
+                for j in 0..end - begin {
+                    let c = candidate[begin + j];
+                    let old = positions[j];
+                    let step = [c[0] - old[0], c[1] - old[1]];
+                    remaining[j][0] -= step[0];
+                    remaining[j][1] -= step[1];
+                    (positions[j], wraps[j]) = b.wrap(c);
+                }
+            };
+            let chunks = n.div_ceil(chunk);
+            if parallel(n) {
+                (0..chunks).into_par_iter().for_each(run);
+            } else {
+                (0..chunks).for_each(run);
             }
-            let (wrapped, shift) = b.wrap(c);
-            self.positions[i] = wrapped;
+        }
+        for i in 0..n {
+            let shift = self.wraps[i];
             if shift != [0, 0] {
                 if let Some(shifts) = image_shifts.as_deref_mut() {
                     shifts[i] = add_offset(shifts[i], shift);
@@ -1095,92 +1031,52 @@ impl PeriodicTriangulation {
         edge_illegal(&self.coords, &self.adjacency, t, k)
     }
 
-    /// Lawson's flip algorithm with exact perturbed incircle tests, skipping
-    /// edges whose certificates still hold (see [`EdgeCertificates`]).
+    /// Lawson's flip algorithm with exact perturbed incircle tests.
     fn restore_delaunay(&mut self, flips: &mut usize) -> FlipOutcome {
         let nt = self.triangles.len();
         let cap = 20 * nt + 1000;
         let mut made = 0usize;
-        let certify = self.certificates.enabled;
-        if certify {
-            self.prepare_certificates();
-        }
         self.stack.clear();
-        // Each edge once, from its lower (triangle, corner) side; the packed
-        // corner orders like (triangle, corner), and the list is compacted
-        // without branches (the comparison is unpredictable).
-        self.edge_list.clear();
-        self.edge_list.resize(3 * nt, 0);
-        let mut count = 0;
+        // The first sweep's tests are read-only, one task per triangle, each
+        // edge tested from its lower (triangle, corner) side: bit k of a
+        // triangle's flag marks edge k illegal. Then flip in (triangle,
+        // corner) order, re-testing, since earlier flips may have changed an
+        // edge; edges they make illegal are stacked.
+        self.edge_flags.resize(nt, 0);
         {
-            let (slack, reach) = (&self.certificates.slack, &self.certificates.reach);
-            for (t, adjacent) in self.adjacency.iter().enumerate() {
-                for (k, &twin) in adjacent.iter().enumerate() {
-                    let me = pack(t as u32, k);
-                    self.edge_list[count] = me;
-                    let certified = certify && {
-                        let t2 = (twin >> 2) as usize;
-                        slack[t][k] > reach[t].max(reach[t2])
-                    };
-                    count += usize::from((twin > me) & !certified);
+            let (coords, adjacency) = (&self.coords, &self.adjacency);
+            let kernel = |(t, flag): (usize, &mut u8)| {
+                let mut bits = 0u8;
+                for k in 0..3 {
+                    let twin = adjacency[t][k];
+                    if twin > pack(t as u32, k) && edge_illegal(coords, adjacency, t, k) {
+                        bits |= 1 << k;
+                    }
                 }
-            }
-        }
-        self.certificates.tests += count as u64;
-        // The first sweep's tests are read-only: flag illegal edges on all
-        // threads (and measure the margin of legal ones), then flip in list
-        // order (re-testing, since earlier flips may have changed an edge;
-        // edges they make illegal are stacked).
-        self.flags.resize(self.flags.len().max(count), 0);
-        self.fresh_slack
-            .resize(self.fresh_slack.len().max(count), 0.0);
-        {
-            let (coords, adjacency, list) = (&self.coords, &self.adjacency, &self.edge_list);
-            let reach = &self.certificates.reach;
-            let kernel = |(e, (flag, fresh)): (usize, (&mut u8, &mut f64))| {
-                let (t, k) = unpack(list[e]);
-                let (t2, k2) = unpack(adjacency[t as usize][k]);
-                let [r, p, q, s] = quad_points(coords, t as usize, k, t2 as usize, k2);
-                let illegal = in_circle_perturbed(r, p, q, s);
-                *flag = u8::from(illegal);
-                *fresh = if certify && !illegal {
-                    delaunay_margin(r, p, q, s) - reach[t as usize].max(reach[t2 as usize])
-                } else {
-                    -1.0
-                };
+                *flag = bits;
             };
-            let (flags, fresh) = (&mut self.flags[..count], &mut self.fresh_slack[..count]);
-            if parallel(count) {
-                flags
+            if parallel(nt) {
+                self.edge_flags
                     .par_iter_mut()
-                    .zip(fresh.par_iter_mut())
                     .enumerate()
                     .with_min_len(PARALLEL_GRAIN)
                     .for_each(kernel);
             } else {
-                flags
-                    .iter_mut()
-                    .zip(fresh.iter_mut())
-                    .enumerate()
-                    .for_each(kernel);
+                self.edge_flags.iter_mut().enumerate().for_each(kernel);
             }
         }
-        // Certificates go in before any flip renumbers the half-edges.
-        if certify {
-            for e in 0..count {
-                if self.flags[e] == 0 {
-                    let (t, k) = unpack(self.edge_list[e]);
-                    self.set_slack(t as usize, k, self.fresh_slack[e]);
-                }
-            }
-        }
-        for e in 0..count {
-            if self.flags[e] == 0 {
+        for t in 0..nt {
+            let bits = self.edge_flags[t];
+            if bits == 0 {
                 continue;
             }
-            let (t, k) = unpack(self.edge_list[e]);
-            if !self.check_edge(t as usize, k, &mut made) {
-                return FlipOutcome::NeedsRebuild;
+            for k in 0..3 {
+                if bits & (1 << k) != 0
+                    && self.edge_is_illegal(t, k)
+                    && !self.flip_edge(t, k, &mut made)
+                {
+                    return FlipOutcome::NeedsRebuild;
+                }
             }
         }
         while let Some(packed) = self.stack.pop() {
@@ -1188,80 +1084,12 @@ impl PeriodicTriangulation {
                 return FlipOutcome::NeedsRebuild;
             }
             let (t, k) = unpack(packed);
-            self.certificates.tests += 1;
-            if !self.check_edge(t as usize, k, &mut made) {
+            if self.edge_is_illegal(t as usize, k) && !self.flip_edge(t as usize, k, &mut made) {
                 return FlipOutcome::NeedsRebuild;
             }
         }
         *flips += made;
         FlipOutcome::Delaunay
-    }
-
-    /// Test the edge opposite corner `k` of `t`: flip it if illegal, certify
-    /// it if legal. False if a needed flip is impossible.
-    fn check_edge(&mut self, t: usize, k: usize, made: &mut usize) -> bool {
-        let (t2, k2) = unpack(self.adjacency[t][k]);
-        let [r, p, q, s] = self.quad(t, k, t2 as usize, k2);
-        if in_circle_perturbed(r, p, q, s) {
-            return self.flip_edge(t, k, made);
-        }
-        if self.certificates.enabled {
-            let travel = &self.certificates.travel;
-            let cells = self.triangles[t];
-            let reach = travel[cells[0] as usize]
-                .max(travel[cells[1] as usize])
-                .max(travel[cells[2] as usize])
-                .max(travel[self.triangles[t2 as usize][k2] as usize]);
-            self.set_slack(t, k, delaunay_margin(r, p, q, s) - reach);
-        }
-        true
-    }
-
-    /// Store an edge's slack on both of its sides.
-    #[inline]
-    fn set_slack(&mut self, t: usize, k: usize, slack: f64) {
-        let (t2, k2) = unpack(self.adjacency[t][k]);
-        self.certificates.slack[t][k] = slack;
-        self.certificates.slack[t2 as usize][k2] = slack;
-    }
-
-    /// Per-triangle reach before a sweep; every [`REFERENCE_SWEEPS`] sweeps,
-    /// move the reference configuration to the current one, charging each
-    /// edge's slack with how far its cells had moved.
-    fn prepare_certificates(&mut self) {
-        let c = &mut self.certificates;
-        {
-            let (travel, triangles) = (&c.travel, &self.triangles);
-            let kernel = |(t, reach): (usize, &mut f64)| {
-                let v = triangles[t];
-                *reach = travel[v[0] as usize]
-                    .max(travel[v[1] as usize])
-                    .max(travel[v[2] as usize]);
-            };
-            if parallel(c.reach.len()) {
-                c.reach
-                    .par_iter_mut()
-                    .enumerate()
-                    .with_min_len(PARALLEL_GRAIN)
-                    .for_each(kernel);
-            } else {
-                c.reach.iter_mut().enumerate().for_each(kernel);
-            }
-        }
-        c.sweeps += 1;
-        if c.sweeps < REFERENCE_SWEEPS {
-            return;
-        }
-        for (t, adjacent) in self.adjacency.iter().enumerate() {
-            for (k, &twin) in adjacent.iter().enumerate() {
-                let t2 = (twin >> 2) as usize;
-                c.slack[t][k] -= c.reach[t].max(c.reach[t2]);
-            }
-        }
-        c.moved.fill([0.0; 2]);
-        c.travel.fill(0.0);
-        c.reach.fill(0.0);
-        c.sweeps = 0;
     }
 
     /// Flip the edge opposite corner `k` of `t`. Returns false if the flip is
@@ -1299,15 +1127,6 @@ impl PeriodicTriangulation {
         let cs = self.triangles[t2][k2];
         let (or, op, oq) = (o[k], o[next(k)], o[prev(k)]);
         let [a, bb, c, d] = outer;
-        if self.certificates.enabled {
-            let slack = &mut self.certificates.slack;
-            slack[t] = [-1.0; 3];
-            slack[t2] = [-1.0; 3];
-            for x in outer {
-                let (xt, xk) = unpack(x);
-                slack[xt as usize][xk] = -1.0;
-            }
-        }
         self.triangles[t] = [cr, cp, cs];
         self.offsets[t] = [[0, 0], sub_offset(op, or), sub_offset(s_offset, or)];
         self.adjacency[t] = [c, pack(t2 as u32, 2), bb];
@@ -1426,47 +1245,6 @@ fn edge_illegal(coords: &[[[f64; 2]; 3]], adjacency: &[[u32; 3]], t: usize, k: u
     let (t2, k2) = unpack(adjacency[t][k]);
     let [r, p, q, s] = quad_points(coords, t, k, t2 as usize, k2);
     in_circle_perturbed(r, p, q, s)
-}
-
-/// For a locally Delaunay edge `p-q` of the counter-clockwise triangles
-/// `(r, p, q)` and `(s, q, p)`: a displacement `delta` such that moving each
-/// of the four points by less than `delta` keeps the edge locally Delaunay
-/// (0 if none is certain). See [`EdgeCertificates`] for the bound.
-///
-/// `theta = pi - (alpha + beta)` is bounded below without trigonometry: if
-/// `cos(alpha + beta) >= 0` then `theta >= pi/2 > 1`, otherwise
-/// `theta >= sin theta = sin(alpha + beta)`. The bound is shrunk by 1% and by
-/// `1e-12` (far more than the rounding of these few operations), and
-/// `delta <= 1/(pi K)` stays below a third of the shortest side, where the
-/// turning-angle bound holds.
-#[inline]
-fn delaunay_margin(r: [f64; 2], p: [f64; 2], q: [f64; 2], s: [f64; 2]) -> f64 {
-    let sub = |a: [f64; 2], b: [f64; 2]| [a[0] - b[0], a[1] - b[1]];
-    let (rp, rq, sq, sp) = (sub(p, r), sub(q, r), sub(q, s), sub(p, s));
-    let cross = |a: [f64; 2], b: [f64; 2]| a[0] * b[1] - a[1] * b[0];
-    let dot = |a: [f64; 2], b: [f64; 2]| a[0] * b[0] + a[1] * b[1];
-    let (cross_r, dot_r) = (cross(rp, rq), dot(rp, rq));
-    let (cross_s, dot_s) = (cross(sq, sp), dot(sq, sp));
-    if !(cross_r > 0.0 && cross_s > 0.0) {
-        return 0.0;
-    }
-    let lengths = [
-        dot(rp, rp).sqrt(),
-        dot(rq, rq).sqrt(),
-        dot(sq, sq).sqrt(),
-        dot(sp, sp).sqrt(),
-    ];
-    let theta = if dot_r * dot_s - cross_r * cross_s >= 0.0 {
-        1.0
-    } else {
-        (cross_r * dot_s + dot_r * cross_s) / (lengths[0] * lengths[1] * lengths[2] * lengths[3])
-    };
-    let theta = 0.99 * theta - 1e-12;
-    if theta.is_nan() || theta <= 0.0 {
-        return 0.0;
-    }
-    let k: f64 = lengths.iter().map(|l| 1.0 / l).sum();
-    theta / (std::f64::consts::PI * k)
 }
 
 /// The corner opposite edge `k` of `t`, the edge itself, and the far apex
