@@ -430,3 +430,25 @@ def test_minimize_example_run(tmp_path: Path) -> None:
     assert t.shape_index(0).shape == (64,)
     with pytest.raises(ValueError, match="does not record t1"):
         _ = t.t1
+
+
+def test_init_path_in_scene_file_is_relative_to_the_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # scenes/scene.toml names "start.npy", which sits beside it; the run is
+    # started from tmp_path. A path passed as an override stays relative to
+    # the working directory.
+    scenes = tmp_path / "scenes"
+    scenes.mkdir()
+    side = 8
+    start = np.array([[i % side + 0.5, i // side + 0.25] for i in range(side * side)])
+    np.save(scenes / "start.npy", start)
+    text = SCENE_TOML.replace("n = 128", 'n = 64\ninit = "start.npy"')
+    text = text.replace("steps = 300", "steps = 20").replace("equilibrate = 100", "equilibrate = 0")
+    (scenes / "scene.toml").write_text(text)
+    monkeypatch.chdir(tmp_path)
+    vmsoft.simulate(Path("scenes/scene.toml"), "a.h5")
+    frame = vmsoft.Trajectory("a.h5").positions(0)
+    assert frame[9].tolist() == [1.5, 1.25]
+    with pytest.raises(Exception, match="start.npy"):
+        vmsoft.simulate(Path("scenes/scene.toml"), "b.h5", set=["system.init=start.npy"])

@@ -613,7 +613,7 @@ fn for_each_edge(tess: &Tessellation, i: usize, mut f: impl FnMut(usize, usize))
     let tri = tess.triangulation();
     let fans = tri.fans();
     let lengths = &tess.geometry().edge_lengths;
-    for s in fans.start[i] as usize..fans.start[i + 1] as usize {
+    for s in fans.row(i) {
         if lengths[s] > 0.0 {
             let (t, k) = PeriodicTriangulation::unpack_corner(fans.corners[s]);
             // The neighbour across the edge from vertex s to s + 1 is the
@@ -770,7 +770,7 @@ pub fn descriptors(tessellation: &Tessellation) -> Descriptors {
             count += 1;
         });
         let mut l_min = f64::INFINITY;
-        for s in fans.start[i] as usize..fans.start[i + 1] as usize {
+        for s in fans.row(i) {
             let (t, k) = PeriodicTriangulation::unpack_corner(fans.corners[s]);
             // Own edge from vertex s to s + 1; the edges from s - 1 to s are
             // the previous slots' own edges. The j-k edge of triangle t is

@@ -92,7 +92,8 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     };
     let text = std::fs::read_to_string(&scene_path)
         .with_context(|| format!("cannot read scene {}", scene_path.display()))?;
-    let scene = Scene::parse(&text, &args.overrides)
+    let scene_dir = scene_path.parent().unwrap_or(std::path::Path::new(""));
+    let scene = Scene::parse_in(&text, scene_dir, &args.overrides)
         .with_context(|| format!("in {}", scene_path.display()))?;
     study::set_threads(args.threads)?;
 

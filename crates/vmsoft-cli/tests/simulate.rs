@@ -273,3 +273,41 @@ fn examples_parse_and_lattice_starts_run() {
         }
     }
 }
+
+#[test]
+fn init_paths_in_a_scene_file_are_relative_to_that_file() {
+    // scenes/scene.toml names "start.txt", which sits beside it; the run is
+    // started from the parent directory. A --set path stays relative to the
+    // working directory.
+    let dir = tempfile::tempdir().unwrap();
+    let scenes = dir.path().join("scenes");
+    std::fs::create_dir(&scenes).unwrap();
+    let side = 8;
+    let text: String = (0..side * side)
+        .map(|i| format!("{} {}\n", (i % side) as f64 + 0.5, (i / side) as f64 + 0.25))
+        .collect();
+    std::fs::write(scenes.join("start.txt"), &text).unwrap();
+    std::fs::write(dir.path().join("here.txt"), &text).unwrap();
+    let scene = SCENE
+        .replace("n = 400", "n = 64\ninit = \"start.txt\"")
+        .replace("steps = 3000", "steps = 20")
+        .replace("equilibrate = 100", "equilibrate = 0");
+    std::fs::write(scenes.join("scene.toml"), scene).unwrap();
+    let status = |extra: &[&str], out: &str| {
+        vmsoft()
+            .current_dir(dir.path())
+            .args(["simulate", "scenes/scene.toml", "-o", out, "--quiet"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = status(&[], "a.h5");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = Trajectory::open(&dir.path().join("a.h5")).unwrap();
+    assert_eq!(t.positions(0).unwrap()[9], [1.5, 1.25]);
+    let o = status(&["--set", "system.init=here.txt"], "b.h5");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = status(&["--set", "system.init=start.txt"], "c.h5");
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("start.txt"));
+}

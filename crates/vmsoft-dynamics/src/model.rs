@@ -197,7 +197,8 @@ impl VoronoiModel {
             let perimeters = DisjointSlices::new(&mut ws.perimeters);
             let model = self;
             let kernel = |(i, energy): (usize, &mut f64)| {
-                let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+                let row = fans.row(i);
+                let (begin, end) = (row.start, row.end);
                 let corners = &fans.corners[begin..end];
                 let vertex = |s: usize| {
                     let (t, k) = PeriodicTriangulation::unpack_corner(corners[s]);
@@ -250,7 +251,8 @@ impl VoronoiModel {
         {
             let corner_gradient = &ws.corner_gradient;
             let kernel = |(i, f): (usize, &mut [f64; 2])| {
-                let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+                let row = fans.row(i);
+                let (begin, end) = (row.start, row.end);
                 let mut sum = [0.0, 0.0];
                 for &packed in &fans.corners[begin..end] {
                     let (t, k) = PeriodicTriangulation::unpack_corner(packed);

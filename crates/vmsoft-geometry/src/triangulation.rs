@@ -64,12 +64,18 @@ pub struct TopologyCounters {
     pub rebuilds: u64,
 }
 
-/// For each cell, the triangle corners around it in counter-clockwise order
-/// (compressed rows: cell `i` owns `corners[start[i]..start[i + 1]]`).
+/// For each cell, the triangle corners around it in counter-clockwise order.
+///
+/// Rows with spare capacity: cell `i` owns `corners[start[i]..start[i + 1]]`
+/// and uses the first `len[i]` of them ([`Self::row`]), so a flip, which
+/// changes four cells' fans by one corner each, is absorbed by re-walking just
+/// those four rows. Unused slots hold [`Self::UNUSED`].
 #[derive(Debug, Clone, Default)]
 pub struct CellFans {
-    /// Row starts, `n + 1` entries.
+    /// Row starts, `n + 1` entries (row capacity `start[i + 1] - start[i]`).
     pub start: Vec<u32>,
+    /// Corners in use in each row (the cell's number of Delaunay edges).
+    pub len: Vec<u32>,
     /// Packed corners `(triangle << 2) | corner`, CCW around each cell.
     pub corners: Vec<u32>,
     /// For each triangle and corner, its position in `corners`.
@@ -78,12 +84,26 @@ pub struct CellFans {
     pub cell_of_slot: Vec<u32>,
 }
 
+/// Spare slots given to every row at a full rebuild of the fans.
+const FAN_HEADROOM: u32 = 2;
+
 impl CellFans {
+    /// The value of an unused slot in [`Self::corners`].
+    pub const UNUSED: u32 = u32::MAX;
+
+    /// The slots of cell `i`'s fan, counter-clockwise.
+    #[inline]
+    pub fn row(&self, i: usize) -> std::ops::Range<usize> {
+        let begin = self.start[i] as usize;
+        begin..begin + self.len[i] as usize
+    }
+
     /// The slots before and after `slot` in its cell's counter-clockwise fan.
     #[inline]
     pub fn neighbours_of_slot(&self, slot: usize) -> (usize, usize) {
         let c = self.cell_of_slot[slot] as usize;
-        let (begin, end) = (self.start[c] as usize, self.start[c + 1] as usize);
+        let range = self.row(c);
+        let (begin, end) = (range.start, range.end);
         let before = if slot == begin { end - 1 } else { slot - 1 };
         let after = if slot + 1 == end { begin } else { slot + 1 };
         (before, after)
@@ -326,9 +346,9 @@ impl PeriodicTriangulation {
     /// of the cell's polygon (see [`crate::VoronoiGeometry`]).
     pub fn neighbours_of(&self, i: usize) -> Vec<(u32, [i32; 2])> {
         let f = &self.fans;
-        (f.start[i]..f.start[i + 1])
+        f.row(i)
             .map(|slot| {
-                let (t, k) = unpack(f.corners[slot as usize]);
+                let (t, k) = unpack(f.corners[slot]);
                 let t = t as usize;
                 let j = prev(k);
                 (
@@ -610,61 +630,51 @@ impl PeriodicTriangulation {
         true
     }
 
-    /// Walk each cell's corners counter-clockwise into [`CellFans`].
+    /// Walk each cell's corners counter-clockwise into [`CellFans`], giving
+    /// every row [`FAN_HEADROOM`] spare slots.
     fn rebuild_fans(&mut self) -> Result<(), GeometryError> {
         let n = self.positions.len();
         let nt = self.triangles.len();
         let fans = &mut self.fans;
-        fans.start.clear();
-        fans.start.resize(n + 1, 0);
+        fans.len.clear();
+        fans.len.resize(n, 0);
         for v in &self.triangles {
             for &c in v {
-                fans.start[c as usize + 1] += 1;
+                fans.len[c as usize] += 1;
             }
         }
+        fans.start.clear();
+        fans.start.resize(n + 1, 0);
         for i in 0..n {
-            fans.start[i + 1] += fans.start[i];
+            fans.start[i + 1] = fans.start[i] + fans.len[i] + FAN_HEADROOM;
         }
+        let slots = fans.start[n] as usize;
         fans.corners.clear();
-        fans.corners.resize(3 * nt, 0);
+        fans.corners.resize(slots, CellFans::UNUSED);
         fans.slot_of_corner.clear();
         fans.slot_of_corner.resize(nt, [0; 3]);
         fans.cell_of_slot.clear();
-        fans.cell_of_slot.resize(3 * nt, 0);
+        fans.cell_of_slot.resize(slots, 0);
         // Walk every cell's fan into its own row (rows are disjoint, so cells
         // run on all threads), then index the corners.
-        let (start, vertex_corner, adjacency) = (&fans.start, &self.vertex_corner, &self.adjacency);
+        let (start, len) = (&fans.start, &fans.len);
+        let (vertex_corner, adjacency) = (&self.vertex_corner, &self.adjacency);
         let corners = crate::voronoi::DisjointSlices::new(&mut fans.corners);
         let cells = crate::voronoi::DisjointSlices::new(&mut fans.cell_of_slot);
         let walk = |i: usize| -> Result<(), GeometryError> {
             let (begin, end) = (start[i] as usize, start[i + 1] as usize);
             // SAFETY: rows `start[i]..start[i + 1]` of different cells are disjoint.
             let (row, owner) = unsafe { (corners.range(begin, end), cells.range(begin, end)) };
-            let first = vertex_corner[i];
-            let mut current = first;
-            let mut slot = 0;
-            loop {
-                if slot == row.len() {
-                    return Err(GeometryError::Internal(format!(
-                        "the corner fan of cell {i} does not close"
-                    )));
-                }
-                row[slot] = current;
-                owner[slot] = i as u32;
-                slot += 1;
-                let (t, k) = unpack(current);
-                let (t2, k2) = unpack(adjacency[t as usize][next(k)]);
-                current = pack(t2, next(k2));
-                if current == first {
-                    break;
-                }
-            }
-            if slot != row.len() {
-                return Err(GeometryError::Internal(format!(
+            owner.fill(i as u32);
+            match walk_fan(vertex_corner[i], adjacency, row) {
+                Some(found) if found == len[i] as usize => Ok(()),
+                Some(_) => Err(GeometryError::Internal(format!(
                     "the corner fan of cell {i} closes early"
-                )));
+                ))),
+                None => Err(GeometryError::Internal(format!(
+                    "the corner fan of cell {i} does not close"
+                ))),
             }
-            Ok(())
         };
         if parallel(n) {
             (0..n)
@@ -675,8 +685,48 @@ impl PeriodicTriangulation {
             (0..n).try_for_each(walk)?;
         }
         for (slot, &packed) in fans.corners.iter().enumerate() {
-            let (t, k) = unpack(packed);
-            fans.slot_of_corner[t as usize][k] = slot as u32;
+            if packed != CellFans::UNUSED {
+                let (t, k) = unpack(packed);
+                fans.slot_of_corner[t as usize][k] = slot as u32;
+            }
+        }
+        Ok(())
+    }
+
+    /// Bring the fans up to date after the flips of one update: re-walk the
+    /// rows of the cells the flips touched, or rebuild all rows if one no
+    /// longer fits its capacity or most cells were touched.
+    fn refresh_fans_after_flips(&mut self) -> Result<(), GeometryError> {
+        let n = self.positions.len();
+        self.cell_stamp.resize(n, 0);
+        self.stamp = self.stamp.wrapping_add(1);
+        let stamp = self.stamp;
+        self.marked.clear();
+        for f in &self.flips {
+            for c in [f.lost[0], f.lost[1], f.gained[0], f.gained[1]] {
+                if c != NO_CELL && self.cell_stamp[c as usize] != stamp {
+                    self.cell_stamp[c as usize] = stamp;
+                    self.marked.push(c);
+                }
+            }
+        }
+        if 4 * self.marked.len() > n {
+            return self.rebuild_fans();
+        }
+        for m in 0..self.marked.len() {
+            let i = self.marked[m] as usize;
+            let fans = &mut self.fans;
+            let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+            let row = &mut fans.corners[begin..end];
+            let Some(found) = walk_fan(self.vertex_corner[i], &self.adjacency, row) else {
+                return self.rebuild_fans();
+            };
+            row[found..].fill(CellFans::UNUSED);
+            fans.len[i] = found as u32;
+            for (slot, &packed) in fans.corners[begin..begin + found].iter().enumerate() {
+                let (t, k) = unpack(packed);
+                fans.slot_of_corner[t as usize][k] = (begin + slot) as u32;
+            }
         }
         Ok(())
     }
@@ -808,7 +858,7 @@ impl PeriodicTriangulation {
             }
         }
         if report.flips > 0 && !report.rebuilt {
-            self.rebuild_fans()?;
+            self.refresh_fans_after_flips()?;
         }
         self.counters.flips += report.flips as u64;
         self.counters.substeps += report.substeps as u64;
@@ -1219,7 +1269,11 @@ impl PeriodicTriangulation {
             return Err(format!("triangles cover {area}, box area {expected}"));
         }
         let f = &self.fans;
-        if f.start.len() != n + 1 || f.start[n] as usize != 3 * nt {
+        if f.start.len() != n + 1
+            || f.len.len() != n
+            || f.len.iter().map(|&l| l as usize).sum::<usize>() != 3 * nt
+            || (0..n).any(|i| f.start[i] + f.len[i] > f.start[i + 1])
+        {
             return Err("fans do not cover every corner".into());
         }
         for t in 0..nt {
@@ -1229,7 +1283,7 @@ impl PeriodicTriangulation {
                     return Err(format!("fan slot of triangle {t} corner {k} is stale"));
                 }
                 let c = self.triangles[t][k] as usize;
-                if !(f.start[c] as usize..f.start[c + 1] as usize).contains(&slot) {
+                if !f.row(c).contains(&slot) {
                     return Err(format!("triangle {t} corner {k} is in another cell's fan"));
                 }
             }
@@ -1279,4 +1333,25 @@ pub(crate) fn circumcircle(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> ([f64; 2], 
     let ux = (cy * bb - by * cc) / d;
     let uy = (bx * cc - cx * bb) / d;
     ([a[0] + ux, a[1] + uy], (ux * ux + uy * uy).sqrt())
+}
+
+/// Walk the corners around one cell counter-clockwise from `first` into
+/// `row`; the number of corners, or `None` if the fan does not close within
+/// the row.
+fn walk_fan(first: u32, adjacency: &[[u32; 3]], row: &mut [u32]) -> Option<usize> {
+    let mut current = first;
+    let mut count = 0;
+    loop {
+        if count == row.len() {
+            return None;
+        }
+        row[count] = current;
+        count += 1;
+        let (t, k) = unpack(current);
+        let (t2, k2) = unpack(adjacency[t as usize][next(k)]);
+        current = pack(t2, next(k2));
+        if current == first {
+            return Some(count);
+        }
+    }
 }

@@ -26,7 +26,7 @@ pub fn circumcentre_from_origin(b: [f64; 2], c: [f64; 2]) -> [f64; 2] {
 /// Per-triangle circumcentres and per-cell polygon measures.
 ///
 /// Cell `i`'s polygon has vertices `vertices[s]` for `s` in its fan
-/// (`fans.start[i]..fans.start[i + 1]`), counter-clockwise, relative to the
+/// ([`crate::CellFans::row`]), counter-clockwise, relative to the
 /// cell centre. Area `A_i = 1/2 sum_s w_s x w_{s+1}`; perimeter
 /// `P_i = sum_s |w_{s+1} - w_s|`.
 #[derive(Debug, Clone, Default)]
@@ -100,7 +100,11 @@ impl VoronoiGeometry {
         {
             let (circumcentres, edge_vectors) = (&self.circumcentres, &self.edge_vectors);
             let vertex = |(slot, w): (usize, &mut [f64; 2])| {
-                let (t, k) = PeriodicTriangulation::unpack_corner(fans.corners[slot]);
+                let packed = fans.corners[slot];
+                if packed == crate::CellFans::UNUSED {
+                    return;
+                }
+                let (t, k) = PeriodicTriangulation::unpack_corner(packed);
                 let u = circumcentres[t];
                 *w = if k == 0 {
                     u
@@ -126,8 +130,9 @@ impl VoronoiGeometry {
             let units = DisjointSlices::new(&mut self.edge_units);
             let lengths = DisjointSlices::new(&mut self.edge_lengths);
             let cell = |(i, (area, perimeter)): (usize, (&mut f64, &mut f64))| {
-                let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
-                // SAFETY: cells own disjoint slot ranges `start[i]..start[i + 1]`.
+                let row = fans.row(i);
+                let (begin, end) = (row.start, row.end);
+                // SAFETY: cells own disjoint slot ranges (their fan rows).
                 let (units, lengths) =
                     unsafe { (units.range(begin, end), lengths.range(begin, end)) };
                 let w = &w[begin..end];
@@ -314,9 +319,9 @@ impl Tessellation {
     pub fn polygon(&self, i: usize) -> Vec<[f64; 2]> {
         let fans = self.triangulation.fans();
         let c = self.triangulation.positions()[i];
-        (fans.start[i]..fans.start[i + 1])
+        fans.row(i)
             .map(|s| {
-                let w = self.geometry.vertices[s as usize];
+                let w = self.geometry.vertices[s];
                 [c[0] + w[0], c[1] + w[1]]
             })
             .collect()
@@ -329,7 +334,7 @@ impl Tessellation {
         let w = &self.geometry.vertices;
         (0..self.triangulation.n_cells())
             .map(|i| {
-                let (b, e) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+                let (b, e) = (fans.row(i).start, fans.row(i).end);
                 (b..e)
                     .filter(|&s| {
                         let n = if s + 1 == e { b } else { s + 1 };

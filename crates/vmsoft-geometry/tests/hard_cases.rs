@@ -24,7 +24,7 @@ fn check_invariants(points: &[[f64; 2]], b: PeriodicBox) -> Tessellation {
     assert!(t.areas().iter().all(|&a| a > 0.0));
     // Each cell's neighbour count is its fan length; they sum to 6N.
     let fans = tri.fans();
-    assert_eq!(fans.start[n] as usize, 6 * n);
+    assert_eq!(fans.len.iter().sum::<u32>() as usize, 6 * n);
     // Every polygon is closed and counter-clockwise: positive signed area
     // from the shoelace sum equals the stored area.
     for i in 0..n {
@@ -289,4 +289,39 @@ fn moving_points_keeps_a_valid_delaunay_triangulation() {
     };
     assert_eq!(edges(&tri), edges(&fresh));
     println!("counters: {:?}", tri.counters());
+}
+
+#[test]
+fn fans_kept_up_by_flips_match_fans_built_from_scratch() {
+    // Large random moves flip many edges and change degrees by more than a
+    // row's spare capacity, so both the incremental path and its fallback run.
+    let b = PeriodicBox::new(14.0, 10.0).unwrap();
+    let pts = random_points(140, &b, 21);
+    let mut tri = PeriodicTriangulation::new(&pts, b).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(22);
+    let mut flips = 0;
+    for step in 0..150 {
+        let amplitude = if step % 10 == 0 { 0.4 } else { 0.08 };
+        let d: Vec<[f64; 2]> = (0..pts.len())
+            .map(|_| {
+                [
+                    amplitude * (2.0 * rng.random::<f64>() - 1.0),
+                    amplitude * (2.0 * rng.random::<f64>() - 1.0),
+                ]
+            })
+            .collect();
+        flips += tri.displace(&d, None).unwrap().flips;
+        tri.validate()
+            .unwrap_or_else(|e| panic!("step {step}: {e}"));
+        let fresh = PeriodicTriangulation::from_parts(b, tri.to_parts()).unwrap();
+        let (kept, built) = (tri.fans(), fresh.fans());
+        for i in 0..pts.len() {
+            assert_eq!(
+                &kept.corners[kept.row(i)],
+                &built.corners[built.row(i)],
+                "step {step}: fan of cell {i}"
+            );
+        }
+    }
+    assert!(flips > 1000, "only {flips} flips");
 }

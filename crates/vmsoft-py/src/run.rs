@@ -156,13 +156,16 @@ fn base_scene(scene: Option<&Bound<'_, PyAny>>) -> PyResult<SceneSource> {
             obj.get_type().name()?
         )));
     };
-    let table = text.parse::<Table>().map_err(|e| {
+    let mut table = text.parse::<Table>().map_err(|e| {
         let at = file
             .as_ref()
             .map(|p| format!("in {}: ", p.display()))
             .unwrap_or_default();
         PyValueError::new_err(format!("{at}scene: malformed TOML: {e}"))
     })?;
+    if let Some(dir) = file.as_deref().and_then(Path::parent) {
+        vmsoft_run::scene::resolve_paths_from(&mut table, dir);
+    }
     Ok(SceneSource { table, file })
 }
 

@@ -155,6 +155,26 @@ fn parse_value(text: &str) -> Value {
     }
 }
 
+/// Resolve a relative `system.init` path in a scene read from a file against
+/// the file's directory, as a scene file's own paths are meant (so a scene and
+/// its initial state can move together). Keywords, absolute paths and paths
+/// given later by `--set` (relative to the working directory) are untouched.
+pub fn resolve_paths_from(table: &mut Table, scene_dir: &std::path::Path) {
+    let Some(Value::Table(system)) = table.get_mut("system") else {
+        return;
+    };
+    let Some(Value::String(init)) = system.get_mut("init") else {
+        return;
+    };
+    if ["random", "hexagonal", "square", ""].contains(&init.as_str()) {
+        return;
+    }
+    let path = std::path::Path::new(init.as_str());
+    if path.is_relative() && !scene_dir.as_os_str().is_empty() {
+        *init = scene_dir.join(path).display().to_string();
+    }
+}
+
 /// Apply `key.path=value` overrides to a table.
 pub fn apply_overrides(table: &mut Table, overrides: &[String]) -> Result<(), RunError> {
     for item in overrides {
@@ -298,9 +318,20 @@ fn non_negative(key: &str, v: f64) -> Result<f64, RunError> {
 impl Scene {
     /// Parse and validate a scene from TOML text plus `--set` overrides.
     pub fn parse(text: &str, overrides: &[String]) -> Result<Self, RunError> {
+        Self::parse_in(text, std::path::Path::new(""), overrides)
+    }
+
+    /// Parse a scene file's text whose relative paths are relative to
+    /// `scene_dir` (see [`resolve_paths_from`]), then apply `--set` overrides.
+    pub fn parse_in(
+        text: &str,
+        scene_dir: &std::path::Path,
+        overrides: &[String],
+    ) -> Result<Self, RunError> {
         let mut root: Table = text
             .parse()
             .map_err(|e: toml::de::Error| RunError::Scene(format!("malformed TOML: {e}")))?;
+        resolve_paths_from(&mut root, scene_dir);
         apply_overrides(&mut root, overrides)?;
         Self::from_table(&root)
     }
