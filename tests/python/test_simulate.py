@@ -450,5 +450,5 @@ def test_init_path_in_scene_file_is_relative_to_the_file(
     vmsoft.simulate(Path("scenes/scene.toml"), "a.h5")
     frame = vmsoft.Trajectory("a.h5").positions(0)
     assert frame[9].tolist() == [1.5, 1.25]
-    with pytest.raises(Exception, match="start.npy"):
+    with pytest.raises(Exception, match=r"start\.npy"):
         vmsoft.simulate(Path("scenes/scene.toml"), "b.h5", set=["system.init=start.npy"])

@@ -262,10 +262,12 @@ def test_analyze_matches_numpy(run: Path, trained, workdir: Path) -> None:
         _, hop = vmsoft.hop_indicator(unwrapped, t.times, 5.0)
     assert group.hop_distribution.total + group.hop_zero == hop.size
     positive = hop[hop > 0] / group.effective_temperature
-    np.testing.assert_array_equal(
-        group.hop_distribution.counts,
-        np.histogram(np.log10(positive), group.hop_distribution.edges)[0],
-    )
+    # The edges span the data's range, so every value is inside; clipping
+    # only absorbs an ulp of difference between NumPy's log10 and Rust's at
+    # the two extreme values.
+    edges = group.hop_distribution.edges
+    values = np.clip(np.log10(positive), edges[0], edges[-1])
+    np.testing.assert_array_equal(group.hop_distribution.counts, np.histogram(values, edges)[0])
     assert 1.0 >= q.values[0] > q.values[-1] >= 0.0
     (arrhenius,) = report.arrhenius
     assert arrhenius.family == group.family and arrhenius.fit is None

@@ -170,20 +170,26 @@ fn hop_labels_train_a_model() {
             inactive_duration: 4.0,
             scale_by_temperature: false,
         },
-        per_class: 150,
+        per_class: 700,
         folds: 5,
         c: Some(0.1),
         seed: 2,
         ..TrainOptions::default()
     };
     let (model, set) = train(&runs, &options, None).unwrap();
-    assert_eq!(set.samples.len(), 300);
+    assert_eq!(set.samples.len(), 1400);
     assert!(matches!(model.labels, LabelRule::Hop { .. }));
     // Roughly 5% of the defined (cell, frame) pairs are active.
     let defined = (runs[0].n_frames() - 2 * 2) * runs[0].n;
     let share = set.positives_available as f64 / defined as f64;
     assert!((0.04..0.06).contains(&share), "active share {share}");
-    assert!(model.cross_validation.accuracy > 0.5);
+    // Hops in this small, warm fixture are only weakly structural (about 54%
+    // here); with 1400 samples chance would stay below 0.515 at 1 sigma.
+    assert!(
+        model.cross_validation.accuracy > 0.515,
+        "{:?}",
+        model.cross_validation
+    );
 }
 
 #[test]
