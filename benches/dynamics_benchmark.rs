@@ -49,7 +49,16 @@ impl ThermalState {
         // Relax the random start so the bench sees a tissue-like state.
         for _ in 0..50 {
             model.compute(&tri, &mut ws, &mut forces).unwrap();
-            let d: Vec<[f64; 2]> = forces.iter().map(|f| [0.05 * f[0], 0.05 * f[1]]).collect();
+            // Capped: a random start can hold a sliver cell with a huge force.
+            let d: Vec<[f64; 2]> = forces
+                .iter()
+                .map(|f| {
+                    [
+                        (0.05 * f[0]).clamp(-0.1, 0.1),
+                        (0.05 * f[1]).clamp(-0.1, 0.1),
+                    ]
+                })
+                .collect();
             tri.displace(&d, None).unwrap();
         }
         let amplitude = (2.0 * TEMPERATURE * DT).sqrt();

@@ -41,7 +41,16 @@ fn main() {
     let mut forces = vec![[0.0; 2]; n];
     for _ in 0..50 {
         model.compute(&tri, &mut ws, &mut forces).unwrap();
-        let d: Vec<[f64; 2]> = forces.iter().map(|f| [0.05 * f[0], 0.05 * f[1]]).collect();
+        // Capped: a random start can hold a sliver cell with a huge force.
+        let d: Vec<[f64; 2]> = forces
+            .iter()
+            .map(|f| {
+                [
+                    (0.05 * f[0]).clamp(-0.1, 0.1),
+                    (0.05 * f[1]).clamp(-0.1, 0.1),
+                ]
+            })
+            .collect();
         tri.displace(&d, None).unwrap();
     }
     let (temperature, dt): (f64, f64) = (2e-3, 0.01);
