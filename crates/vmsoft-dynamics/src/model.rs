@@ -166,6 +166,9 @@ impl VoronoiModel {
         ws.cell_energy.resize(n, 0.0);
         ws.vertex_gradient.resize(slots, [0.0; 2]);
         ws.corner_gradient.resize(nt, [[0.0; 2]; 3]);
+        // All passes decide by the cell count: one thread or all for the
+        // whole evaluation, never arrays handed between cores pass by pass.
+        let threads = parallel(n);
 
         {
             let coords = tri.triangle_coordinates();
@@ -183,7 +186,7 @@ impl VoronoiModel {
                     ],
                 };
             };
-            for_each_indexed(&mut ws.frames, PARALLEL_GRAIN, kernel);
+            for_each_indexed(&mut ws.frames, threads, PARALLEL_GRAIN, kernel);
         }
 
         // Per cell, with w_s its polygon's vertices relative to its centre:
@@ -220,7 +223,7 @@ impl VoronoiModel {
                 };
                 *energy = polygon_gradient(corners.len(), vertex, cell, g, area, perimeter);
             };
-            for_each_indexed(&mut ws.cell_energy, PARALLEL_GRAIN / 8, kernel);
+            for_each_indexed(&mut ws.cell_energy, threads, PARALLEL_GRAIN / 8, kernel);
         }
         // Summed in cell order: the same total whatever the thread count.
         let energy: f64 = ws.cell_energy.iter().sum();
@@ -244,7 +247,7 @@ impl VoronoiModel {
                     grad_c,
                 ];
             };
-            for_each_indexed(&mut ws.corner_gradient, PARALLEL_GRAIN, kernel);
+            for_each_indexed(&mut ws.corner_gradient, threads, PARALLEL_GRAIN, kernel);
         }
 
         // Gather per cell in fan order: the same sums whatever the thread count.
@@ -262,20 +265,21 @@ impl VoronoiModel {
                 }
                 *f = sum;
             };
-            for_each_indexed(forces, PARALLEL_GRAIN / 8, kernel);
+            for_each_indexed(forces, threads, PARALLEL_GRAIN / 8, kernel);
         }
         Ok(energy)
     }
 }
 
 /// Run `kernel` over `(index, &mut item)`, on rayon's pool in chunks of at
-/// least `grain` items when the pass is long enough to pay.
+/// least `grain` items if `threads`.
 fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(
     data: &mut [T],
+    threads: bool,
     grain: usize,
     kernel: F,
 ) {
-    if parallel(data.len()) {
+    if threads {
         data.par_iter_mut()
             .enumerate()
             .with_min_len(grain)

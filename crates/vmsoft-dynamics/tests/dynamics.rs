@@ -150,7 +150,8 @@ fn minimisation_reaches_a_true_local_minimum_monotonically() {
 }
 
 fn run_steps(threads: usize, steps: usize) -> (Vec<[f64; 2]>, Vec<vmsoft_dynamics::T1Event>) {
-    let n = 3000;
+    // Large enough that every pass of a step runs on the pool (from 8192 cells).
+    let n = 9000;
     let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
     let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
     rayon::ThreadPoolBuilder::new()
@@ -170,13 +171,15 @@ fn run_steps(threads: usize, steps: usize) -> (Vec<[f64; 2]>, Vec<vmsoft_dynamic
 
 #[test]
 fn trajectories_are_bit_identical_for_any_thread_count() {
-    let (p1, e1) = run_steps(1, 60);
-    let (p2, e2) = run_steps(2, 60);
+    let (p1, e1) = run_steps(1, 40);
     assert!(!e1.is_empty());
-    assert_eq!(e1, e2);
-    for (a, b) in p1.iter().zip(&p2) {
-        assert_eq!(a[0].to_bits(), b[0].to_bits());
-        assert_eq!(a[1].to_bits(), b[1].to_bits());
+    for threads in [2, 3] {
+        let (p2, e2) = run_steps(threads, 40);
+        assert_eq!(e1, e2);
+        for (a, b) in p1.iter().zip(&p2) {
+            assert_eq!(a[0].to_bits(), b[0].to_bits());
+            assert_eq!(a[1].to_bits(), b[1].to_bits());
+        }
     }
 }
 

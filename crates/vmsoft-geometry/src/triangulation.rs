@@ -901,7 +901,10 @@ impl PeriodicTriangulation {
             *c = [a, p, q];
             *flag = u8::from(orient2d(a, p, q) <= 0.0);
         };
-        if parallel(nt) {
+        // Every pass of an update decides by the cell count, so a step runs
+        // wholly on one thread or wholly on all: mixing hands the arrays
+        // between cores each pass (measured slower at N = 4096).
+        if parallel(self.positions.len()) {
             self.coords
                 .par_iter_mut()
                 .zip(self.flags[..nt].par_iter_mut())
@@ -1105,7 +1108,7 @@ impl PeriodicTriangulation {
                 }
                 *flag = bits;
             };
-            if parallel(nt) {
+            if parallel(self.positions.len()) {
                 self.edge_flags
                     .par_iter_mut()
                     .enumerate()

@@ -68,7 +68,7 @@ impl VoronoiGeometry {
             *e = [e1, e2];
             *u = circumcentre_from_origin(e1, e2);
         };
-        if parallel(nt) {
+        if parallel(tri.n_cells()) {
             self.edge_vectors
                 .par_iter_mut()
                 .zip(self.circumcentres.par_iter_mut())
@@ -96,7 +96,7 @@ impl VoronoiGeometry {
         self.edge_lengths.resize(slots, 0.0);
         self.areas.resize(n, 0.0);
         self.perimeters.resize(n, 0.0);
-        let go_parallel = parallel(slots);
+        let go_parallel = parallel(n);
         {
             let (circumcentres, edge_vectors) = (&self.circumcentres, &self.edge_vectors);
             let vertex = |(slot, w): (usize, &mut [f64; 2])| {
