@@ -311,3 +311,37 @@ fn init_paths_in_a_scene_file_are_relative_to_that_file() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("start.txt"));
 }
+
+#[test]
+fn a_checkpoint_from_another_noise_stream_is_not_resumed() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(
+        dir.path(),
+        &SCENE
+            .replace("steps = 3000", "steps = 300")
+            .replace("every = 250", "every = 100"),
+    );
+    let s = scene.to_str().unwrap();
+    let out = dir.path().join("r.h5");
+    let o = run(&["simulate", s, "-o", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ckpt = dir.path().join("r.h5.ckpt");
+    let mut c = vmsoft_io::read_checkpoint(&ckpt).unwrap();
+    assert_eq!(c.noise_stream, vmsoft_dynamics::rng::NOISE_STREAM);
+    // As if written by a version that drew Box-Muller normals.
+    c.noise_stream = vmsoft_dynamics::rng::LEGACY_NOISE_STREAM.into();
+    vmsoft_io::write_checkpoint(&ckpt, &c).unwrap();
+    let before = std::fs::read(&out).unwrap();
+    let o = run(&["simulate", s, "-o", out.to_str().unwrap(), "--resume"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("noise stream") && err.contains("box-muller"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(&out).unwrap(),
+        before,
+        "the trajectory was touched"
+    );
+}

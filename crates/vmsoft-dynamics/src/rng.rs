@@ -5,6 +5,15 @@
 //! is reproducible from its seed, identical for any number of threads, and
 //! resumable without storing generator state.
 
+/// The name of the noise stream this version draws: counter-based Philox
+/// blocks turned into normals by the ziggurat. A checkpoint records it, so
+/// that a run is never resumed with other noise than it began with.
+pub const NOISE_STREAM: &str = "philox4x32-10 ziggurat-128";
+
+/// The stream of vmsoft before 2026-12-13 (Box-Muller on the same blocks),
+/// as recorded for checkpoints that carry no stream name.
+pub const LEGACY_NOISE_STREAM: &str = "philox4x32-10 box-muller";
+
 const M0: u64 = 0xD251_1F53;
 const M1: u64 = 0xCD9E_8D57;
 const W0: u32 = 0x9E37_79B9;

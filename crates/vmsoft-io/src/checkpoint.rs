@@ -25,6 +25,10 @@ pub struct Checkpoint {
     pub events_written: usize,
     /// T1 events logged but not yet in the trajectory.
     pub pending_events: Vec<vmsoft_dynamics::T1Event>,
+    /// The noise stream of the run ([`vmsoft_dynamics::rng::NOISE_STREAM`]
+    /// when written by this version; checkpoints without the attribute read
+    /// as [`vmsoft_dynamics::rng::LEGACY_NOISE_STREAM`]).
+    pub noise_stream: String,
 }
 
 /// One 1-D dataset.
@@ -61,6 +65,7 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
         let s = &checkpoint.state;
         let t = &s.triangulation;
         write_text_attr(&file, &tmp, "scene", &checkpoint.scene)?;
+        write_text_attr(&file, &tmp, "noise_stream", &checkpoint.noise_stream)?;
         let scalars: [(&str, u64); 6] = [
             ("step", s.step),
             ("frames_written", checkpoint.frames_written as u64),
@@ -116,6 +121,13 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
         .and_then(|a| a.read_scalar::<VarLenUnicode>())
         .map_err(h5err(path, "checkpoint attribute scene"))?
         .to_string();
+    let noise_stream = match file.attr("noise_stream") {
+        Ok(a) => a
+            .read_scalar::<VarLenUnicode>()
+            .map_err(h5err(path, "checkpoint attribute noise_stream"))?
+            .to_string(),
+        Err(_) => vmsoft_dynamics::rng::LEGACY_NOISE_STREAM.to_string(),
+    };
     let pairs_f = |v: Vec<f64>| v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
     let pairs_i = |v: Vec<i32>| v.chunks_exact(2).map(|c| [c[0], c[1]]).collect::<Vec<_>>();
     let triples = |v: Vec<u32>| {
@@ -166,5 +178,6 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
                 })
                 .collect()
         },
+        noise_stream,
     })
 }

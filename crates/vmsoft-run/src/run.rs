@@ -111,6 +111,16 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 ckpt_path.display()
             )));
         }
+        if c.noise_stream != vmsoft_dynamics::rng::NOISE_STREAM {
+            return Err(RunError::Resume(format!(
+                "{} was written by a vmsoft drawing the noise stream \"{}\", this one draws \"{}\": \
+                 the resumed run would not match an uninterrupted one (start again with --force, \
+                 or finish it with the version that began it)",
+                ckpt_path.display(),
+                c.noise_stream,
+                vmsoft_dynamics::rng::NOISE_STREAM
+            )));
+        }
         let checkpoint_step = c.state.step;
         let sim = Simulation::resume(init.periodic_box, &init.model, dynamics, c.state)?;
         let writer = TrajectoryWriter::reopen(
@@ -223,6 +233,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 frames_written: writer.frames_written(),
                 events_written: writer.events_written(),
                 pending_events: writer.pending_events().to_vec(),
+                noise_stream: vmsoft_dynamics::rng::NOISE_STREAM.to_string(),
             },
         )?;
         Ok(())
