@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
 use crate::predicates::{in_circle_perturbed, orient2d};
-use crate::voronoi::{parallel, DisjointSlices, PARALLEL_GRAIN};
+use crate::voronoi::{parallel, PARALLEL_GRAIN};
 use crate::{GeometryError, PeriodicBox};
 
 /// A pair of cells whose Delaunay edge changed in one update.
@@ -199,6 +199,9 @@ pub struct TriangulationParts {
     /// Cumulative counters.
     pub counters: TopologyCounters,
 }
+
+/// One cell's position, remaining move and wrap, as the commit pass zips them.
+type CommitItem<'a> = ((&'a mut [f64; 2], &'a mut [f64; 2]), &'a mut [i32; 2]);
 
 /// Where the Lawson pass stopped.
 enum FlipOutcome {
@@ -957,37 +960,29 @@ impl PeriodicTriangulation {
         let n = self.positions.len();
         self.wraps.resize(n, [0; 2]);
         {
-            // One map over cells in fixed chunks (each task owns one range of
-            // every per-cell array); the rare wraps are applied serially after.
+            // A map over cells; the rare wraps are applied serially after.
             let candidate = &self.candidate;
-            let positions = DisjointSlices::new(&mut self.positions);
-            let remaining = DisjointSlices::new(&mut self.remaining);
-            let wraps = DisjointSlices::new(&mut self.wraps);
-            let chunk = PARALLEL_GRAIN;
-            let run = |c: usize| {
-                let (begin, end) = (c * chunk, ((c + 1) * chunk).min(n));
-                // SAFETY: chunks are disjoint ranges of the per-cell arrays.
-                let (positions, remaining, wraps) = unsafe {
-                    (
-                        positions.range(begin, end),
-                        remaining.range(begin, end),
-                        wraps.range(begin, end),
-                    )
-                };
-                for j in 0..end - begin {
-                    let c = candidate[begin + j];
-                    let old = positions[j];
-                    let step = [c[0] - old[0], c[1] - old[1]];
-                    remaining[j][0] -= step[0];
-                    remaining[j][1] -= step[1];
-                    (positions[j], wraps[j]) = b.wrap(c);
-                }
+            let kernel = |(i, ((position, remaining), wrap)): (usize, CommitItem<'_>)| {
+                let c = candidate[i];
+                remaining[0] -= c[0] - position[0];
+                remaining[1] -= c[1] - position[1];
+                (*position, *wrap) = b.wrap(c);
             };
-            let chunks = n.div_ceil(chunk);
             if parallel(n) {
-                (0..chunks).into_par_iter().for_each(run);
+                self.positions
+                    .par_iter_mut()
+                    .zip(self.remaining.par_iter_mut())
+                    .zip(self.wraps.par_iter_mut())
+                    .enumerate()
+                    .with_min_len(PARALLEL_GRAIN)
+                    .for_each(kernel);
             } else {
-                (0..chunks).for_each(run);
+                self.positions
+                    .iter_mut()
+                    .zip(self.remaining.iter_mut())
+                    .zip(self.wraps.iter_mut())
+                    .enumerate()
+                    .for_each(kernel);
             }
         }
         for i in 0..n {
