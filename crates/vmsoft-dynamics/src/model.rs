@@ -139,7 +139,7 @@ impl VoronoiModel {
     /// Energy and forces `F_i = -dE/dr_i` of the current triangulation;
     /// `forces` must have one entry per cell. Returns the energy.
     ///
-    /// Three passes, each a map (so the result is the same for any thread
+    /// Four passes, each a map (so the result is the same for any thread
     /// count): circumcentres per triangle; per cell, its polygon's area,
     /// perimeter, energy and `dE/dh` at each vertex; per triangle, the
     /// Jacobian pull-back onto its corners; then a gather per cell.
