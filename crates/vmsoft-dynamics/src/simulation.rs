@@ -375,20 +375,7 @@ impl Simulation {
                             mu * forces[i][1] * dt + amplitude * 0.5 * (now[1] + next[1]),
                         ];
                     };
-                    if parallel(self.displacement.len()) {
-                        self.displacement
-                            .par_iter_mut()
-                            .zip(self.next_noise.par_iter_mut())
-                            .enumerate()
-                            .with_min_len(PARALLEL_GRAIN)
-                            .for_each(kernel);
-                    } else {
-                        self.displacement
-                            .iter_mut()
-                            .zip(self.next_noise.iter_mut())
-                            .enumerate()
-                            .for_each(kernel);
-                    }
+                    for_each_zipped(&mut self.displacement, &mut self.next_noise, kernel);
                     self.next_noise_step = Some(step + 1);
                 } else {
                     let kernel = |(i, d): (usize, &mut [f64; 2])| {
@@ -423,20 +410,7 @@ impl Simulation {
                     *d = step_vec;
                     *theta += rotation * normal_pair(seed, Stream::Rotation, step, u)[0];
                 };
-                if parallel(self.displacement.len()) {
-                    self.displacement
-                        .par_iter_mut()
-                        .zip(self.angles.par_iter_mut())
-                        .enumerate()
-                        .with_min_len(PARALLEL_GRAIN)
-                        .for_each(kernel);
-                } else {
-                    self.displacement
-                        .iter_mut()
-                        .zip(self.angles.iter_mut())
-                        .enumerate()
-                        .for_each(kernel);
-                }
+                for_each_zipped(&mut self.displacement, &mut self.angles, kernel);
             }
         }
         self.apply_displacement()
@@ -776,6 +750,24 @@ impl Simulation {
         let scale = 1.0 / (self.periodic_box().area() / self.n_cells() as f64).sqrt();
         let p: Vec<f64> = self.ws.perimeters().iter().map(|x| x * scale).collect();
         self.to_user(&p)
+    }
+}
+
+/// Run `kernel` over `(index, (&mut a[i], &mut b[i]))`, on rayon's pool when
+/// it pays.
+fn for_each_zipped<A: Send, B: Send, F: Fn((usize, (&mut A, &mut B))) + Sync + Send>(
+    a: &mut [A],
+    b: &mut [B],
+    kernel: F,
+) {
+    if parallel(a.len()) {
+        a.par_iter_mut()
+            .zip(b.par_iter_mut())
+            .enumerate()
+            .with_min_len(PARALLEL_GRAIN)
+            .for_each(kernel);
+    } else {
+        a.iter_mut().zip(b.iter_mut()).enumerate().for_each(kernel);
     }
 }
 
