@@ -273,7 +273,7 @@ impl VoronoiModel {
 
 /// Run `kernel` over `(index, &mut item)`, on rayon's pool in chunks of at
 /// least `grain` items if `threads`.
-fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(
+pub(crate) fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(
     data: &mut [T],
     threads: bool,
     grain: usize,

@@ -19,6 +19,7 @@ use vmsoft_geometry::{
     PARALLEL_GRAIN,
 };
 
+use crate::model::for_each_indexed;
 use crate::rng::{normal_pair, uniform_pair, Stream};
 use crate::{DynamicsError, ForceWorkspace, VoronoiModel};
 
@@ -385,7 +386,8 @@ impl Simulation {
                             mu * forces[i][1] * dt + amplitude * xi[1],
                         ];
                     };
-                    for_each_indexed(&mut self.displacement, kernel);
+                    let threads = parallel(self.displacement.len());
+                    for_each_indexed(&mut self.displacement, threads, PARALLEL_GRAIN, kernel);
                 }
             }
             Motion::Active {
@@ -768,18 +770,6 @@ fn for_each_zipped<A: Send, B: Send, F: Fn((usize, (&mut A, &mut B))) + Sync + S
             .for_each(kernel);
     } else {
         a.iter_mut().zip(b.iter_mut()).enumerate().for_each(kernel);
-    }
-}
-
-/// Run `kernel` over `(index, &mut item)`, on rayon's pool when it pays.
-fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(data: &mut [T], kernel: F) {
-    if parallel(data.len()) {
-        data.par_iter_mut()
-            .enumerate()
-            .with_min_len(PARALLEL_GRAIN)
-            .for_each(kernel);
-    } else {
-        data.iter_mut().enumerate().for_each(kernel);
     }
 }
 
