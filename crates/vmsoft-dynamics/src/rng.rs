@@ -178,6 +178,38 @@ pub fn normal_pair(seed: u64, stream: Stream, step: u64, cell: u32) -> [f64; 2] 
     ]
 }
 
+/// The standard normal pair of step `step` of a run whose Brownian path is
+/// shared with a run `refinement` times finer (same seed, time step
+/// `dt / refinement`): `(xi'_{k s} + ... + xi'_{k s + k - 1}) / sqrt(k)`
+/// with `k = refinement` and `xi'` the fine run's [`normal_pair`] draws.
+/// The sum of `k` independent standard normals over `sqrt(k)` is again
+/// exactly standard normal, so each run on its own has the law of an
+/// uncoupled run; together they sample the same Wiener path `W(t)`, and the
+/// difference of an observable between them estimates the time-step error
+/// without the path-to-path variance (a coupled estimator). `refinement = 1`
+/// is [`normal_pair`] itself, bit for bit.
+#[inline]
+pub fn coarse_normal_pair(
+    seed: u64,
+    stream: Stream,
+    step: u64,
+    cell: u32,
+    refinement: u32,
+) -> [f64; 2] {
+    if refinement == 1 {
+        return normal_pair(seed, stream, step, cell);
+    }
+    let first = step * u64::from(refinement);
+    let mut sum = [0.0; 2];
+    for fine in first..first + u64::from(refinement) {
+        let xi = normal_pair(seed, stream, fine, cell);
+        sum[0] += xi[0];
+        sum[1] += xi[1];
+    }
+    let scale = f64::from(refinement).sqrt().recip();
+    [sum[0] * scale, sum[1] * scale]
+}
+
 /// Further random words for one key: Philox blocks at counters whose stream
 /// word carries an attempt number (streams use only the low byte).
 struct ExtraBits {

@@ -20,7 +20,7 @@ use vmsoft_geometry::{
 };
 
 use crate::model::for_each_indexed;
-use crate::rng::{normal_pair, uniform_pair, Stream};
+use crate::rng::{coarse_normal_pair, uniform_pair, Stream};
 use crate::{DynamicsError, ForceWorkspace, VoronoiModel};
 
 /// Stochastic integrator for thermal motion.
@@ -176,6 +176,7 @@ pub struct Simulation {
     // A pure function of (seed, step, cell), so it is a cache, never state.
     next_noise: Vec<[f64; 2]>,
     next_noise_step: Option<u64>,
+    noise_refinement: u32,
     step: u64,
     t1_events: Vec<T1Event>,
     log_t1: bool,
@@ -309,6 +310,7 @@ impl Simulation {
             displacement: vec![[0.0; 2]; n],
             next_noise: Vec::new(),
             next_noise_step: None,
+            noise_refinement: 1,
             step,
             t1_events: Vec::new(),
             log_t1: true,
@@ -341,6 +343,25 @@ impl Simulation {
         self.log_t1 = on;
     }
 
+    /// Share the Brownian path with a run `refinement` times finer: every
+    /// step's noise becomes the normalised sum of the `refinement` draws that
+    /// a run with the same seed and time step `dt / refinement` makes over
+    /// the same interval ([`crate::rng::coarse_normal_pair`]). Runs at
+    /// several time steps coupled this way to the finest one measure the
+    /// time-step error with far less statistical noise (docs/benchmarks.md,
+    /// section 3). `1` (the default) is the ordinary run. The setting is not
+    /// part of a [`SimulationState`]; a resumed simulation starts at 1.
+    pub fn set_noise_refinement(&mut self, refinement: u32) -> Result<(), DynamicsError> {
+        if refinement == 0 {
+            return Err(DynamicsError::Parameter(
+                "noise refinement must be at least 1".into(),
+            ));
+        }
+        self.noise_refinement = refinement;
+        self.next_noise_step = None;
+        Ok(())
+    }
+
     /// Advance one time step.
     pub fn step(&mut self) -> Result<(), DynamicsError> {
         self.check_drift()?;
@@ -350,6 +371,9 @@ impl Simulation {
             dt,
             seed,
         } = self.dynamics;
+        let refinement = self.noise_refinement;
+        let normal_pair =
+            |stream, step, cell| coarse_normal_pair(seed, stream, step, cell, refinement);
         let step = self.step;
         let order = &self.order;
         let forces = &self.forces;
@@ -367,9 +391,9 @@ impl Simulation {
                         let now = if cached {
                             *pending
                         } else {
-                            normal_pair(seed, Stream::Translation, step, u)
+                            normal_pair(Stream::Translation, step, u)
                         };
-                        let next = normal_pair(seed, Stream::Translation, step + 1, u);
+                        let next = normal_pair(Stream::Translation, step + 1, u);
                         *pending = next;
                         *d = [
                             mu * forces[i][0] * dt + amplitude * 0.5 * (now[0] + next[0]),
@@ -380,7 +404,7 @@ impl Simulation {
                     self.next_noise_step = Some(step + 1);
                 } else {
                     let kernel = |(i, d): (usize, &mut [f64; 2])| {
-                        let xi = normal_pair(seed, Stream::Translation, step, order[i]);
+                        let xi = normal_pair(Stream::Translation, step, order[i]);
                         *d = [
                             mu * forces[i][0] * dt + amplitude * xi[0],
                             mu * forces[i][1] * dt + amplitude * xi[1],
@@ -405,12 +429,12 @@ impl Simulation {
                         (mu * forces[i][1] + v0 * s) * dt,
                     ];
                     if temperature > 0.0 {
-                        let xi = normal_pair(seed, Stream::Translation, step, u);
+                        let xi = normal_pair(Stream::Translation, step, u);
                         step_vec[0] += amplitude * xi[0];
                         step_vec[1] += amplitude * xi[1];
                     }
                     *d = step_vec;
-                    *theta += rotation * normal_pair(seed, Stream::Rotation, step, u)[0];
+                    *theta += rotation * normal_pair(Stream::Rotation, step, u)[0];
                 };
                 for_each_zipped(&mut self.displacement, &mut self.angles, kernel);
             }

@@ -346,3 +346,103 @@ fn random_starts_relax_below_the_drift_target() {
         }
     }
 }
+
+/// Largest distance between two sets of unwrapped positions.
+fn max_distance(a: &[[f64; 2]], b: &[[f64; 2]]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| (p[0] - q[0]).hypot(p[1] - q[1]))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn coupled_noise_follows_the_fine_runs_brownian_path() {
+    // Free particles under Euler-Maruyama move by the summed noise alone, so a
+    // run at dt coupled to refinement k lands exactly where the run at dt/k
+    // does after the same time, up to rounding.
+    let n = 400;
+    let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+    let free = VoronoiModel::monodisperse(n, 3.8, 1.0, 0.0, 0.0).unwrap();
+    let start = random_points(n, &b, 11);
+    let (fine_dt, refinement) = (0.002, 5);
+    let mut fine = Simulation::new(&start, b, &free, thermal(0.05, fine_dt, 4)).unwrap();
+    let mut coarse = Simulation::new(
+        &start,
+        b,
+        &free,
+        thermal(0.05, fine_dt * refinement as f64, 4),
+    )
+    .unwrap();
+    coarse.set_noise_refinement(refinement).unwrap();
+    for _ in 0..20 {
+        coarse.step().unwrap();
+        for _ in 0..refinement {
+            fine.step().unwrap();
+        }
+    }
+    let travelled = msd(&start, &fine.unwrapped_positions()).sqrt();
+    let gap = max_distance(&fine.unwrapped_positions(), &coarse.unwrapped_positions());
+    assert!(travelled > 0.1, "the particles barely moved ({travelled})");
+    assert!(gap < 1e-10, "coupled runs differ by {gap}");
+
+    // Active polarities diffuse by the summed rotational noise alone.
+    let active = |dt: f64| Dynamics {
+        motion: Motion::Active {
+            v0: 0.1,
+            dr: 1.0,
+            temperature: 0.0,
+        },
+        mu: 1.0,
+        dt,
+        seed: 8,
+    };
+    let mut fine = Simulation::new(&start, b, &free, active(fine_dt)).unwrap();
+    let mut coarse =
+        Simulation::new(&start, b, &free, active(fine_dt * refinement as f64)).unwrap();
+    coarse.set_noise_refinement(refinement).unwrap();
+    for _ in 0..20 {
+        coarse.step().unwrap();
+        for _ in 0..refinement {
+            fine.step().unwrap();
+        }
+    }
+    let turned = fine
+        .angles()
+        .iter()
+        .zip(coarse.angles())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    assert!(turned < 1e-12, "coupled polarities differ by {turned}");
+    assert!(coarse.set_noise_refinement(0).is_err());
+}
+
+#[test]
+fn coupled_noise_keeps_interacting_runs_together() {
+    // In a tissue the coupled coarse run stays within its strong error of the
+    // fine run, far closer than an uncoupled run with another seed: the
+    // variance reduction the integrator accuracy study relies on.
+    let n = 64;
+    let b = PeriodicBox::square(8.0).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let start = relaxed_points(n, &b, 3);
+    let run = |dt: f64, seed: u64, refinement: u32| {
+        let mut d = thermal(0.005, dt, seed);
+        d.motion = Motion::Thermal {
+            temperature: 0.005,
+            integrator: Integrator::LeimkuhlerMatthews,
+        };
+        let mut sim = Simulation::new(&start, b, &model, d).unwrap();
+        sim.set_noise_refinement(refinement).unwrap();
+        for _ in 0..(0.5 / dt).round() as usize {
+            sim.step().unwrap();
+        }
+        sim.unwrapped_positions()
+    };
+    let fine = run(0.001, 1, 1);
+    let coupled = msd(&fine, &run(0.01, 1, 10)).sqrt();
+    let independent = msd(&fine, &run(0.01, 2, 1)).sqrt();
+    assert!(
+        coupled < 0.1 * independent,
+        "coupled rms gap {coupled} vs independent {independent}"
+    );
+}
