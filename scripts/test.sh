@@ -13,5 +13,5 @@ echo "== cargo fmt";    cargo fmt --all -- --check
 echo "== cargo clippy"; cargo clippy --workspace --all-targets --quiet -- -D warnings
 echo "== cargo test";   cargo test --workspace --quiet
 echo "== python build"; maturin develop --release --quiet
-echo "== ruff";         ruff check python tests/python benches && ruff format --check python tests/python benches
+echo "== ruff";         ruff check python tests/python benches scripts && ruff format --check python tests/python benches scripts
 echo "== pytest";       pytest -q tests/python
