@@ -182,6 +182,8 @@ pub struct Simulation {
     log_t1: bool,
     max_step_length: f64,
     max_displacement: f64,
+    // Set with the forces: the first cell whose drift exceeds the spacing.
+    drift_beyond_spacing: Option<usize>,
 }
 
 impl Simulation {
@@ -316,24 +318,36 @@ impl Simulation {
             log_t1: true,
             max_step_length,
             max_displacement,
+            drift_beyond_spacing: None,
         };
         sim.update_forces()?;
         Ok(sim)
     }
 
+    /// Energy and forces of the current triangulation; an error if a force
+    /// is not finite. Also finds the first cell whose drift would be refused
+    /// by the next step ([`Self::check_drift`]): one scan for both, since a
+    /// non-finite force fails the drift bound too.
     fn update_forces(&mut self) -> Result<(), DynamicsError> {
         self.energy = self
             .model
             .compute(&self.tri, &mut self.ws, &mut self.forces)?;
-        if let Some(i) = self
-            .forces
-            .iter()
-            .position(|f| !(f[0].is_finite() && f[1].is_finite()))
-        {
-            return Err(DynamicsError::BlowUp(format!(
-                "step {}: the force on cell {} is not finite",
-                self.step, self.order[i]
-            )));
+        let scale = self.dynamics.mu * self.dynamics.dt;
+        let limit = self.max_step_length;
+        let beyond =
+            |f: &[f64; 2]| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit);
+        self.drift_beyond_spacing = first_position(&self.forces, beyond);
+        if self.drift_beyond_spacing.is_some() {
+            if let Some(i) = self
+                .forces
+                .iter()
+                .position(|f| !(f[0].is_finite() && f[1].is_finite()))
+            {
+                return Err(DynamicsError::BlowUp(format!(
+                    "step {}: the force on cell {} is not finite",
+                    self.step, self.order[i]
+                )));
+            }
         }
         Ok(())
     }
@@ -447,11 +461,7 @@ impl Simulation {
     fn check_drift(&self) -> Result<(), DynamicsError> {
         let scale = self.dynamics.mu * self.dynamics.dt;
         let limit = self.max_step_length;
-        if let Some(i) = self
-            .forces
-            .iter()
-            .position(|f| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit))
-        {
+        if let Some(i) = self.drift_beyond_spacing {
             let f = self.forces[i];
             return Err(DynamicsError::BlowUp(format!(
                 "step {}: the drift mu*F*dt of cell {} is ({:.3e}, {:.3e}), more than the cell \
@@ -469,11 +479,9 @@ impl Simulation {
 
     fn apply_displacement(&mut self) -> Result<(), DynamicsError> {
         let limit = self.max_displacement;
-        if let Some(i) = self
-            .displacement
-            .iter()
-            .position(|d| !(d[0].abs() <= limit && d[1].abs() <= limit))
-        {
+        if let Some(i) = first_position(&self.displacement, |d| {
+            !(d[0].abs() <= limit && d[1].abs() <= limit)
+        }) {
             let d = self.displacement[i];
             return Err(DynamicsError::BlowUp(format!(
                 "step {}: cell {} would move by ({:.3e}, {:.3e}), more than a quarter box; \
@@ -776,6 +784,21 @@ impl Simulation {
         let scale = 1.0 / (self.periodic_box().area() / self.n_cells() as f64).sqrt();
         let p: Vec<f64> = self.ws.perimeters().iter().map(|x| x * scale).collect();
         self.to_user(&p)
+    }
+}
+
+/// The first index whose item satisfies `predicate`, on rayon's pool when
+/// it pays (the same answer either way).
+fn first_position<T: Sync, P: Fn(&T) -> bool + Sync + Send>(
+    data: &[T],
+    predicate: P,
+) -> Option<usize> {
+    if parallel(data.len()) {
+        data.par_iter()
+            .with_min_len(PARALLEL_GRAIN)
+            .position_first(predicate)
+    } else {
+        data.iter().position(predicate)
     }
 }
 

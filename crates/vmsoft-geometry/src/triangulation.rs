@@ -16,6 +16,8 @@
 //! unique (perturbed) periodic Delaunay triangulation; otherwise it widens the
 //! band and retries.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use rayon::prelude::*;
 
 use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
@@ -766,19 +768,23 @@ impl PeriodicTriangulation {
             }
         }
         let max_step = 0.5 * self.periodic_box.lx().min(self.periodic_box.ly());
-        for (index, d) in displacements.iter().enumerate() {
-            if !(d[0].abs() < max_step && d[1].abs() < max_step) {
-                return Err(GeometryError::BadDisplacement {
-                    index,
-                    dx: d[0],
-                    dy: d[1],
-                });
-            }
+        // The first round reads the caller's moves directly; `remaining` holds
+        // what is left of them from the first commit (or inversion) on.
+        if !self.fill_candidate(Some(displacements), max_step) {
+            let index = displacements
+                .iter()
+                .position(|d| !(d[0].abs() < max_step && d[1].abs() < max_step))
+                .unwrap_or_default();
+            let d = displacements[index];
+            return Err(GeometryError::BadDisplacement {
+                index,
+                dx: d[0],
+                dy: d[1],
+            });
         }
         self.flips.clear();
         let mut report = UpdateReport::default();
-        self.remaining.clear();
-        self.remaining.extend_from_slice(displacements);
+        let mut remaining_live = false;
         let n_triangles = self.triangles.len();
         self.cell_stamp.resize(n, 0);
         self.triangle_stamp.resize(n_triangles, 0);
@@ -790,14 +796,23 @@ impl PeriodicTriangulation {
                 report.rebuilt = true;
                 break;
             }
-            self.level.clear();
-            self.level.resize(n, 0);
-            self.fill_candidate();
+            if rounds > 1 {
+                self.fill_candidate(None, f64::INFINITY);
+            }
             self.orient_all_with_candidate();
             // Local repair: a cell of an inverted triangle takes only half of its
             // remaining move (then a quarter, ...) until every triangle is
             // positive; only triangles around those cells are re-checked.
             let deferred = !self.inverted.is_empty();
+            if deferred {
+                self.level.clear();
+                self.level.resize(n, 0);
+                if !remaining_live {
+                    self.remaining.clear();
+                    self.remaining.extend_from_slice(displacements);
+                    remaining_live = true;
+                }
+            }
             let mut give_up = false;
             while !self.inverted.is_empty() && !give_up {
                 report.substeps += 1;
@@ -847,7 +862,9 @@ impl PeriodicTriangulation {
                 report.rebuilt = true;
                 break;
             }
-            self.commit_candidate(&mut image_shifts);
+            let caller_moves = (!remaining_live).then_some(displacements);
+            self.commit_candidate(&mut image_shifts, caller_moves);
+            remaining_live = true;
             match self.restore_delaunay(&mut report.flips) {
                 FlipOutcome::Delaunay => {}
                 FlipOutcome::NeedsRebuild => {
@@ -869,13 +886,21 @@ impl PeriodicTriangulation {
         Ok(report)
     }
 
-    fn fill_candidate(&mut self) {
+    /// Candidate positions `snap(position + move)`, the moves being
+    /// `caller_moves` or else `remaining`; whether every move is finite and
+    /// below `max_step` in each coordinate.
+    fn fill_candidate(&mut self, caller_moves: Option<&[[f64; 2]]>, max_step: f64) -> bool {
         let b = self.periodic_box;
         let n = self.positions.len();
         self.candidate.resize(n, [0.0; 2]);
-        let (positions, remaining) = (&self.positions, &self.remaining);
+        let moves = caller_moves.unwrap_or(&self.remaining);
+        let positions = &self.positions;
+        let too_large = AtomicBool::new(false);
         let kernel = |(i, c): (usize, &mut [f64; 2])| {
-            let (p, d) = (positions[i], remaining[i]);
+            let (p, d) = (positions[i], moves[i]);
+            if !(d[0].abs() < max_step && d[1].abs() < max_step) {
+                too_large.store(true, Ordering::Relaxed);
+            }
             *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
         };
         if parallel(n) {
@@ -887,6 +912,7 @@ impl PeriodicTriangulation {
         } else {
             self.candidate.iter_mut().enumerate().for_each(kernel);
         }
+        !too_large.into_inner()
     }
 
     /// Store every triangle's corner coordinates at the candidate positions
@@ -896,13 +922,18 @@ impl PeriodicTriangulation {
         let nt = self.triangles.len();
         self.flags.resize(3 * nt, 0);
         let (triangles, offsets, candidate) = (&self.triangles, &self.offsets, &self.candidate);
+        let any_inverted = AtomicBool::new(false);
         let kernel = |(t, (c, flag)): (usize, (&mut [[f64; 2]; 3], &mut u8))| {
             let (v, o) = (&triangles[t], &offsets[t]);
             let a = candidate[v[0] as usize];
             let p = b.shifted(candidate[v[1] as usize], o[1]);
             let q = b.shifted(candidate[v[2] as usize], o[2]);
             *c = [a, p, q];
-            *flag = u8::from(orient2d(a, p, q) <= 0.0);
+            let inverted = orient2d(a, p, q) <= 0.0;
+            if inverted {
+                any_inverted.store(true, Ordering::Relaxed);
+            }
+            *flag = u8::from(inverted);
         };
         // Every pass of an update decides by the cell count, so a step runs
         // wholly on one thread or wholly on all: mixing hands the arrays
@@ -922,9 +953,11 @@ impl PeriodicTriangulation {
                 .for_each(kernel);
         }
         self.inverted.clear();
-        for (t, &flag) in self.flags[..nt].iter().enumerate() {
-            if flag != 0 {
-                self.inverted.push(t as u32);
+        if any_inverted.into_inner() {
+            for (t, &flag) in self.flags[..nt].iter().enumerate() {
+                if flag != 0 {
+                    self.inverted.push(t as u32);
+                }
             }
         }
     }
@@ -954,19 +987,32 @@ impl PeriodicTriangulation {
     }
 
     /// Adopt the candidate positions, wrap them, and fix the offsets of the
-    /// triangles around every wrapped point.
-    fn commit_candidate(&mut self, image_shifts: &mut Option<&mut [[i32; 2]]>) {
+    /// triangles around every wrapped point. `remaining` becomes what is
+    /// left of the moves: of `caller_moves` if given, else of itself.
+    fn commit_candidate(
+        &mut self,
+        image_shifts: &mut Option<&mut [[i32; 2]]>,
+        caller_moves: Option<&[[f64; 2]]>,
+    ) {
         let b = self.periodic_box;
         let n = self.positions.len();
         self.wraps.resize(n, [0; 2]);
+        self.remaining.resize(n, [0.0; 2]);
+        let any_wrap = AtomicBool::new(false);
         {
             // A map over cells; the rare wraps are applied serially after.
             let candidate = &self.candidate;
             let kernel = |(i, ((position, remaining), wrap)): (usize, CommitItem<'_>)| {
                 let c = candidate[i];
-                remaining[0] -= c[0] - position[0];
-                remaining[1] -= c[1] - position[1];
+                let left = caller_moves.map_or(*remaining, |moves| moves[i]);
+                *remaining = [
+                    left[0] - (c[0] - position[0]),
+                    left[1] - (c[1] - position[1]),
+                ];
                 (*position, *wrap) = b.wrap(c);
+                if *wrap != [0, 0] {
+                    any_wrap.store(true, Ordering::Relaxed);
+                }
             };
             if parallel(n) {
                 self.positions
@@ -984,6 +1030,9 @@ impl PeriodicTriangulation {
                     .enumerate()
                     .for_each(kernel);
             }
+        }
+        if !any_wrap.into_inner() {
+            return;
         }
         for i in 0..n {
             let shift = self.wraps[i];
@@ -1091,6 +1140,7 @@ impl PeriodicTriangulation {
         // corner) order, re-testing, since earlier flips may have changed an
         // edge; edges they make illegal are stacked.
         self.edge_flags.resize(nt, 0);
+        let any_illegal = AtomicBool::new(false);
         {
             let (coords, adjacency) = (&self.coords, &self.adjacency);
             let kernel = |(t, flag): (usize, &mut u8)| {
@@ -1100,6 +1150,9 @@ impl PeriodicTriangulation {
                     if twin > pack(t as u32, k) && edge_illegal(coords, adjacency, t, k) {
                         bits |= 1 << k;
                     }
+                }
+                if bits != 0 {
+                    any_illegal.store(true, Ordering::Relaxed);
                 }
                 *flag = bits;
             };
@@ -1113,17 +1166,20 @@ impl PeriodicTriangulation {
                 self.edge_flags.iter_mut().enumerate().for_each(kernel);
             }
         }
-        for t in 0..nt {
-            let bits = self.edge_flags[t];
-            if bits == 0 {
-                continue;
-            }
-            for k in 0..3 {
-                if bits & (1 << k) != 0
-                    && self.edge_is_illegal(t, k)
-                    && !self.flip_edge(t, k, &mut made)
-                {
-                    return FlipOutcome::NeedsRebuild;
+        // Most steps flag nothing: then the serial scan is skipped.
+        if any_illegal.into_inner() {
+            for t in 0..nt {
+                let bits = self.edge_flags[t];
+                if bits == 0 {
+                    continue;
+                }
+                for k in 0..3 {
+                    if bits & (1 << k) != 0
+                        && self.edge_is_illegal(t, k)
+                        && !self.flip_edge(t, k, &mut made)
+                    {
+                        return FlipOutcome::NeedsRebuild;
+                    }
                 }
             }
         }

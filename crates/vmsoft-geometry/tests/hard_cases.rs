@@ -325,3 +325,36 @@ fn fans_kept_up_by_flips_match_fans_built_from_scratch() {
     }
     assert!(flips > 1000, "only {flips} flips");
 }
+
+#[test]
+fn bad_displacements_are_refused_without_moving_anything() {
+    // 9000 points, so the parallel candidate pass checks the moves too.
+    for n in [300, 9000] {
+        let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+        let p = random_points(n, &b, 21);
+        let mut tri = PeriodicTriangulation::new(&p, b).unwrap();
+        let before = tri.positions().to_vec();
+        let half_box = 0.5 * b.lx();
+        for (index, bad) in [
+            (n - 1, [f64::NAN, 0.0]),
+            (n / 2, [0.0, f64::INFINITY]),
+            (7, [0.0, -half_box]),
+        ] {
+            let mut d = vec![[0.01, -0.01]; n];
+            d[index] = bad;
+            // A second bad move later on: the first one is named.
+            d[n - 1] = [f64::NEG_INFINITY, 0.0];
+            match tri.displace(&d, None) {
+                Err(GeometryError::BadDisplacement { index: got, .. }) => {
+                    assert_eq!(got, index.min(n - 1), "n = {n}")
+                }
+                other => panic!("n = {n}: move {bad:?} of point {index} gave {other:?}"),
+            }
+            assert_eq!(tri.positions(), &before[..], "n = {n}: points moved");
+            tri.validate().unwrap();
+        }
+        // A good move still works after the refusals.
+        tri.displace(&vec![[0.01, -0.01]; n], None).unwrap();
+        tri.validate().unwrap();
+    }
+}
