@@ -12,6 +12,9 @@ export PATH="$VIRTUAL_ENV/bin:$PATH"
 echo "== cargo fmt";    cargo fmt --all -- --check
 echo "== cargo clippy"; cargo clippy --workspace --all-targets --quiet -- -D warnings
 echo "== cargo test";   cargo test --workspace --quiet
+echo "== same bits without FMA"   # glibc's SSE2 math; vmsoft must not notice
+GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX512F \
+  cargo test -p vmsoft-dynamics --test dynamics --quiet every_machine
 echo "== python build"; maturin develop --release --quiet
 echo "== ruff";         ruff check python tests/python benches scripts && ruff format --check python tests/python benches scripts
 echo "== pytest";       pytest -q tests/python

@@ -437,7 +437,8 @@ impl Simulation {
                 let rotation = (2.0 * dr * dt).sqrt();
                 let kernel = |(i, (d, theta)): (usize, (&mut [f64; 2], &mut f64))| {
                     let u = order[i];
-                    let (s, c) = theta.sin_cos();
+                    // Portable, unlike the C library's (see `rng`).
+                    let (s, c) = libm::sincos(*theta);
                     let mut step_vec = [
                         (mu * forces[i][0] + v0 * c) * dt,
                         (mu * forces[i][1] + v0 * s) * dt,

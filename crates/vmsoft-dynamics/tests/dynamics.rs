@@ -446,3 +446,53 @@ fn coupled_noise_keeps_interacting_runs_together() {
         "coupled rms gap {coupled} vs independent {independent}"
     );
 }
+
+/// FNV-1a over the bit patterns of `values`.
+fn bit_hash(values: impl IntoIterator<Item = f64>) -> u64 {
+    values.into_iter().fold(0xcbf2_9ce4_8422_2325, |h, v| {
+        (h ^ v.to_bits()).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+#[test]
+fn normals_and_active_runs_are_the_same_on_every_machine() {
+    // Known answers recorded on the development machine (x86-64 with FMA).
+    // The step uses only IEEE-754 basic operations, sqrt and the portable
+    // `libm` crate (never the C library, whose exp/log/sin/cos differ in the
+    // last bit between its FMA and SSE2 versions for about 1 input in
+    // 1,400), so every machine must reproduce these bits. scripts/test.sh
+    // runs this test a second time with glibc's FMA versions masked. It
+    // fails on any change to the noise stream or the active equations (with
+    // the C library's exp/log the normals hash to 0x1d1d48f1f1165143).
+    use vmsoft_dynamics::rng::{normal_pair, Stream};
+    let normals =
+        (0..200_000u64).flat_map(|k| normal_pair(42, Stream::Translation, k / 8, (k % 8) as u32));
+    let normal_hash = bit_hash(normals);
+    let n = 64;
+    let b = PeriodicBox::square(8.0).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.7, 1.0, 1.0, 1.0).unwrap();
+    let d = Dynamics {
+        motion: Motion::Active {
+            v0: 0.3,
+            dr: 1.0,
+            temperature: 0.001,
+        },
+        mu: 1.0,
+        dt: 0.01,
+        seed: 17,
+    };
+    let mut sim = Simulation::new(&random_points(n, &b, 4), b, &model, d).unwrap();
+    sim.relax(0.05, 20_000).unwrap();
+    for _ in 0..2000 {
+        sim.step().unwrap();
+    }
+    let active_hash = bit_hash(
+        sim.unwrapped_positions()
+            .into_iter()
+            .flatten()
+            .chain(sim.angles()),
+    );
+    println!("normals {normal_hash:#018x}, active run {active_hash:#018x}");
+    assert_eq!(normal_hash, 0xf1d9_53cd_ee08_0728);
+    assert_eq!(active_hash, 0xd332_a260_a5b2_e466);
+}
