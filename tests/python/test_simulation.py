@@ -208,3 +208,26 @@ def test_bad_model_and_points() -> None:
         vmsoft.Simulation(points[:, :1], box)
     with pytest.raises(TypeError):
         vmsoft.Simulation(points, (4.0, 4.0))
+
+
+def test_noise_refinement_couples_runs_to_a_finer_path() -> None:
+    # Free particles under Euler-Maruyama move by their noise alone: a run at
+    # dt coupled to refinement 4 ends where the run at dt / 4 does.
+    points, box = random_configuration(100, seed=8)
+    free = vmsoft.VoronoiModel(box, ka=0.0, kp=0.0)
+    fine = vmsoft.Simulation(points, box, free, temperature=0.05, dt=0.0025, seed=3)
+    coarse = vmsoft.Simulation(points, box, free, temperature=0.05, dt=0.01, seed=3)
+    assert coarse.noise_refinement == 1
+    coarse.noise_refinement = 4
+    assert coarse.noise_refinement == 4
+    coarse.step(25)
+    fine.step(100)
+    moved = np.abs(fine.unwrapped_positions - points).max()
+    gap = np.abs(fine.unwrapped_positions - coarse.unwrapped_positions).max()
+    assert moved > 0.1
+    assert gap < 1e-10
+    uncoupled = vmsoft.Simulation(points, box, free, temperature=0.05, dt=0.01, seed=3)
+    uncoupled.step(25)
+    assert np.abs(fine.unwrapped_positions - uncoupled.unwrapped_positions).max() > 0.01
+    with pytest.raises(ValueError, match="at least 1"):
+        coarse.noise_refinement = 0

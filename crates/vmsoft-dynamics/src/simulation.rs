@@ -376,6 +376,11 @@ impl Simulation {
         Ok(())
     }
 
+    /// The current noise refinement ([`Self::set_noise_refinement`]).
+    pub fn noise_refinement(&self) -> u32 {
+        self.noise_refinement
+    }
+
     /// Advance one time step.
     pub fn step(&mut self) -> Result<(), DynamicsError> {
         self.check_drift()?;

@@ -299,6 +299,24 @@ impl PySimulation {
         self.log_t1 = on;
     }
 
+    /// Share the Brownian path with a run ``noise_refinement`` times finer
+    /// (same seed, ``dt / noise_refinement``): each step's noise is the
+    /// normalised sum of the draws that run makes over the same interval.
+    /// Runs at several ``dt`` coupled to the finest one measure time-step
+    /// errors with far less statistical noise (docs/benchmarks.md, section
+    /// 3). Each run alone is still an ordinary run. Default 1.
+    #[getter]
+    fn noise_refinement(&self) -> u32 {
+        self.inner.noise_refinement()
+    }
+
+    #[setter]
+    fn set_noise_refinement(&mut self, refinement: u32) -> PyResult<()> {
+        self.inner
+            .set_noise_refinement(refinement)
+            .map_err(dynamics_error)
+    }
+
     /// (N, 2) float64: positions wrapped into ``[0, lx) x [0, ly)``.
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
