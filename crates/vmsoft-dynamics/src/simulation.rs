@@ -173,7 +173,8 @@ pub struct Simulation {
     displacement: Vec<[f64; 2]>,
     // Leimkuhler-Matthews uses xi_{n+1} in step n and again in step n+1: the
     // draw is kept (for the step it belongs to) instead of being made twice.
-    // A pure function of (seed, step, cell), so it is a cache, never state.
+    // A pure function of (seed, step, cell, noise refinement), so it is a
+    // cache, never state; changing the refinement drops it.
     next_noise: Vec<[f64; 2]>,
     next_noise_step: Option<u64>,
     noise_refinement: u32,
@@ -235,7 +236,9 @@ impl Simulation {
         Self::assemble(tri, model, dynamics, order, images, angles, 0)
     }
 
-    /// Continue from a [`SimulationState`] (bit-identical to never stopping).
+    /// Continue from a [`SimulationState`] (bit-identical to never stopping,
+    /// for the ordinary noise: a [`Self::set_noise_refinement`] is not part of
+    /// the state and must be set again).
     pub fn resume(
         periodic_box: PeriodicBox,
         model: &VoronoiModel,
@@ -545,7 +548,11 @@ impl Simulation {
         let mut iterations = 0u64;
         // Iteration k is logged as step start + k, whatever moves it makes.
         let start = self.step;
-        let max_force = |f: &[[f64; 2]]| f.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max);
+        let max_force = |f: &[[f64; 2]]| {
+            f.iter()
+                .map(|v| libm::hypot(v[0], v[1]))
+                .fold(0.0, f64::max)
+        };
         while iterations < max_iterations {
             let fmax = max_force(&self.forces);
             if fmax < tolerance {
@@ -651,7 +658,11 @@ impl Simulation {
             )));
         }
         let scale = self.dynamics.mu * self.dynamics.dt;
-        let largest = |f: &[[f64; 2]]| f.iter().map(|v| v[0].hypot(v[1])).fold(0.0, f64::max);
+        let largest = |f: &[[f64; 2]]| {
+            f.iter()
+                .map(|v| libm::hypot(v[0], v[1]))
+                .fold(0.0, f64::max)
+        };
         // Step length as a multiple of mu dt, adapted by backtracking.
         let mut alpha = 1.0f64;
         for _ in 0..max_iterations {
@@ -685,7 +696,8 @@ impl Simulation {
         self.t1_events.clear();
     }
 
-    /// Export the exact state for a checkpoint.
+    /// Export the exact state for a checkpoint (without the noise refinement,
+    /// see [`Self::resume`]).
     pub fn checkpoint(&self) -> SimulationState {
         SimulationState {
             step: self.step,

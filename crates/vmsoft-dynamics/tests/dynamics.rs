@@ -335,7 +335,7 @@ fn random_starts_relax_below_the_drift_target() {
             let fmax = sim
                 .forces()
                 .iter()
-                .map(|f| f[0].hypot(f[1]))
+                .map(|f| libm::hypot(f[0], f[1]))
                 .fold(0.0, f64::max);
             assert_eq!(drift, 0.01 * fmax);
             assert!(drift < 0.5, "N={n} seed={seed} p0={p0}: drift {drift}");
@@ -495,4 +495,35 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     println!("normals {normal_hash:#018x}, active run {active_hash:#018x}");
     assert_eq!(normal_hash, 0xf1d9_53cd_ee08_0728);
     assert_eq!(active_hash, 0xd332_a260_a5b2_e466);
+}
+
+#[test]
+fn changing_the_noise_refinement_mid_run_drops_the_cached_draw() {
+    // Leimkuhler-Matthews keeps xi_{n+1} for the next step. After the
+    // refinement changes, the next step must use the new path's draw: the
+    // same as a simulation resumed at that step, which has no cache.
+    let n = 64;
+    let b = PeriodicBox::square(8.0).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let mut d = thermal(0.005, 0.01, 6);
+    d.motion = Motion::Thermal {
+        temperature: 0.005,
+        integrator: Integrator::LeimkuhlerMatthews,
+    };
+    let mut switched = Simulation::new(&relaxed_points(n, &b, 5), b, &model, d).unwrap();
+    for _ in 0..10 {
+        switched.step().unwrap();
+    }
+    let mut resumed = Simulation::resume(b, &model, d, switched.checkpoint()).unwrap();
+    for sim in [&mut switched, &mut resumed] {
+        sim.set_noise_refinement(3).unwrap();
+        assert_eq!(sim.noise_refinement(), 3);
+        for _ in 0..10 {
+            sim.step().unwrap();
+        }
+    }
+    assert_eq!(
+        switched.unwrapped_positions(),
+        resumed.unwrapped_positions()
+    );
 }

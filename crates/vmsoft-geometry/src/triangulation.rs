@@ -770,11 +770,15 @@ impl PeriodicTriangulation {
         let max_step = 0.5 * self.periodic_box.lx().min(self.periodic_box.ly());
         // The first round reads the caller's moves directly; `remaining` holds
         // what is left of them from the first commit (or inversion) on.
-        if !self.fill_candidate(Some(displacements), max_step) {
-            let index = displacements
+        if !self.fill_candidate(Some(displacements), Some(max_step)) {
+            let Some(index) = displacements
                 .iter()
                 .position(|d| !(d[0].abs() < max_step && d[1].abs() < max_step))
-                .unwrap_or_default();
+            else {
+                return Err(GeometryError::Internal(
+                    "the candidate pass refused a move that the scan finds valid".into(),
+                ));
+            };
             let d = displacements[index];
             return Err(GeometryError::BadDisplacement {
                 index,
@@ -797,7 +801,7 @@ impl PeriodicTriangulation {
                 break;
             }
             if rounds > 1 {
-                self.fill_candidate(None, f64::INFINITY);
+                self.fill_candidate(None, None);
             }
             self.orient_all_with_candidate();
             // Local repair: a cell of an inverted triangle takes only half of its
@@ -887,18 +891,19 @@ impl PeriodicTriangulation {
     }
 
     /// Candidate positions `snap(position + move)`, the moves being
-    /// `caller_moves` or else `remaining`; whether every move is finite and
-    /// below `max_step` in each coordinate.
-    fn fill_candidate(&mut self, caller_moves: Option<&[[f64; 2]]>, max_step: f64) -> bool {
+    /// `caller_moves` or else `remaining`. With `max_step`, also whether
+    /// every move is finite and below it in each coordinate (else `true`).
+    fn fill_candidate(&mut self, caller_moves: Option<&[[f64; 2]]>, max_step: Option<f64>) -> bool {
         let b = self.periodic_box;
         let n = self.positions.len();
         self.candidate.resize(n, [0.0; 2]);
         let moves = caller_moves.unwrap_or(&self.remaining);
         let positions = &self.positions;
         let too_large = AtomicBool::new(false);
+        let limit = max_step.unwrap_or(f64::INFINITY);
         let kernel = |(i, c): (usize, &mut [f64; 2])| {
             let (p, d) = (positions[i], moves[i]);
-            if !(d[0].abs() < max_step && d[1].abs() < max_step) {
+            if !(d[0].abs() < limit && d[1].abs() < limit) {
                 too_large.store(true, Ordering::Relaxed);
             }
             *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
@@ -912,7 +917,7 @@ impl PeriodicTriangulation {
         } else {
             self.candidate.iter_mut().enumerate().for_each(kernel);
         }
-        !too_large.into_inner()
+        max_step.is_none() || !too_large.into_inner()
     }
 
     /// Store every triangle's corner coordinates at the candidate positions

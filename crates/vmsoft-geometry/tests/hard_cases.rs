@@ -328,7 +328,8 @@ fn fans_kept_up_by_flips_match_fans_built_from_scratch() {
 
 #[test]
 fn bad_displacements_are_refused_without_moving_anything() {
-    // 9000 points, so the parallel candidate pass checks the moves too.
+    // 9000 points, so the parallel candidate pass (on a pool of two or more
+    // threads) checks the moves too.
     for n in [300, 9000] {
         let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
         let p = random_points(n, &b, 21);
@@ -336,7 +337,7 @@ fn bad_displacements_are_refused_without_moving_anything() {
         let before = tri.positions().to_vec();
         let half_box = 0.5 * b.lx();
         for (index, bad) in [
-            (n - 1, [f64::NAN, 0.0]),
+            (n / 3, [f64::NAN, 0.0]),
             (n / 2, [0.0, f64::INFINITY]),
             (7, [0.0, -half_box]),
         ] {
@@ -346,7 +347,7 @@ fn bad_displacements_are_refused_without_moving_anything() {
             d[n - 1] = [f64::NEG_INFINITY, 0.0];
             match tri.displace(&d, None) {
                 Err(GeometryError::BadDisplacement { index: got, .. }) => {
-                    assert_eq!(got, index.min(n - 1), "n = {n}")
+                    assert_eq!(got, index, "n = {n}")
                 }
                 other => panic!("n = {n}: move {bad:?} of point {index} gave {other:?}"),
             }

@@ -651,7 +651,8 @@ impl Scene {
                 let mut out = vec![0u64];
                 let mut j = 0u32;
                 loop {
-                    let s = 10f64.powf(j as f64 / per as f64).round() as u64;
+                    // Portable (docs/physics.md): the same frames on every machine.
+                    let s = libm::pow(10.0, j as f64 / per as f64).round() as u64;
                     if s > steps {
                         break;
                     }
