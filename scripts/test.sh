@@ -15,7 +15,7 @@ echo "== cargo test";   cargo test --workspace --quiet
 echo "== same bits without FMA"   # glibc's SSE2 math; vmsoft must not notice
 GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX512F \
   cargo test -p vmsoft-dynamics --test dynamics --quiet -- --exact \
-  normals_and_active_runs_are_the_same_on_every_machine | tee /dev/stderr | grep -q "1 passed"
+  normals_and_active_runs_are_the_same_on_every_machine | tee /dev/stderr | grep "1 passed" > /dev/null
 echo "== python build"; maturin develop --release --quiet
 echo "== ruff";         ruff check python tests/python benches scripts && ruff format --check python tests/python benches scripts
 echo "== pytest";       pytest -q tests/python
