@@ -8,8 +8,11 @@
 //! path ([`Simulation::set_noise_refinement`]), so the per-start difference
 //! to the reference carries the time-step error with little of the
 //! trajectory's own variance; errors are the mean over starts of these paired
-//! differences with their standard error. Starts run in parallel, one per
-//! thread; the wall times come from separate uncoupled single-threaded runs.
+//! differences with their standard error. Two controls show where the
+//! resolution comes from: the same starts with their own noise (paired by
+//! start only), and fully independent runs (the combined standard error of
+//! two means). Starts run in parallel, one per thread; the wall times come
+//! from separate uncoupled single-threaded runs.
 //! Run with
 //! `cargo run --release --example integrator_accuracy -- [N] [STARTS] [T_MEASURE]`.
 
@@ -126,32 +129,53 @@ fn measure(
     })
 }
 
-/// The reference and every (integrator, dt) of one start, all on its path.
-fn one_start(
-    n: usize,
-    model: &VoronoiModel,
-    seed: u64,
-    t_measure: f64,
-) -> (Observables, Vec<Result<Observables, String>>) {
+/// Runs of one start: the reference, every (integrator, dt) on the
+/// reference's path, and (the control) every (integrator, dt) with its own
+/// noise.
+struct StartRuns {
+    reference: Observables,
+    coupled: Vec<Result<Observables, String>>,
+    own_noise: Vec<Result<Observables, String>>,
+}
+
+/// Seed offset of the control runs, whose noise is independent of the reference's.
+const CONTROL_SEED: u64 = 1 << 32;
+
+fn one_start(n: usize, model: &VoronoiModel, seed: u64, t_measure: f64) -> StartRuns {
     let (start, periodic_box) = melted_start(n, model, seed);
-    let run = |integrator, dt: f64| {
-        let refinement = (dt / REFERENCE_DT).round() as u32;
+    let run = |integrator, dt: f64, coupled: bool| {
+        let steps_per_dt = dt / REFERENCE_DT;
+        assert!(
+            (steps_per_dt - steps_per_dt.round()).abs() < 1e-9,
+            "dt = {dt} is not a multiple of the reference's {REFERENCE_DT}"
+        );
+        let (run_seed, refinement) = if coupled {
+            (seed, steps_per_dt.round() as u32)
+        } else {
+            (seed + CONTROL_SEED, 1)
+        };
         measure(
             &start,
             periodic_box,
             model,
-            dynamics(integrator, dt, seed),
+            dynamics(integrator, dt, run_seed),
             refinement,
             t_measure,
         )
     };
-    let reference = run(Integrator::LeimkuhlerMatthews, REFERENCE_DT).expect("reference run");
-    let coarse = INTEGRATORS
-        .iter()
-        .flat_map(|&(_, integrator)| TIME_STEPS.iter().map(move |&dt| (integrator, dt)))
-        .map(|(integrator, dt)| run(integrator, dt))
-        .collect();
-    (reference, coarse)
+    let reference = run(Integrator::LeimkuhlerMatthews, REFERENCE_DT, true).expect("reference run");
+    let all = |coupled: bool| {
+        INTEGRATORS
+            .iter()
+            .flat_map(|&(_, integrator)| TIME_STEPS.iter().map(move |&dt| (integrator, dt)))
+            .map(|(integrator, dt)| run(integrator, dt, coupled))
+            .collect()
+    };
+    StartRuns {
+        reference,
+        coupled: all(true),
+        own_noise: all(false),
+    }
 }
 
 fn mean_and_error(x: &[f64]) -> (f64, f64) {
@@ -166,7 +190,7 @@ fn mean_and_error(x: &[f64]) -> (f64, f64) {
 fn seconds_per_tau(n: usize, model: &VoronoiModel, integrator: Integrator, dt: f64) -> f64 {
     let (start, periodic_box) = melted_start(n, model, 0);
     let t_timed = 10.0;
-    (0..3)
+    let best = (0..3)
         .map(|_| {
             let clock = Instant::now();
             let timed = measure(
@@ -180,7 +204,14 @@ fn seconds_per_tau(n: usize, model: &VoronoiModel, integrator: Integrator, dt: f
             let seconds = clock.elapsed().as_secs_f64();
             timed.map(|_| seconds / t_timed).unwrap_or(f64::NAN)
         })
-        .fold(f64::INFINITY, f64::min)
+        .fold(f64::INFINITY, f64::min);
+    // A failed run times as NaN (which `min` skips), so all three failing
+    // leaves infinity.
+    if best.is_finite() {
+        best
+    } else {
+        f64::NAN
+    }
 }
 
 fn main() {
@@ -199,7 +230,7 @@ fn main() {
     let pick = |o: &Observables, k: usize| [o.energy, o.shape, o.msd][k];
     let reference: Vec<[f64; 3]> = per_start
         .iter()
-        .map(|(r, _)| [0, 1, 2].map(|k| pick(r, k)))
+        .map(|runs| [0, 1, 2].map(|k| pick(&runs.reference, k)))
         .collect();
     let reference_mean: [(f64, f64); 3] =
         [0, 1, 2].map(|k| mean_and_error(&reference.iter().map(|r| r[k]).collect::<Vec<_>>()));
@@ -221,44 +252,57 @@ fn main() {
     println!();
     println!(
         "| integrator | dt | <E>/N rel. error | <q> rel. error | MSD(10) rel. error | \
-         uncoupled sigma of <E>/N, MSD | wall s per tau |"
+         sigma of <E>/N, MSD: same start, own noise | independent runs | wall s per tau |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
     let mut column = 0;
     for (name, integrator) in INTEGRATORS {
         for dt in TIME_STEPS {
-            let results: Result<Vec<Observables>, String> =
-                per_start.iter().map(|(_, c)| c[column].clone()).collect();
+            let collect = |runs: fn(&StartRuns) -> &Vec<Result<Observables, String>>| {
+                per_start
+                    .iter()
+                    .map(|start| runs(start)[column].clone())
+                    .collect::<Result<Vec<Observables>, String>>()
+            };
+            let (results, control) = (collect(|r| &r.coupled), collect(|r| &r.own_noise));
             column += 1;
             let wall = seconds_per_tau(n, &model, integrator, dt);
-            let results = match results {
-                Ok(r) => r,
-                Err(e) => {
-                    println!("| {name} | {dt} | failed: {e} | | | | {wall:.4} |");
+            let (results, control) = match (results, control) {
+                (Ok(r), Ok(c)) => (r, c),
+                (Err(e), _) | (_, Err(e)) => {
+                    println!("| {name} | {dt} | failed: {e} | | | | | {wall:.4} |");
                     continue;
                 }
             };
-            let paired = |k: usize| {
-                let differences: Vec<f64> = results
+            // Mean and standard error over starts of the difference to the
+            // reference of the same start, relative to the reference mean.
+            let paired = |runs: &[Observables], k: usize| {
+                let differences: Vec<f64> = runs
                     .iter()
                     .zip(&reference)
                     .map(|(o, r)| (pick(o, k) - r[k]) / reference_mean[k].0)
                     .collect();
-                let (error, sigma) = mean_and_error(&differences);
+                mean_and_error(&differences)
+            };
+            let coupled = |k: usize| {
+                let (error, sigma) = paired(&results, k);
                 format!("{:+.3}% (+- {:.3}%)", 100.0 * error, 100.0 * sigma)
             };
-            // What the same runs would resolve without the shared path: the
-            // combined standard error of two independent means.
+            let own_noise = |k: usize| 100.0 * paired(&control, k).1;
+            // What independent runs (other starts, other noise) would
+            // resolve: the combined standard error of two means.
             let uncoupled = |k: usize| {
                 let (_, sigma) =
                     mean_and_error(&results.iter().map(|o| pick(o, k)).collect::<Vec<_>>());
                 100.0 * sigma.hypot(reference_mean[k].1) / reference_mean[k].0
             };
             println!(
-                "| {name} | {dt} | {} | {} | {} | {:.2}%, {:.2}% | {wall:.4} |",
-                paired(0),
-                paired(1),
-                paired(2),
+                "| {name} | {dt} | {} | {} | {} | {:.2}%, {:.2}% | {:.2}%, {:.2}% | {wall:.4} |",
+                coupled(0),
+                coupled(1),
+                coupled(2),
+                own_noise(0),
+                own_noise(2),
                 uncoupled(0),
                 uncoupled(2)
             );

@@ -79,16 +79,18 @@ def main() -> int:
         return 1
     run_seconds = time.monotonic() - clock
     reference = datasets(reference_path)
-    failures = kills = 0
+    failures = kills = missed = 0
     for trial in range(args.trials):
         out = work / f"trial{trial}.h5"
         extra: tuple[str, ...] = ()
         for _ in range(3):
             child = simulate(out, *extra)
             time.sleep(rng.uniform(0.02, 0.8) * run_seconds)
-            child.kill()
-            child.wait()
-            kills += 1
+            if child.poll() is None:
+                child.kill()
+                kills += child.wait() == -9
+            else:
+                missed += 1  # the run had finished: not a kill
             # A kill before the first checkpoint leaves nothing to resume.
             checkpointed = Path(f"{out}.ckpt").exists()
             extra = ("--resume",) if checkpointed else ("--force",)
@@ -98,11 +100,11 @@ def main() -> int:
                 except Exception as error:
                     failures += 1
                     print(f"trial {trial}: unreadable after a kill: {error}")
-        finish = simulate(out, "--resume")
+        finish = simulate(out, *extra)
         if finish.wait() != 0:
             failures += 1
             message = finish.stderr.read().decode().strip()
-            print(f"trial {trial}: resume failed: {message}")
+            print(f"trial {trial}: the last run failed: {message}")
             continue
         got = datasets(out)
         if got.keys() != reference.keys() or any(
@@ -112,7 +114,10 @@ def main() -> int:
             print(f"trial {trial}: differs from the uninterrupted run")
         out.unlink()
         Path(f"{out}.ckpt").unlink()
-    print(f"{args.trials} trials, {kills} kills (run of {run_seconds:.2f} s): {failures} failures")
+    print(
+        f"{args.trials} trials: {kills} SIGKILLs of a running simulation, {missed} launches "
+        f"that had finished before their kill (run of {run_seconds:.2f} s): {failures} failures"
+    )
     return 1 if failures else 0
 
 
