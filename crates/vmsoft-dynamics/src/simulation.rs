@@ -548,13 +548,8 @@ impl Simulation {
         let mut iterations = 0u64;
         // Iteration k is logged as step start + k, whatever moves it makes.
         let start = self.step;
-        let max_force = |f: &[[f64; 2]]| {
-            f.iter()
-                .map(|v| libm::hypot(v[0], v[1]))
-                .fold(0.0, f64::max)
-        };
         while iterations < max_iterations {
-            let fmax = max_force(&self.forces);
+            let fmax = largest_force(&self.forces);
             if fmax < tolerance {
                 break;
             }
@@ -635,7 +630,7 @@ impl Simulation {
             }
         }
         self.step = start + iterations;
-        let fmax = max_force(&self.forces);
+        let fmax = largest_force(&self.forces);
         Ok(MinimizeReport {
             iterations,
             max_force: fmax,
@@ -658,15 +653,10 @@ impl Simulation {
             )));
         }
         let scale = self.dynamics.mu * self.dynamics.dt;
-        let largest = |f: &[[f64; 2]]| {
-            f.iter()
-                .map(|v| libm::hypot(v[0], v[1]))
-                .fold(0.0, f64::max)
-        };
         // Step length as a multiple of mu dt, adapted by backtracking.
         let mut alpha = 1.0f64;
         for _ in 0..max_iterations {
-            let fmax = largest(&self.forces);
+            let fmax = largest_force(&self.forces);
             if scale * fmax < target_drift {
                 break;
             }
@@ -686,7 +676,7 @@ impl Simulation {
                 alpha = (1.5 * step / scale).min(1e3);
             }
         }
-        Ok(scale * largest(&self.forces))
+        Ok(scale * largest_force(&self.forces))
     }
 
     /// Start the step counter (and the T1 log) afresh after a preparation
@@ -803,6 +793,14 @@ impl Simulation {
         let p: Vec<f64> = self.ws.perimeters().iter().map(|x| x * scale).collect();
         self.to_user(&p)
     }
+}
+
+/// The largest force norm `max_i |F_i|` (portable `hypot`, see `rng`).
+fn largest_force(forces: &[[f64; 2]]) -> f64 {
+    forces
+        .iter()
+        .map(|f| libm::hypot(f[0], f[1]))
+        .fold(0.0, f64::max)
 }
 
 /// The first index whose item satisfies `predicate`, on rayon's pool when
