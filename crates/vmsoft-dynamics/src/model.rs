@@ -17,9 +17,7 @@
 //! quotient rule; corner 0 gets `I - du/db - du/dc` (translation invariance).
 
 use rayon::prelude::*;
-use vmsoft_geometry::{
-    circumcentre_from_origin, parallel, DisjointSlices, PeriodicTriangulation, PARALLEL_GRAIN,
-};
+use vmsoft_geometry::{parallel, DisjointSlices, PeriodicTriangulation, PARALLEL_GRAIN};
 
 use crate::DynamicsError;
 
@@ -100,22 +98,10 @@ impl VoronoiModel {
     }
 }
 
-/// The circumcentre of one triangle relative to each of its three corners:
-/// the Voronoi vertex as each of the three cells sees it. Corner 0's entry is
-/// the circumcentre `u` itself; the edge vectors the Jacobian needs are
-/// `b = w[0] - w[1]` and `c = w[0] - w[2]`. Padded to four entries, one
-/// cache line: a corner index (two bits) then needs no bounds check.
-#[derive(Debug, Clone, Copy, Default)]
-#[repr(align(64))]
-struct TriangleFrame {
-    vertex_from: [[f64; 2]; 4],
-}
-
 /// Buffers for [`VoronoiModel::compute`], reused across time steps so the
 /// step does not allocate.
 #[derive(Debug, Clone, Default)]
 pub struct ForceWorkspace {
-    frames: Vec<TriangleFrame>,
     areas: Vec<f64>,
     perimeters: Vec<f64>,
     cell_energy: Vec<f64>,
@@ -139,8 +125,9 @@ impl VoronoiModel {
     /// Energy and forces `F_i = -dE/dr_i` of the current triangulation;
     /// `forces` must have one entry per cell. Returns the energy.
     ///
-    /// Four passes, each a map (so the result is the same for any thread
-    /// count): circumcentres per triangle; per cell, its polygon's area,
+    /// Three passes over the circumcentres that the triangulation keeps
+    /// ([`PeriodicTriangulation::circumcentre_frames`]), each a map (so the
+    /// result is the same for any thread count): per cell, its polygon's area,
     /// perimeter, energy and `dE/dh` at each vertex; per triangle, the
     /// Jacobian pull-back onto its corners; then a gather per cell.
     pub fn compute(
@@ -160,7 +147,6 @@ impl VoronoiModel {
         let fans = tri.fans();
         let slots = fans.corners.len();
         let nt = tri.triangles().len();
-        ws.frames.resize(nt, TriangleFrame::default());
         ws.areas.resize(n, 0.0);
         ws.perimeters.resize(n, 0.0);
         ws.cell_energy.resize(n, 0.0);
@@ -170,31 +156,12 @@ impl VoronoiModel {
         // whole evaluation, never arrays handed between cores pass by pass.
         let threads = parallel(n);
 
-        {
-            let coords = tri.triangle_coordinates();
-            let kernel = |(t, frame): (usize, &mut TriangleFrame)| {
-                let c = &coords[t];
-                let b = [c[1][0] - c[0][0], c[1][1] - c[0][1]];
-                let e = [c[2][0] - c[0][0], c[2][1] - c[0][1]];
-                let u = circumcentre_from_origin(b, e);
-                *frame = TriangleFrame {
-                    vertex_from: [
-                        u,
-                        [u[0] - b[0], u[1] - b[1]],
-                        [u[0] - e[0], u[1] - e[1]],
-                        [0.0; 2],
-                    ],
-                };
-            };
-            for_each_indexed(&mut ws.frames, threads, PARALLEL_GRAIN, kernel);
-        }
-
         // Per cell, with w_s its polygon's vertices relative to its centre:
         // A = 1/2 sum w_s x w_{s+1}, P = sum |w_{s+1} - w_s|, and
         // dA/dh_s = (y_+ - y_-, x_- - x_+)/2,
         // dP/dh_s = unit(w_s - w_-) + unit(w_s - w_+) = units[s-1] - units[s].
         {
-            let frames = &ws.frames;
+            let frames = tri.circumcentre_frames();
             let gradient = DisjointSlices::new(&mut ws.vertex_gradient);
             let areas = DisjointSlices::new(&mut ws.areas);
             let perimeters = DisjointSlices::new(&mut ws.perimeters);
@@ -221,7 +188,20 @@ impl VoronoiModel {
                     ka: model.ka,
                     kp: model.kp,
                 };
-                *energy = polygon_gradient(corners.len(), vertex, cell, g, area, perimeter);
+                let m = corners.len();
+                *energy = if m <= LOCAL_POLYGON {
+                    // Gathered once into a closed loop (`w[m] = w[0]`) on the
+                    // stack: both passes over the polygon then read it there.
+                    let mut w = [[0.0; 2]; LOCAL_POLYGON + 1];
+                    for (s, slot) in w.iter_mut().enumerate().take(m) {
+                        *slot = vertex(s);
+                    }
+                    w[m] = w[0];
+                    polygon_gradient(m, |s| w[s], cell, g, area, perimeter)
+                } else {
+                    let closed = |s: usize| vertex(if s == m { 0 } else { s });
+                    polygon_gradient(m, closed, cell, g, area, perimeter)
+                };
             };
             for_each_indexed(&mut ws.cell_energy, threads, PARALLEL_GRAIN / 8, kernel);
         }
@@ -230,7 +210,7 @@ impl VoronoiModel {
 
         // Through the circumcentre Jacobians onto the three corners of each triangle.
         {
-            let (vertex_gradient, frames) = (&ws.vertex_gradient, &ws.frames);
+            let (vertex_gradient, frames) = (&ws.vertex_gradient, tri.circumcentre_frames());
             let kernel = |(t, out): (usize, &mut [[f64; 2]; 3])| {
                 let slot = fans.slot_of_corner[t];
                 let g0 = vertex_gradient[slot[0] as usize];
@@ -289,6 +269,10 @@ pub(crate) fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(
     }
 }
 
+/// Polygons of up to this many vertices (all but pathological ones: the mean
+/// is six) are gathered onto the stack once instead of read twice.
+const LOCAL_POLYGON: usize = 15;
+
 /// One cell's energy parameters.
 #[derive(Clone, Copy)]
 struct CellTargets {
@@ -299,7 +283,8 @@ struct CellTargets {
 }
 
 /// Area, perimeter and energy of the polygon with vertices `vertex(0..m)`
-/// (relative to the cell centre, counter-clockwise), and `dE/dh_s` into `g`:
+/// (relative to the cell centre, counter-clockwise; `vertex(m)` must be
+/// `vertex(0)`), and `dE/dh_s` into `g`:
 /// `A = 1/2 sum w_s x w_{s+1}`, `P = sum |w_{s+1} - w_s|`,
 /// `dA/dh_s = (y_+ - y_-, x_- - x_+)/2`,
 /// `dP/dh_s = unit(w_s - w_-) + unit(w_s - w_+)`. The edge directions of the
@@ -313,11 +298,12 @@ fn polygon_gradient(
     area: &mut f64,
     perimeter: &mut f64,
 ) -> f64 {
+    let g = &mut g[..m];
     let (mut twice_area, mut length) = (0.0, 0.0);
     let first = vertex(0);
     let mut w = first;
-    for (s, unit) in g.iter_mut().enumerate().take(m) {
-        let next = if s + 1 == m { first } else { vertex(s + 1) };
+    for (s, unit) in g.iter_mut().enumerate() {
+        let next = vertex(s + 1);
         twice_area += w[0] * next[1] - w[1] * next[0];
         let d = [next[0] - w[0], next[1] - w[1]];
         let l = (d[0] * d[0] + d[1] * d[1]).sqrt();
@@ -336,7 +322,7 @@ fn polygon_gradient(
     let (mut before, mut here) = (vertex(m - 1), first);
     let mut unit_before = g[m - 1];
     for s in 0..m {
-        let after = if s + 1 == m { first } else { vertex(s + 1) };
+        let after = vertex(s + 1);
         let unit_here = g[s];
         g[s] = [
             ca * (after[1] - before[1]) + cp * (unit_before[0] - unit_here[0]),

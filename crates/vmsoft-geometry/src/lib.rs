@@ -37,8 +37,8 @@ mod voronoi;
 pub use error::GeometryError;
 pub use periodic_box::{PeriodicBox, GRID_BITS};
 pub use triangulation::{
-    CellFans, EdgeFlip, PeriodicTriangulation, TopologyCounters, TriangulationParts, UpdateReport,
-    NO_CELL,
+    CellFans, CircumcentreFrame, EdgeFlip, PeriodicTriangulation, TopologyCounters,
+    TriangulationParts, UpdateReport, NO_CELL,
 };
 pub use voronoi::{
     circumcentre_from_origin, parallel, DisjointSlices, Tessellation, VoronoiGeometry,

@@ -114,6 +114,19 @@ impl PeriodicBox {
         ([x, y], [kx, ky])
     }
 
+    /// [`Self::wrap`] for a point already on the grid: the same result, with
+    /// a fast path for the common case of a point inside the box (no
+    /// division, no `floor`, which is a libm call on baseline x86-64).
+    #[inline]
+    pub fn wrap_grid_point(&self, p: [f64; 2]) -> ([f64; 2], [i32; 2]) {
+        if p[0] >= 0.0 && p[0] < self.lx && p[1] >= 0.0 && p[1] < self.ly {
+            // `+ 0.0` maps -0.0 to 0.0, as the slow path does.
+            ([p[0] + 0.0, p[1] + 0.0], [0, 0])
+        } else {
+            self.wrap(p)
+        }
+    }
+
     /// The minimum-image form of a separation vector.
     #[inline]
     pub fn minimum_image(&self, d: [f64; 2]) -> [f64; 2] {
@@ -165,6 +178,33 @@ mod tests {
             // An image shift of a grid point is exact: shifting back recovers it.
             let s = wx + 5.0 * b.lx();
             assert_eq!(s - 5.0 * b.lx(), wx);
+        }
+    }
+
+    #[test]
+    fn grid_points_wrap_as_any_point_does() {
+        let b = PeriodicBox::new(1000f64.sqrt(), 7.3).unwrap();
+        let (lx, ly, h) = (b.lx(), b.ly(), b.grid());
+        let xs = [
+            -0.0,
+            0.0,
+            h,
+            lx - h,
+            lx,
+            lx + h,
+            -h,
+            3.0 * lx + 5.0 * h,
+            1.0,
+        ];
+        let ys = [-0.0, 0.0, h, ly - h, ly, -h, -2.0 * ly, 2.5];
+        for &x in &xs {
+            for &y in &ys {
+                let p = [b.snap(x), b.snap(y)];
+                let (fast, fast_k) = b.wrap_grid_point(p);
+                let (slow, slow_k) = b.wrap(p);
+                assert_eq!(fast_k, slow_k, "{p:?}");
+                assert_eq!(fast.map(f64::to_bits), slow.map(f64::to_bits), "{p:?}");
+            }
         }
     }
 

@@ -163,6 +163,10 @@ pub struct PeriodicTriangulation {
     // refreshed with every move and flip, so predicates and circumcentres never
     // gather positions again.
     coords: Vec<[[f64; 2]; 3]>,
+    // The circumcentre of every triangle as its three corners see it, kept
+    // in step with `coords` (computed by the Delaunay sweep of each update,
+    // which needs the same products, and by every flip and rebuild).
+    frames: Vec<CircumcentreFrame>,
     adjacency: Vec<[u32; 3]>,
     vertex_corner: Vec<u32>,
     fans: CellFans,
@@ -248,6 +252,7 @@ impl PeriodicTriangulation {
             triangles: Vec::new(),
             offsets: Vec::new(),
             coords: Vec::new(),
+            frames: Vec::new(),
             adjacency: Vec::new(),
             vertex_corner: Vec::new(),
             fans: CellFans::default(),
@@ -328,6 +333,13 @@ impl PeriodicTriangulation {
     #[inline]
     pub fn triangle_coordinates(&self) -> &[[[f64; 2]; 3]] {
         &self.coords
+    }
+
+    /// The Voronoi vertex of every triangle (its circumcentre) relative to
+    /// each of its corners, for the current positions.
+    #[inline]
+    pub fn circumcentre_frames(&self) -> &[CircumcentreFrame] {
+        &self.frames
     }
 
     /// Position of corner `k` of triangle `t` in the triangle's frame.
@@ -989,6 +1001,9 @@ impl PeriodicTriangulation {
                 b.shifted(self.positions[v[2] as usize], o[2]),
             ]);
         }
+        self.frames.clear();
+        self.frames
+            .extend(self.coords.iter().map(|c| CircumcentreFrame::of(c).0));
     }
 
     /// Adopt the candidate positions, wrap them, and fix the offsets of the
@@ -1014,7 +1029,7 @@ impl PeriodicTriangulation {
                     left[0] - (c[0] - position[0]),
                     left[1] - (c[1] - position[1]),
                 ];
-                (*position, *wrap) = b.wrap(c);
+                (*position, *wrap) = b.wrap_grid_point(c);
                 if *wrap != [0, 0] {
                     any_wrap.store(true, Ordering::Relaxed);
                 }
@@ -1145,15 +1160,21 @@ impl PeriodicTriangulation {
         // corner) order, re-testing, since earlier flips may have changed an
         // edge; edges they make illegal are stacked.
         self.edge_flags.resize(nt, 0);
+        self.frames.resize(nt, CircumcentreFrame::default());
         let any_illegal = AtomicBool::new(false);
         {
             let (coords, adjacency) = (&self.coords, &self.adjacency);
-            let kernel = |(t, flag): (usize, &mut u8)| {
+            let kernel = |(t, (flag, frame)): (usize, (&mut u8, &mut CircumcentreFrame))| {
+                let (new_frame, lifted) = CircumcentreFrame::of(&coords[t]);
+                *frame = new_frame;
                 let mut bits = 0u8;
                 for k in 0..3 {
                     let twin = adjacency[t][k];
-                    if twin > pack(t as u32, k) && edge_illegal(coords, adjacency, t, k) {
-                        bits |= 1 << k;
+                    if twin > pack(t as u32, k) {
+                        let (t2, k2) = unpack(twin);
+                        if lifted.contains_far_apex(coords, t, k, t2 as usize, k2) {
+                            bits |= 1 << k;
+                        }
                     }
                 }
                 if bits != 0 {
@@ -1164,11 +1185,16 @@ impl PeriodicTriangulation {
             if parallel(self.positions.len()) {
                 self.edge_flags
                     .par_iter_mut()
+                    .zip(self.frames.par_iter_mut())
                     .enumerate()
                     .with_min_len(PARALLEL_GRAIN)
                     .for_each(kernel);
             } else {
-                self.edge_flags.iter_mut().enumerate().for_each(kernel);
+                self.edge_flags
+                    .iter_mut()
+                    .zip(self.frames.iter_mut())
+                    .enumerate()
+                    .for_each(kernel);
             }
         }
         // Most steps flag nothing: then the serial scan is skipped.
@@ -1232,6 +1258,8 @@ impl PeriodicTriangulation {
         let s_offset = add_offset(self.offsets[t2][k2], frame);
         self.coords[t] = [r, p, s];
         self.coords[t2] = [r, s, q];
+        self.frames[t] = CircumcentreFrame::of(&self.coords[t]).0;
+        self.frames[t2] = CircumcentreFrame::of(&self.coords[t2]).0;
         let (cr, cp, cq) = (v[k], v[next(k)], v[prev(k)]);
         let cs = self.triangles[t2][k2];
         let (or, op, oq) = (o[k], o[next(k)], o[prev(k)]);
@@ -1294,6 +1322,9 @@ impl PeriodicTriangulation {
                 if d != [e[0] - a[0], e[1] - a[1]] {
                     return Err(format!("triangle {t}: stored coordinates are stale"));
                 }
+            }
+            if self.frames.get(t) != Some(&CircumcentreFrame::of(&stored).0) {
+                return Err(format!("triangle {t}: stored circumcentre is stale"));
             }
             if o <= 0.0 {
                 return Err(format!("triangle {t} is not counter-clockwise ({o})"));
@@ -1360,6 +1391,113 @@ fn edge_illegal(coords: &[[[f64; 2]; 3]], adjacency: &[[u32; 3]], t: usize, k: u
     in_circle_perturbed(r, p, q, s)
 }
 
+/// The Voronoi vertex of one triangle (its circumcentre `u`) relative to
+/// each corner: `vertex_from[k] = u - (corner k - corner 0)`, so entry 0 is
+/// `u` itself. Padded to four entries, one cache line, so that a corner
+/// index (two bits) needs no bounds check.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(align(64))]
+pub struct CircumcentreFrame {
+    /// The circumcentre relative to corners 0, 1, 2 (entry 3 is padding).
+    pub vertex_from: [[f64; 2]; 4],
+}
+
+/// What the in-circle filter needs of a triangle with corner 0 at the
+/// origin and corners `b`, `c`: the circumcentre's numerator
+/// `N = (c_y |b|^2 - b_y |c|^2, b_x |c|^2 - c_x |b|^2)`, the half
+/// determinant `Dh = b_x c_y - b_y c_x` (`u = N / (2 Dh)`), and the
+/// magnitudes that bound their rounding errors.
+#[derive(Clone, Copy)]
+struct LiftedTriangle {
+    corner0: [f64; 2],
+    numerator: [f64; 2],
+    half_det: f64,
+    numerator_scale: [f64; 2],
+    half_det_scale: f64,
+}
+
+/// Rounding-error bound of [`LiftedTriangle::contains_far_apex`]'s
+/// determinant, relative to its permanent: the first-order bound is
+/// `7 eps P` (see there); the margin covers the rounding of `P` itself.
+const LIFTED_ERRBOUND: f64 = (12.0 + 128.0 * f64::EPSILON) * f64::EPSILON;
+
+impl CircumcentreFrame {
+    /// The frame of a triangle with corner coordinates `c`, with the
+    /// products it shares with the in-circle filter. The arithmetic is that
+    /// of [`crate::circumcentre_from_origin`], operation for operation.
+    #[inline]
+    fn of(c: &[[f64; 2]; 3]) -> (Self, LiftedTriangle) {
+        let b = [c[1][0] - c[0][0], c[1][1] - c[0][1]];
+        let e = [c[2][0] - c[0][0], c[2][1] - c[0][1]];
+        let bb = b[0] * b[0] + b[1] * b[1];
+        let ee = e[0] * e[0] + e[1] * e[1];
+        let half_det = b[0] * e[1] - b[1] * e[0];
+        let inv_d = 0.5 / half_det;
+        let numerator = [e[1] * bb - b[1] * ee, b[0] * ee - e[0] * bb];
+        let u = [numerator[0] * inv_d, numerator[1] * inv_d];
+        let frame = Self {
+            vertex_from: [
+                u,
+                [u[0] - b[0], u[1] - b[1]],
+                [u[0] - e[0], u[1] - e[1]],
+                [0.0; 2],
+            ],
+        };
+        let lifted = LiftedTriangle {
+            corner0: c[0],
+            numerator,
+            half_det,
+            numerator_scale: [
+                e[1].abs() * bb + b[1].abs() * ee,
+                b[0].abs() * ee + e[0].abs() * bb,
+            ],
+            half_det_scale: (b[0] * e[1]).abs() + (b[1] * e[0]).abs(),
+        };
+        (frame, lifted)
+    }
+}
+
+impl LiftedTriangle {
+    /// Whether the far apex across edge `k` of `t` (corner `k2` of `t2`)
+    /// lies inside `t`'s circumcircle: the exact perturbed in-circle test,
+    /// with a cheaper filter in front of it.
+    ///
+    /// With corner 0 at the origin and `s` the apex, the in-circle
+    /// determinant is `det = |s|^2 Dh - s . N` (negative inside, since
+    /// `u = N / (2 Dh)` and `|s - u|^2 < |u|^2`). All inputs are exact grid
+    /// differences; to first order in `eps` its computed value is within
+    /// `7 eps (|s|^2 |Dh|~ + |s_x| |N_x|~ + |s_y| |N_y|~)`, the `~` being
+    /// the sums of absolute values of the products. A certified sign is the
+    /// exact sign, so the answer equals [`in_circle_perturbed`]'s, which
+    /// decides the rest.
+    #[inline]
+    fn contains_far_apex(
+        &self,
+        coords: &[[[f64; 2]; 3]],
+        t: usize,
+        k: usize,
+        t2: usize,
+        k2: usize,
+    ) -> bool {
+        let quad = quad_points(coords, t, k, t2, k2);
+        let s = [quad[3][0] - self.corner0[0], quad[3][1] - self.corner0[1]];
+        let ss = s[0] * s[0] + s[1] * s[1];
+        let det = ss * self.half_det - (s[0] * self.numerator[0] + s[1] * self.numerator[1]);
+        let permanent = ss * self.half_det_scale
+            + s[0].abs() * self.numerator_scale[0]
+            + s[1].abs() * self.numerator_scale[1];
+        let bound = LIFTED_ERRBOUND * permanent;
+        if det > bound {
+            false
+        } else if -det > bound {
+            true
+        } else {
+            let [r, p, q, apex] = quad;
+            in_circle_perturbed(r, p, q, apex)
+        }
+    }
+}
+
 /// The corner opposite edge `k` of `t`, the edge itself, and the far apex
 /// (corner `k2` of `t2`) across it, all in `t`'s coordinate frame:
 /// `(r, p, q, s)`. Frames differ by an exact lattice vector, read off `p`.
@@ -1411,6 +1549,85 @@ fn walk_fan(first: u32, adjacency: &[[u32; 3]], row: &mut [u32]) -> Option<usize
         current = pack(t2, next(k2));
         if current == first {
             return Some(count);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// Triangle 0 = `c`, triangle 1 across its edge 0 with the far apex
+    /// `apex`, stored in a frame shifted by `shift` (as periodic frames are).
+    fn quad_of(c: [[f64; 2]; 3], apex: [f64; 2], shift: [f64; 2]) -> Vec<[[f64; 2]; 3]> {
+        let moved = |p: [f64; 2]| [p[0] + shift[0], p[1] + shift[1]];
+        vec![c, [moved(apex), moved(c[2]), moved(c[1])]]
+    }
+
+    fn agrees(coords: &[[[f64; 2]; 3]]) -> bool {
+        let (_, lifted) = CircumcentreFrame::of(&coords[0]);
+        let filtered = lifted.contains_far_apex(coords, 0, 0, 1, 0);
+        let [r, p, q, s] = quad_points(coords, 0, 0, 1, 0);
+        filtered == in_circle_perturbed(r, p, q, s)
+    }
+
+    #[test]
+    fn lifted_filter_agrees_with_the_exact_predicate() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        // Grid coordinates, as the triangulation stores them.
+        let grid = |x: f64| (x * 2f64.powi(40)).round() / 2f64.powi(40);
+        let mut near = 0;
+        for trial in 0..200_000 {
+            let mut corner = || {
+                [
+                    grid(rng.random::<f64>() * 3.0),
+                    grid(rng.random::<f64>() * 3.0),
+                ]
+            };
+            let mut c = [corner(), corner(), corner()];
+            if orient2d(c[0], c[1], c[2]) <= 0.0 {
+                c.swap(1, 2);
+            }
+            if orient2d(c[0], c[1], c[2]) <= 0.0 {
+                continue;
+            }
+            let (centre, radius) = circumcircle(c[0], c[1], c[2]);
+            // Half the apexes within a few grid steps of the circle, where
+            // the filter must hand over to the exact test.
+            let angle = rng.random::<f64>() * std::f64::consts::TAU;
+            let offset = if trial % 2 == 0 {
+                near += 1;
+                (rng.random::<f64>() - 0.5) * 1e-11
+            } else {
+                (rng.random::<f64>() - 0.5) * radius
+            };
+            let r = radius + offset;
+            let apex = [
+                grid(centre[0] + r * angle.cos()),
+                grid(centre[1] + r * angle.sin()),
+            ];
+            let shift = [8.0 * f64::from(trial % 3), -4.0 * f64::from(trial % 2)];
+            assert!(
+                agrees(&quad_of(c, apex, shift)),
+                "trial {trial}: {c:?} {apex:?}"
+            );
+        }
+        assert!(near > 50_000);
+    }
+
+    #[test]
+    fn lifted_filter_on_cocircular_lattices() {
+        // Unit square and regular-hexagon neighbours: the exact determinant is
+        // zero and the perturbation decides, through any periodic frame.
+        let square = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]];
+        let h = 3f64.sqrt() / 2.0;
+        let grid = |x: f64| (x * 2f64.powi(46)).round() / 2f64.powi(46);
+        let hexagon = [[0.0, 0.0], [1.0, 0.0], [0.5, grid(h)]];
+        for shift in [[0.0, 0.0], [16.0, 0.0], [-8.0, 32.0]] {
+            assert!(agrees(&quad_of(square, [0.0, 1.0], shift)));
+            assert!(agrees(&quad_of(hexagon, [1.5, grid(h)], shift)));
+            assert!(agrees(&quad_of(hexagon, [0.5, -grid(h)], shift)));
         }
     }
 }

@@ -62,6 +62,7 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
     {
         let e = |what: &str| h5err(&tmp, what);
         let file = File::create(&tmp).map_err(e("cannot create checkpoint"))?;
+        crate::close_on_exec(&file);
         let s = &checkpoint.state;
         let t = &s.triangulation;
         write_text_attr(&file, &tmp, "scene", &checkpoint.scene)?;
@@ -111,6 +112,7 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
         return Err(format_err(path, "no checkpoint file"));
     }
     let file = File::open(path).map_err(h5err(path, "cannot open checkpoint (truncated?)"))?;
+    crate::close_on_exec(&file);
     let scalar = |name: &str| -> Result<u64, IoError> {
         file.attr(name)
             .and_then(|a| a.read_scalar::<u64>())

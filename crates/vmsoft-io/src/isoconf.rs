@@ -77,6 +77,7 @@ pub fn write_isoconf(path: &Path, iso: &Isoconf) -> Result<(), IoError> {
     {
         let e = |what: &str| h5err(&tmp, what);
         let file = File::create(&tmp).map_err(e("cannot create isoconf file"))?;
+        crate::close_on_exec(&file);
         write_text_attr(&file, &tmp, "format", ISOCONF_FORMAT)?;
         write_text_attr(&file, &tmp, "vmsoft_version", VMSOFT_VERSION)?;
         write_text_attr(&file, &tmp, "source", &iso.source)?;
@@ -138,6 +139,7 @@ pub fn read_isoconf(path: &Path) -> Result<Isoconf, IoError> {
         return Err(format_err(path, "no such file"));
     }
     let file = File::open(path).map_err(h5err(path, "cannot open (not HDF5, or truncated?)"))?;
+    crate::close_on_exec(&file);
     let text = |name: &str| -> Result<String, IoError> {
         file.attr(name)
             .and_then(|a| a.read_scalar::<VarLenUnicode>())

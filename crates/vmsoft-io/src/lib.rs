@@ -63,3 +63,33 @@ pub(crate) fn format_err(path: &std::path::Path, message: impl Into<String>) -> 
 
 /// Version of this crate, stored in every file.
 pub const VMSOFT_VERSION: &str = env!("CARGO_PKG_VERSION");
+
+/// Mark an open HDF5 file's descriptor close-on-exec.
+///
+/// HDF5 opens files without `O_CLOEXEC`, so a process spawned while a file is
+/// open (by another thread, or by a Python user's `subprocess`) inherits the
+/// descriptor and, with it, HDF5's `flock`: until that child exits, nobody
+/// can open the file ("unable to lock file, errno = 11"). Seen as a 1-in-40
+/// failure of the CLI tests, whose threads read checkpoints while others
+/// spawn runs.
+pub(crate) fn close_on_exec(file: &hdf5::File) {
+    #[cfg(unix)]
+    hdf5::sync::sync(|| {
+        let mut handle: *mut std::ffi::c_void = std::ptr::null_mut();
+        // SAFETY: `file` is an open file; for the default (sec2) driver the
+        // handle points at its `int` descriptor, which stays open while
+        // `file` lives.
+        unsafe {
+            if hdf5_sys::h5f::H5Fget_vfd_handle(file.id(), hdf5_sys::h5p::H5P_DEFAULT, &mut handle)
+                >= 0
+                && !handle.is_null()
+            {
+                let fd = *(handle as *const libc::c_int);
+                let flags = libc::fcntl(fd, libc::F_GETFD);
+                if flags >= 0 {
+                    libc::fcntl(fd, libc::F_SETFD, flags | libc::FD_CLOEXEC);
+                }
+            }
+        }
+    });
+}

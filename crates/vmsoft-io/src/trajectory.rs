@@ -109,6 +109,7 @@ impl TrajectoryWriter {
             };
             h5err(path, &format!("cannot create the trajectory{hint}"))(x)
         })?;
+        crate::close_on_exec(&file);
         let n = header.n;
         write_text_attr(&file, path, "vmsoft_version", VMSOFT_VERSION)?;
         write_text_attr(&file, path, "scene", &header.scene)?;
@@ -231,6 +232,7 @@ impl TrajectoryWriter {
         let (n, record, dt) = (reader.n, reader.record, reader.dt);
         drop(reader);
         let file = File::open_rw(path).map_err(h5err(path, "cannot reopen the trajectory"))?;
+        crate::close_on_exec(&file);
         let mut writer = Self {
             path: path.to_path_buf(),
             file,
@@ -509,6 +511,7 @@ impl Trajectory {
             path,
             "cannot open as HDF5 (truncated or not an HDF5 file?)",
         ))?;
+        crate::close_on_exec(&file);
         let attr = |name: &str| {
             file.attr(name).map_err(|_| {
                 format_err(
