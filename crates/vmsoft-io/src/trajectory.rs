@@ -207,8 +207,7 @@ impl TrajectoryWriter {
         })
     }
 
-    /// Reopen a trajectory to continue it after a checkpoint, dropping any
-    /// frame and event written after the checkpoint was taken; `pending` are
+    /// Reopen a trajectory to continue it after a checkpoint; `pending` are
     /// the checkpoint's events not yet in the file, `steps_done` the
     /// checkpoint's step.
     pub fn reopen(
@@ -233,6 +232,11 @@ impl TrajectoryWriter {
         drop(reader);
         let file = File::open_rw(path).map_err(h5err(path, "cannot reopen the trajectory"))?;
         crate::close_on_exec(&file);
+        // Frames and events written after the checkpoint stay: the resumed
+        // run rewrites them in place with the same values. Datasets are never
+        // shrunk, because a kill in the middle of the flush after a shrink
+        // can lose the chunk-index entry of a frame the checkpoint counts
+        // (seen: 2 in 75 kill-and-resume trials under load).
         let mut writer = Self {
             path: path.to_path_buf(),
             file,
@@ -244,7 +248,6 @@ impl TrajectoryWriter {
             pending,
             t1_complete: None,
         };
-        writer.truncate()?;
         if record.t1 {
             // Events after the checkpoint were dropped: so is their claim.
             let complete = writer.pending.first().map_or(steps_done, |e| e.step);
@@ -276,23 +279,77 @@ impl TrajectoryWriter {
             .map_err(h5err(&self.path, &format!("dataset {name}")))
     }
 
-    fn truncate(&self) -> Result<(), IoError> {
+    /// After a resume: check that the file still holds every frame and T1
+    /// chunk that the checkpoint counts, and, if `expected_steps` is given,
+    /// that frame `f` is of step `expected_steps[f]`.
+    ///
+    /// HDF5 does not protect a file against a kill in the middle of a flush:
+    /// the chunk index can lose an entry of an earlier frame, which then reads
+    /// as zeros. Each frame is one chunk, so a lost frame shows as a missing
+    /// chunk. Errors name the first damaged frame.
+    pub fn check_after_resume(&self, expected_steps: Option<&[u64]>) -> Result<(), IoError> {
+        let damaged = |what: String| {
+            format_err(
+                &self.path,
+                format!(
+                    "{what}: the run was killed in the middle of an HDF5 write, which HDF5 \
+                     does not protect the file against; start again with --force"
+                ),
+            )
+        };
         for name in self.frame_datasets() {
-            let ds = self.dataset(&format!("frames/{name}"))?;
-            let mut shape = ds.shape();
-            shape[0] = self.frames;
-            ds.resize(shape)
-                .map_err(h5err(&self.path, "truncate frames"))?;
-        }
-        if self.record.t1 {
-            for name in ["step", "time", "cells"] {
-                let ds = self.dataset(&format!("t1/{name}"))?;
-                let mut shape = ds.shape();
-                shape[0] = self.events;
-                ds.resize(shape).map_err(h5err(&self.path, "truncate t1"))?;
+            let name = format!("frames/{name}");
+            if let Some(missing) = self.first_missing_chunk(&name, self.frames, CHUNK_FRAMES)? {
+                return Err(damaged(format!("frame {missing} of {name} is gone")));
             }
         }
-        self.file.flush().map_err(h5err(&self.path, "flush"))
+        if self.record.t1 {
+            for name in ["t1/step", "t1/time", "t1/cells"] {
+                if let Some(missing) = self.first_missing_chunk(name, self.events, CHUNK_EVENTS)? {
+                    return Err(damaged(format!("T1 event {missing} of {name} is gone")));
+                }
+            }
+        }
+        if let Some(expected) = expected_steps {
+            let steps: Vec<i64> = self
+                .dataset("frames/step")?
+                .read_slice_1d(0..self.frames)
+                .map_err(|e| damaged(format!("frames/step cannot be read ({e})")))?
+                .to_vec();
+            for (f, (&got, &want)) in steps.iter().zip(expected).enumerate() {
+                if u64::try_from(got).ok() != Some(want) {
+                    return Err(damaged(format!(
+                        "frame {f} reads step {got} where the scene's schedule has {want}"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The first of the leading `len` entries of dataset `name` (chunks of
+    /// `chunk` entries along the first axis) whose chunk is not in the file,
+    /// if any; `None` too if this HDF5 cannot list chunks.
+    fn first_missing_chunk(
+        &self,
+        name: &str,
+        len: usize,
+        chunk: usize,
+    ) -> Result<Option<usize>, IoError> {
+        let ds = self.dataset(name)?;
+        let Some(count) = ds.num_chunks() else {
+            return Ok(None);
+        };
+        let mut present = vec![false; len.div_ceil(chunk)];
+        for index in 0..count {
+            let Some(info) = ds.chunk_info(index) else {
+                return Ok(None);
+            };
+            if let Some(slot) = present.get_mut(info.offset[0] as usize / chunk) {
+                *slot = true;
+            }
+        }
+        Ok(present.iter().position(|&p| !p).map(|c| c * chunk))
     }
 
     /// Frames written so far.
@@ -310,12 +367,16 @@ impl TrajectoryWriter {
         let f = self.frames;
         let n = self.n;
         let err = |what: &str| h5err(&self.path, what);
+        // Grown, never shrunk: after a resume, frame `f` may already be
+        // there (from the killed run) and is overwritten with the same values.
         let grow = |name: &str| -> Result<Dataset, IoError> {
             let ds = self.dataset(&format!("frames/{name}"))?;
             let mut shape = ds.shape();
-            shape[0] = f + 1;
-            ds.resize(shape)
-                .map_err(h5err(&self.path, &format!("grow frames/{name}")))?;
+            if shape[0] < f + 1 {
+                shape[0] = f + 1;
+                ds.resize(shape)
+                    .map_err(h5err(&self.path, &format!("grow frames/{name}")))?;
+            }
             Ok(ds)
         };
         grow("step")?
@@ -446,16 +507,25 @@ impl TrajectoryWriter {
             .flat_map(|e| [e.lost[0], e.lost[1], e.gained[0], e.gained[1]])
             .map(|c| if c == u32::MAX { -1 } else { c as i32 })
             .collect();
-        let ds = self.dataset("t1/step")?;
-        ds.resize(e1).map_err(err("grow t1/step"))?;
+        // Grown, never shrunk (as frames are): after a resume the events from
+        // `e0` on may already be there and are overwritten with the same values.
+        let grown = |name: &str| -> Result<Dataset, IoError> {
+            let ds = self.dataset(name)?;
+            let mut shape = ds.shape();
+            if shape[0] < e1 {
+                shape[0] = e1;
+                ds.resize(shape)
+                    .map_err(h5err(&self.path, &format!("grow {name}")))?;
+            }
+            Ok(ds)
+        };
+        let ds = grown("t1/step")?;
         ds.write_slice(ArrayView1::from(&steps[..]), e0..e1)
             .map_err(err("write t1/step"))?;
-        let ds = self.dataset("t1/time")?;
-        ds.resize(e1).map_err(err("grow t1/time"))?;
+        let ds = grown("t1/time")?;
         ds.write_slice(ArrayView1::from(&times[..]), e0..e1)
             .map_err(err("write t1/time"))?;
-        let ds = self.dataset("t1/cells")?;
-        ds.resize((e1, 4)).map_err(err("grow t1/cells"))?;
+        let ds = grown("t1/cells")?;
         let v = ArrayView2::from_shape((events.len(), 4), &cells[..]).expect("shape");
         ds.write_slice(v, (e0..e1, ..))
             .map_err(err("write t1/cells"))?;
@@ -557,8 +627,32 @@ impl Trajectory {
         let len = |name: &str| -> Result<usize, IoError> {
             Ok(file.dataset(name).map_err(h5err(path, name))?.shape()[0])
         };
-        let frames = len("frames/step")?;
-        let events = if record.t1 { len("t1/step")? } else { 0 };
+        // A run killed in the middle of writing a frame (or event chunk) can
+        // leave one dataset a frame longer than another: the shortest counts.
+        let mut frame_sets = vec!["frames/step", "frames/time"];
+        if record.positions {
+            frame_sets.extend(["frames/positions", "frames/images"]);
+        }
+        for (on, name) in [
+            (record.polarization, "frames/polarization"),
+            (record.energy, "frames/energy"),
+            (record.shape_index, "frames/shape_index"),
+        ] {
+            if on {
+                frame_sets.push(name);
+            }
+        }
+        let shortest = |names: &[&str]| -> Result<usize, IoError> {
+            names
+                .iter()
+                .try_fold(usize::MAX, |m, name| Ok(m.min(len(name)?)))
+        };
+        let frames = shortest(&frame_sets)?;
+        let events = if record.t1 {
+            shortest(&["t1/step", "t1/time", "t1/cells"])?
+        } else {
+            0
+        };
         let t1_complete_steps = file
             .attr(T1_COMPLETE_ATTR)
             .ok()
@@ -591,11 +685,24 @@ impl Trajectory {
         self.events
     }
 
+    /// A whole frame or T1 dataset, cut to [`Self::n_frames`] or
+    /// [`Self::t1_len`] entries (a killed run can leave one a frame longer).
     fn read<T: hdf5::H5Type>(&self, name: &str) -> Result<Vec<T>, IoError> {
-        self.file
+        let len = if name.starts_with("t1/") {
+            self.events
+        } else {
+            self.frames
+        };
+        let ds = self
+            .file
             .dataset(name)
-            .and_then(|d| d.read_raw::<T>())
-            .map_err(h5err(&self.path, &format!("read {name}")))
+            .map_err(h5err(&self.path, &format!("read {name}")))?;
+        let width: usize = ds.shape()[1..].iter().product();
+        let mut values = ds
+            .read_raw::<T>()
+            .map_err(h5err(&self.path, &format!("read {name}")))?;
+        values.truncate(len * width);
+        Ok(values)
     }
 
     /// Step of every frame.

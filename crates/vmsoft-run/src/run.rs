@@ -188,6 +188,12 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         .iter()
         .map(|s| s + equilibrate)
         .collect();
+    if options.resume {
+        // A minimisation's frames are its start and its end, not a schedule.
+        let schedule = (scene.dynamics.kind != Kind::Minimize)
+            .then(|| &frame_steps[..writer.frames_written().min(frame_steps.len())]);
+        writer.check_after_resume(schedule)?;
+    }
     let mut next_frame = writer.frames_written();
     let first_step = sim.step_count();
     let write_frame = |sim: &Simulation, writer: &mut TrajectoryWriter| -> Result<(), RunError> {

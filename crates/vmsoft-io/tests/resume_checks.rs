@@ -1,0 +1,129 @@
+//! A trajectory damaged by a kill during an HDF5 flush is refused on resume,
+//! with the first damaged frame named.
+
+use std::path::Path;
+use vmsoft_io::{Frame, Header, Record, Trajectory, TrajectoryWriter};
+
+fn record(t1: bool) -> Record {
+    Record {
+        positions: true,
+        polarization: false,
+        energy: true,
+        shape_index: false,
+        t1,
+    }
+}
+
+const POSITIONS: [[f64; 2]; 4] = [[0.5, 0.5], [1.5, 0.5], [0.5, 1.5], [1.5, 1.5]];
+
+fn frame(step: u64) -> Frame<'static> {
+    Frame {
+        step,
+        time: step as f64 * 0.01,
+        positions: &POSITIONS,
+        images: &[[0, 0]; 4],
+        polarization: None,
+        energy: Some(1.0),
+        shape_index: None,
+    }
+}
+
+/// A trajectory of 4 cells with frames at steps 0, 10, 20.
+fn three_frames(path: &Path) {
+    let header = Header {
+        scene: "[system]\nn = 4\n".into(),
+        n: 4,
+        box_size: [2.0, 2.0],
+        dt: 0.01,
+        effective_temperature: 0.0,
+    };
+    let mut w = TrajectoryWriter::create(path, &header, record(false)).unwrap();
+    for step in [0u64, 10, 20] {
+        w.write_frame(&frame(step)).unwrap();
+    }
+}
+
+fn reopen(path: &Path) -> TrajectoryWriter {
+    TrajectoryWriter::reopen(path, 3, 0, Vec::new(), 25).unwrap()
+}
+
+#[test]
+fn an_intact_file_passes() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    reopen(&path)
+        .check_after_resume(Some(&[0, 10, 20]))
+        .unwrap();
+}
+
+#[test]
+fn a_frame_whose_chunk_was_lost_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    {
+        // Shrinking frees the last chunk and growing back leaves it
+        // unallocated: it reads as the fill value 0, as a kill left it.
+        let file = hdf5::File::open_rw(&path).unwrap();
+        let ds = file.dataset("frames/step").unwrap();
+        ds.resize(2).unwrap();
+        ds.resize(3).unwrap();
+    }
+    let err = reopen(&path)
+        .check_after_resume(Some(&[0, 10, 20]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("frame 2 of frames/step is gone") && err.contains("--force"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_frame_of_the_wrong_step_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    let err = reopen(&path)
+        .check_after_resume(Some(&[0, 10, 30]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("frame 2 reads step 20 where the scene's schedule has 30"),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_resume_rewrites_later_frames_in_place_and_never_shrinks() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    // A checkpoint taken after two frames: the third stays in the file
+    // until the resumed run writes it again.
+    let mut w = TrajectoryWriter::reopen(&path, 2, 0, Vec::new(), 15).unwrap();
+    w.check_after_resume(Some(&[0, 10])).unwrap();
+    assert_eq!(Trajectory::open(&path).unwrap().n_frames(), 3);
+    w.write_frame(&frame(20)).unwrap();
+    w.write_frame(&frame(30)).unwrap();
+    drop(w);
+    let t = Trajectory::open(&path).unwrap();
+    assert_eq!(t.steps().unwrap(), [0, 10, 20, 30]);
+    assert_eq!(t.positions(-1).unwrap(), POSITIONS);
+}
+
+#[test]
+fn readers_count_the_shortest_frame_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    {
+        // As a kill between growing `step` and growing `positions` leaves it.
+        let file = hdf5::File::open_rw(&path).unwrap();
+        file.dataset("frames/step").unwrap().resize(4).unwrap();
+    }
+    let t = Trajectory::open(&path).unwrap();
+    assert_eq!(t.n_frames(), 3);
+    assert_eq!(t.steps().unwrap(), [0, 10, 20]);
+}
