@@ -207,7 +207,8 @@ impl TrajectoryWriter {
         })
     }
 
-    /// Reopen a trajectory to continue it after a checkpoint; `pending` are
+    /// Reopen a trajectory to continue it after a checkpoint, dropping any
+    /// frame and event written after the checkpoint was taken; `pending` are
     /// the checkpoint's events not yet in the file, `steps_done` the
     /// checkpoint's step.
     pub fn reopen(
@@ -232,11 +233,6 @@ impl TrajectoryWriter {
         drop(reader);
         let file = File::open_rw(path).map_err(h5err(path, "cannot reopen the trajectory"))?;
         crate::close_on_exec(&file);
-        // Frames and events written after the checkpoint stay: the resumed
-        // run rewrites them in place with the same values. Datasets are never
-        // shrunk, because a kill in the middle of the flush after a shrink
-        // can lose the chunk-index entry of a frame the checkpoint counts
-        // (seen: 2 in 75 kill-and-resume trials under load).
         let mut writer = Self {
             path: path.to_path_buf(),
             file,
@@ -248,6 +244,7 @@ impl TrajectoryWriter {
             pending,
             t1_complete: None,
         };
+        writer.truncate()?;
         if record.t1 {
             // Events after the checkpoint were dropped: so is their claim.
             let complete = writer.pending.first().map_or(steps_done, |e| e.step);
@@ -277,6 +274,25 @@ impl TrajectoryWriter {
         self.file
             .dataset(name)
             .map_err(h5err(&self.path, &format!("dataset {name}")))
+    }
+
+    fn truncate(&self) -> Result<(), IoError> {
+        for name in self.frame_datasets() {
+            let ds = self.dataset(&format!("frames/{name}"))?;
+            let mut shape = ds.shape();
+            shape[0] = self.frames;
+            ds.resize(shape)
+                .map_err(h5err(&self.path, "truncate frames"))?;
+        }
+        if self.record.t1 {
+            for name in ["step", "time", "cells"] {
+                let ds = self.dataset(&format!("t1/{name}"))?;
+                let mut shape = ds.shape();
+                shape[0] = self.events;
+                ds.resize(shape).map_err(h5err(&self.path, "truncate t1"))?;
+            }
+        }
+        self.file.flush().map_err(h5err(&self.path, "flush"))
     }
 
     /// After a resume: check that the file still holds every frame and T1
@@ -367,8 +383,6 @@ impl TrajectoryWriter {
         let f = self.frames;
         let n = self.n;
         let err = |what: &str| h5err(&self.path, what);
-        // Grown, never shrunk: after a resume, frame `f` may already be
-        // there (from the killed run) and is overwritten with the same values.
         let grow = |name: &str| -> Result<Dataset, IoError> {
             let ds = self.dataset(&format!("frames/{name}"))?;
             let mut shape = ds.shape();
@@ -507,8 +521,6 @@ impl TrajectoryWriter {
             .flat_map(|e| [e.lost[0], e.lost[1], e.gained[0], e.gained[1]])
             .map(|c| if c == u32::MAX { -1 } else { c as i32 })
             .collect();
-        // Grown, never shrunk (as frames are): after a resume the events from
-        // `e0` on may already be there and are overwritten with the same values.
         let grown = |name: &str| -> Result<Dataset, IoError> {
             let ds = self.dataset(name)?;
             let mut shape = ds.shape();

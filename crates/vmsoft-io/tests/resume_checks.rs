@@ -96,15 +96,15 @@ fn a_frame_of_the_wrong_step_is_named() {
 }
 
 #[test]
-fn a_resume_rewrites_later_frames_in_place_and_never_shrinks() {
+fn a_resume_drops_the_frames_after_its_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("t.h5");
     three_frames(&path);
-    // A checkpoint taken after two frames: the third stays in the file
-    // until the resumed run writes it again.
+    // A checkpoint taken after two frames: the third is dropped and written
+    // again by the resumed run.
     let mut w = TrajectoryWriter::reopen(&path, 2, 0, Vec::new(), 15).unwrap();
     w.check_after_resume(Some(&[0, 10])).unwrap();
-    assert_eq!(Trajectory::open(&path).unwrap().n_frames(), 3);
+    assert_eq!(Trajectory::open(&path).unwrap().n_frames(), 2);
     w.write_frame(&frame(20)).unwrap();
     w.write_frame(&frame(30)).unwrap();
     drop(w);
