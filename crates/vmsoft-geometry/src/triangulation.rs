@@ -1323,7 +1323,9 @@ impl PeriodicTriangulation {
                     return Err(format!("triangle {t}: stored coordinates are stale"));
                 }
             }
-            if self.frames.get(t) != Some(&CircumcentreFrame::of(&stored).0) {
+            // Compared bit for bit: a degenerate triangle's frame may be NaN.
+            let bits = |f: &CircumcentreFrame| f.vertex_from.map(|v| v.map(f64::to_bits));
+            if self.frames.get(t).map(bits) != Some(bits(&CircumcentreFrame::of(&stored).0)) {
                 return Err(format!("triangle {t}: stored circumcentre is stale"));
             }
             if o <= 0.0 {
@@ -1419,7 +1421,10 @@ struct LiftedTriangle {
 /// Rounding-error bound of [`LiftedTriangle::contains_far_apex`]'s
 /// determinant, relative to its permanent: the first-order bound is
 /// `7 eps P` (see there); the margin covers the rounding of `P` itself.
-const LIFTED_ERRBOUND: f64 = (12.0 + 128.0 * f64::EPSILON) * f64::EPSILON;
+const LIFTED_ERRBOUND: f64 = (12.0 + 128.0 * UNIT_ROUNDOFF) * UNIT_ROUNDOFF;
+
+/// `eps = 2^-53`, the relative rounding error of one operation.
+const UNIT_ROUNDOFF: f64 = f64::EPSILON * 0.5;
 
 impl CircumcentreFrame {
     /// The frame of a triangle with corner coordinates `c`, with the

@@ -69,10 +69,18 @@ pub const VMSOFT_VERSION: &str = env!("CARGO_PKG_VERSION");
 /// HDF5 opens files without `O_CLOEXEC`, so a process spawned while a file is
 /// open (by another thread, or by a Python user's `subprocess`) inherits the
 /// descriptor and, with it, HDF5's `flock`: until that child exits, nobody
-/// can open the file ("unable to lock file, errno = 11"). Seen as a 1-in-40
+/// can open the file ("unable to lock file, errno = 11"). Seen as a rare
 /// failure of the CLI tests, whose threads read checkpoints while others
 /// spawn runs.
 pub(crate) fn close_on_exec(file: &hdf5::File) {
+    // Only the default (sec2) driver's handle is an `int` descriptor.
+    let sec2 = matches!(
+        file.access_plist().and_then(|p| p.get_driver()),
+        Ok(hdf5::file::FileDriver::Sec2)
+    );
+    if !sec2 {
+        return;
+    }
     #[cfg(unix)]
     hdf5::sync::sync(|| {
         let mut handle: *mut std::ffi::c_void = std::ptr::null_mut();
@@ -92,4 +100,27 @@ pub(crate) fn close_on_exec(file: &hdf5::File) {
             }
         }
     });
+}
+
+/// Whether the chunk of `dataset` that starts at `offset` is in the file:
+/// `Some(false)` if the chunk index has no entry for it (it would read as
+/// the fill value), `None` if the index cannot be read (a damaged file).
+/// One lookup in the index (`H5Dget_chunk_info_by_coord`), so checking every
+/// frame of a long run stays cheap.
+pub(crate) fn chunk_is_stored(dataset: &hdf5::Dataset, offset: &[u64]) -> Option<bool> {
+    hdf5::sync::sync(|| {
+        let (mut filter_mask, mut address, mut size) = (0, 0, 0);
+        // SAFETY: `dataset` is open and `offset` has one entry per dimension
+        // (the callers pass the dataset's rank).
+        let status = unsafe {
+            hdf5_sys::h5d::H5Dget_chunk_info_by_coord(
+                dataset.id(),
+                offset.as_ptr(),
+                &mut filter_mask,
+                &mut address,
+                &mut size,
+            )
+        };
+        (status >= 0).then_some(address != hdf5_sys::h5::HADDR_UNDEF)
+    })
 }

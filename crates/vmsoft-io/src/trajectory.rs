@@ -345,7 +345,7 @@ impl TrajectoryWriter {
 
     /// The first of the leading `len` entries of dataset `name` (chunks of
     /// `chunk` entries along the first axis) whose chunk is not in the file,
-    /// if any; `None` too if this HDF5 cannot list chunks.
+    /// if any; an index that cannot be counted names entry 0.
     fn first_missing_chunk(
         &self,
         name: &str,
@@ -353,19 +353,21 @@ impl TrajectoryWriter {
         chunk: usize,
     ) -> Result<Option<usize>, IoError> {
         let ds = self.dataset(name)?;
-        let Some(count) = ds.num_chunks() else {
+        // One count (a walk of the index) settles the common, intact case;
+        // the lookups that name the hole run only for a damaged file.
+        if ds.num_chunks() == Some(len.div_ceil(chunk)) {
             return Ok(None);
-        };
-        let mut present = vec![false; len.div_ceil(chunk)];
-        for index in 0..count {
-            let Some(info) = ds.chunk_info(index) else {
-                return Ok(None);
-            };
-            if let Some(slot) = present.get_mut(info.offset[0] as usize / chunk) {
-                *slot = true;
+        }
+        let mut offset = vec![0u64; ds.ndim()];
+        for start in (0..len).step_by(chunk) {
+            offset[0] = start as u64;
+            if crate::chunk_is_stored(&ds, &offset) != Some(true) {
+                return Ok(Some(start));
             }
         }
-        Ok(present.iter().position(|&p| !p).map(|c| c * chunk))
+        // Every chunk is there, yet the count disagrees or failed: the index
+        // itself is damaged.
+        Ok(Some(0))
     }
 
     /// Frames written so far.
@@ -659,7 +661,25 @@ impl Trajectory {
                 .iter()
                 .try_fold(usize::MAX, |m, name| Ok(m.min(len(name)?)))
         };
-        let frames = shortest(&frame_sets)?;
+        let mut frames = shortest(&frame_sets)?;
+        // Killed after growing every dataset but before the flush that
+        // stores the new chunks: that last frame would read as zeros.
+        let stored = |name: &str, frame: usize| -> Result<bool, IoError> {
+            let ds = file.dataset(name).map_err(h5err(path, name))?;
+            let mut offset = vec![0u64; ds.ndim()];
+            offset[0] = frame as u64;
+            Ok(crate::chunk_is_stored(&ds, &offset).unwrap_or(true))
+        };
+        while frames > 0 {
+            let mut complete = true;
+            for name in &frame_sets {
+                complete &= stored(name, frames - 1)?;
+            }
+            if complete {
+                break;
+            }
+            frames -= 1;
+        }
         let events = if record.t1 {
             shortest(&["t1/step", "t1/time", "t1/cells"])?
         } else {

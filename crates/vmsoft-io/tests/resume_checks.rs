@@ -63,19 +63,20 @@ fn a_frame_whose_chunk_was_lost_is_named() {
     let path = dir.path().join("t.h5");
     three_frames(&path);
     {
-        // Shrinking frees the last chunk and growing back leaves it
-        // unallocated: it reads as the fill value 0, as a kill left it.
+        // Shrinking frees the chunks and growing back leaves them
+        // unallocated: they read as the fill value 0, as a kill left one.
         let file = hdf5::File::open_rw(&path).unwrap();
         let ds = file.dataset("frames/step").unwrap();
-        ds.resize(2).unwrap();
+        ds.resize(1).unwrap();
         ds.resize(3).unwrap();
+        ds.write_slice(&[20i64], 2..3).unwrap();
     }
     let err = reopen(&path)
         .check_after_resume(Some(&[0, 10, 20]))
         .unwrap_err()
         .to_string();
     assert!(
-        err.contains("frame 2 of frames/step is gone") && err.contains("--force"),
+        err.contains("frame 1 of frames/step is gone") && err.contains("--force"),
         "{err}"
     );
 }
@@ -126,4 +127,53 @@ fn readers_count_the_shortest_frame_dataset() {
     let t = Trajectory::open(&path).unwrap();
     assert_eq!(t.n_frames(), 3);
     assert_eq!(t.steps().unwrap(), [0, 10, 20]);
+}
+
+#[test]
+fn readers_drop_a_last_frame_whose_chunks_were_never_stored() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    {
+        // As a kill after growing every dataset but before the flush.
+        let file = hdf5::File::open_rw(&path).unwrap();
+        for name in ["step", "time", "energy"] {
+            file.dataset(&format!("frames/{name}"))
+                .unwrap()
+                .resize(4)
+                .unwrap();
+        }
+        for name in ["positions", "images"] {
+            file.dataset(&format!("frames/{name}"))
+                .unwrap()
+                .resize((4, 4, 2))
+                .unwrap();
+        }
+    }
+    let t = Trajectory::open(&path).unwrap();
+    assert_eq!(t.n_frames(), 3);
+    assert_eq!(t.steps().unwrap(), [0, 10, 20]);
+}
+
+#[test]
+#[ignore = "timing aid: cargo test --release -p vmsoft-io --test resume_checks -- --ignored --nocapture"]
+fn resume_check_of_a_long_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    let frames = 20_000;
+    {
+        let mut w = TrajectoryWriter::reopen(&path, 3, 0, Vec::new(), 25).unwrap();
+        for f in 3..frames {
+            w.write_frame(&frame(10 * f as u64)).unwrap();
+        }
+    }
+    let w = TrajectoryWriter::reopen(&path, frames, 0, Vec::new(), 25).unwrap();
+    let expected: Vec<u64> = (0..frames as u64).map(|f| 10 * f).collect();
+    let t0 = std::time::Instant::now();
+    w.check_after_resume(Some(&expected)).unwrap();
+    println!(
+        "check of {frames} frames: {:.3} s",
+        t0.elapsed().as_secs_f64()
+    );
 }
