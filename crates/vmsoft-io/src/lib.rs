@@ -124,3 +124,36 @@ pub(crate) fn chunk_is_stored(dataset: &hdf5::Dataset, offset: &[u64]) -> Option
         (status >= 0).then_some(address != hdf5_sys::h5::HADDR_UNDEF)
     })
 }
+
+// Public HDF5 API since 1.10.2 that hdf5-sys does not declare.
+unsafe extern "C" {
+    fn H5Fincrement_filesize(
+        file_id: hdf5_sys::h5i::hid_t,
+        increment: hdf5_sys::h5::hsize_t,
+    ) -> hdf5_sys::h5::herr_t;
+}
+
+/// Before writing to a file that a killed run left, move its end of
+/// allocation (EOA, stored in the superblock) to the file's real end.
+///
+/// A writer killed between writing new chunks or index nodes past the EOA
+/// and flushing the superblock leaves an EOA below data that the file's
+/// index may already point to. The next writer allocates from that EOA and
+/// overwrites it: frames that a checkpoint counts lose their chunks or no
+/// longer inflate (seen in the kill-and-resume trials of docs/benchmarks.md,
+/// section 4). `H5Fincrement_filesize(file, 0)` sets the EOA to
+/// `max(EOA, EOF)`, so nothing a killed writer wrote is ever reused.
+pub(crate) fn allocate_past_the_end(
+    file: &hdf5::File,
+    path: &std::path::Path,
+) -> Result<(), IoError> {
+    // SAFETY: `file` is an open file; the call only moves its EOA.
+    let status = hdf5::sync::sync(|| unsafe { H5Fincrement_filesize(file.id(), 0) });
+    if status < 0 {
+        return Err(format_err(
+            path,
+            "cannot move the end of allocation past the end of the file",
+        ));
+    }
+    Ok(())
+}

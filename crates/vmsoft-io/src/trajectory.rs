@@ -233,6 +233,7 @@ impl TrajectoryWriter {
         drop(reader);
         let file = File::open_rw(path).map_err(h5err(path, "cannot reopen the trajectory"))?;
         crate::close_on_exec(&file);
+        crate::allocate_past_the_end(&file, path)?;
         let mut writer = Self {
             path: path.to_path_buf(),
             file,
@@ -303,7 +304,7 @@ impl TrajectoryWriter {
     /// the chunk index can lose an entry of an earlier frame, which then reads
     /// as zeros. Each frame is one chunk, so a lost frame shows as a missing
     /// chunk. Errors name the first damaged frame.
-    pub fn check_after_resume(&self, expected_steps: Option<&[u64]>) -> Result<(), IoError> {
+    pub fn check_stored(&self, expected_steps: Option<&[u64]>) -> Result<(), IoError> {
         let damaged = |what: String| {
             format_err(
                 &self.path,

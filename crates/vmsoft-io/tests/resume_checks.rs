@@ -52,9 +52,7 @@ fn an_intact_file_passes() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("t.h5");
     three_frames(&path);
-    reopen(&path)
-        .check_after_resume(Some(&[0, 10, 20]))
-        .unwrap();
+    reopen(&path).check_stored(Some(&[0, 10, 20])).unwrap();
 }
 
 #[test]
@@ -72,7 +70,7 @@ fn a_frame_whose_chunk_was_lost_is_named() {
         ds.write_slice(&[20i64], 2..3).unwrap();
     }
     let err = reopen(&path)
-        .check_after_resume(Some(&[0, 10, 20]))
+        .check_stored(Some(&[0, 10, 20]))
         .unwrap_err()
         .to_string();
     assert!(
@@ -87,7 +85,7 @@ fn a_frame_of_the_wrong_step_is_named() {
     let path = dir.path().join("t.h5");
     three_frames(&path);
     let err = reopen(&path)
-        .check_after_resume(Some(&[0, 10, 30]))
+        .check_stored(Some(&[0, 10, 30]))
         .unwrap_err()
         .to_string();
     assert!(
@@ -104,7 +102,7 @@ fn a_resume_drops_the_frames_after_its_checkpoint() {
     // A checkpoint taken after two frames: the third is dropped and written
     // again by the resumed run.
     let mut w = TrajectoryWriter::reopen(&path, 2, 0, Vec::new(), 15).unwrap();
-    w.check_after_resume(Some(&[0, 10])).unwrap();
+    w.check_stored(Some(&[0, 10])).unwrap();
     assert_eq!(Trajectory::open(&path).unwrap().n_frames(), 2);
     w.write_frame(&frame(20)).unwrap();
     w.write_frame(&frame(30)).unwrap();
@@ -171,9 +169,44 @@ fn resume_check_of_a_long_run() {
     let w = TrajectoryWriter::reopen(&path, frames, 0, Vec::new(), 25).unwrap();
     let expected: Vec<u64> = (0..frames as u64).map(|f| 10 * f).collect();
     let t0 = std::time::Instant::now();
-    w.check_after_resume(Some(&expected)).unwrap();
+    w.check_stored(Some(&expected)).unwrap();
     println!(
         "check of {frames} frames: {:.3} s",
         t0.elapsed().as_secs_f64()
+    );
+}
+
+#[test]
+fn a_resume_never_writes_over_what_a_killed_writer_left_past_the_end() {
+    use std::io::{Read, Seek, SeekFrom, Write};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    // As a writer killed before its superblock reached the disk leaves it:
+    // bytes past the end of allocation that the file's index may use.
+    let end = std::fs::metadata(&path).unwrap().len();
+    let left = vec![0xAB_u8; 8192];
+    std::fs::OpenOptions::new()
+        .append(true)
+        .open(&path)
+        .unwrap()
+        .write_all(&left)
+        .unwrap();
+    {
+        let mut w = reopen(&path);
+        w.check_stored(Some(&[0, 10, 20])).unwrap();
+        w.write_frame(&frame(30)).unwrap();
+    }
+    let mut file = std::fs::File::open(&path).unwrap();
+    file.seek(SeekFrom::Start(end)).unwrap();
+    let mut found = vec![0u8; left.len()];
+    file.read_exact(&mut found).unwrap();
+    assert!(
+        found == left,
+        "the resumed writer reused space past the old end"
+    );
+    assert_eq!(
+        Trajectory::open(&path).unwrap().steps().unwrap(),
+        [0, 10, 20, 30]
     );
 }

@@ -192,7 +192,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         // A minimisation's frames are its start and its end, not a schedule.
         let schedule = (scene.dynamics.kind != Kind::Minimize)
             .then(|| &frame_steps[..writer.frames_written().min(frame_steps.len())]);
-        writer.check_after_resume(schedule)?;
+        writer.check_stored(schedule)?;
     }
     let mut next_frame = writer.frames_written();
     let first_step = sim.step_count();
@@ -329,6 +329,13 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
     flush_events(&mut sim, &mut writer)?;
     writer.finish_t1(sim.step_count())?;
     checkpoint(&sim, &writer)?;
+    if options.resume {
+        // Damage an earlier kill hid from the check at the start can still
+        // surface while the resumed run writes: a finished file is checked.
+        writer.check_stored(Some(
+            &frame_steps[..writer.frames_written().min(frame_steps.len())],
+        ))?;
+    }
     let _ = t1_count;
     let taken = sim.step_count() - first_step;
     let stepping_seconds = stepping.elapsed().as_secs_f64();
