@@ -206,8 +206,11 @@ impl<'a, T> DisjointSlices<'a, T> {
     }
 }
 
-/// Below this many items a pass runs on the calling thread (same arithmetic).
-pub const PARALLEL_GRAIN: usize = 4096;
+/// Passes over fewer than twice this many items run on the calling thread
+/// (same arithmetic either way); parallel passes hand out chunks of at least
+/// this many. At 1024, a step of 4096 cells runs 1.3x faster on two threads
+/// than on one (docs/benchmarks.md, section 2); at 4096 it ran on one.
+pub const PARALLEL_GRAIN: usize = 1024;
 
 /// Whether a pass over `items` elements is worth splitting across threads.
 #[inline]
