@@ -217,10 +217,12 @@ impl VoronoiModel {
                 let g1 = vertex_gradient[slot[1] as usize];
                 let g2 = vertex_gradient[slot[2] as usize];
                 let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
-                let [u, from_b, from_c, _] = frames[t].vertex_from;
+                let frame = &frames[t];
+                let [u, from_b, from_c, _] = frame.vertex_from;
                 let b = [u[0] - from_b[0], u[1] - from_b[1]];
                 let c = [u[0] - from_c[0], u[1] - from_c[1]];
-                let (grad_b, grad_c) = circumcentre_pullback(b, c, u, g);
+                let (grad_b, grad_c) =
+                    circumcentre_pullback(b, c, u, frame.inverse_denominator(), g);
                 *out = [
                     [g[0] - grad_b[0] - grad_c[0], g[1] - grad_b[1] - grad_c[1]],
                     grad_b,
@@ -335,26 +337,37 @@ fn polygon_gradient(
     0.5 * (cell.ka * da * da + cell.kp * dp * dp)
 }
 
-/// `(du/db)^T g` and `(du/dc)^T g` for the circumcentre `u` of `(0, b, c)`.
+/// `(du/db)^T g` and `(du/dc)^T g` for the circumcentre `u = N / D` of
+/// `(0, b, c)`, given `1/D` (`D = 2 (b_x c_y - b_y c_x)`, see the module
+/// docs for `N`).
+///
+/// By the quotient rule, `du/db_x = (dN/db_x - u dD/db_x) / D`, and so on;
+/// contracted with `g` and collected, with `q_c = g x c = g_x c_y - g_y c_x`,
+/// `q_b = g x b` and `gu = g . u`:
+/// `g . du/db = (2 (b_x q_c - gu c_y) + g_y |c|^2, 2 (b_y q_c + gu c_x) - g_x |c|^2) / D`,
+/// `g . du/dc = (-2 (c_x q_b - gu b_y) - g_y |b|^2, -2 (c_y q_b + gu b_x) + g_x |b|^2) / D`.
 #[inline]
 pub fn circumcentre_pullback(
     b: [f64; 2],
     c: [f64; 2],
     u: [f64; 2],
+    inverse_denominator: f64,
     g: [f64; 2],
 ) -> ([f64; 2], [f64; 2]) {
     let bb = b[0] * b[0] + b[1] * b[1];
     let cc = c[0] * c[0] + c[1] * c[1];
-    let inv_d = 0.5 / (b[0] * c[1] - b[1] * c[0]);
-    let gu = g[0] * u[0] + g[1] * u[1];
-    // d(N)/d(b_x) = (2 b_x c_y, cc - 2 b_x c_x), d(D)/d(b_x) = 2 c_y, etc.
+    // Everything linear in g is scaled by 1/D once, up front.
+    let gs = [g[0] * inverse_denominator, g[1] * inverse_denominator];
+    let gu = gs[0] * u[0] + gs[1] * u[1];
+    let qc = gs[0] * c[1] - gs[1] * c[0];
+    let qb = gs[0] * b[1] - gs[1] * b[0];
     let grad_b = [
-        (g[0] * 2.0 * b[0] * c[1] + g[1] * (cc - 2.0 * b[0] * c[0]) - gu * 2.0 * c[1]) * inv_d,
-        (g[0] * (2.0 * b[1] * c[1] - cc) - g[1] * 2.0 * b[1] * c[0] + gu * 2.0 * c[0]) * inv_d,
+        2.0 * (b[0] * qc - gu * c[1]) + gs[1] * cc,
+        2.0 * (b[1] * qc + gu * c[0]) - gs[0] * cc,
     ];
     let grad_c = [
-        (-g[0] * 2.0 * c[0] * b[1] + g[1] * (2.0 * c[0] * b[0] - bb) + gu * 2.0 * b[1]) * inv_d,
-        (g[0] * (bb - 2.0 * c[1] * b[1]) + g[1] * 2.0 * c[1] * b[0] - gu * 2.0 * b[0]) * inv_d,
+        -2.0 * (c[0] * qb - gu * b[1]) - gs[1] * bb,
+        -2.0 * (c[1] * qb + gu * b[0]) + gs[0] * bb,
     ];
     (grad_b, grad_c)
 }

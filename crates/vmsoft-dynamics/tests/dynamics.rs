@@ -150,8 +150,9 @@ fn minimisation_reaches_a_true_local_minimum_monotonically() {
 }
 
 fn run_steps(threads: usize, steps: usize) -> (Vec<[f64; 2]>, Vec<vmsoft_dynamics::T1Event>) {
-    // Large enough that every pass of a step runs on the pool (from 8192 cells).
-    let n = 9000;
+    // Large enough that every pass of a step runs on the pool (from 2048 cells,
+    // twice `PARALLEL_GRAIN`) in several chunks.
+    let n = 5000;
     let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
     let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
     rayon::ThreadPoolBuilder::new()
@@ -463,7 +464,9 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     // 1,400), so every machine must reproduce these bits. scripts/test.sh
     // runs this test a second time with glibc's FMA versions masked. It
     // fails on any change to the noise stream or the active equations (with
-    // the C library's exp/log the normals hash to 0x1d1d48f1f1165143).
+    // the C library's exp/log the normals hash to 0x1d1d48f1f1165143). The
+    // active run's answer last changed with the pull-back through 1/D
+    // (session 6), which rounds differently from the one before.
     use vmsoft_dynamics::rng::{normal_pair, Stream};
     let normals =
         (0..200_000u64).flat_map(|k| normal_pair(42, Stream::Translation, k / 8, (k % 8) as u32));
@@ -494,7 +497,7 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     );
     println!("normals {normal_hash:#018x}, active run {active_hash:#018x}");
     assert_eq!(normal_hash, 0xf1d9_53cd_ee08_0728);
-    assert_eq!(active_hash, 0xd332_a260_a5b2_e466);
+    assert_eq!(active_hash, 0x627b_9826_be0a_0426);
 }
 
 #[test]

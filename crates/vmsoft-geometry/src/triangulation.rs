@@ -1395,13 +1395,24 @@ fn edge_illegal(coords: &[[[f64; 2]; 3]], adjacency: &[[u32; 3]], t: usize, k: u
 
 /// The Voronoi vertex of one triangle (its circumcentre `u`) relative to
 /// each corner: `vertex_from[k] = u - (corner k - corner 0)`, so entry 0 is
-/// `u` itself. Padded to four entries, one cache line, so that a corner
-/// index (two bits) needs no bounds check.
+/// `u` itself. Four entries, one cache line, so that a corner index (two
+/// bits) needs no bounds check; the fourth holds `(1/D, 0)`, see
+/// [`Self::inverse_denominator`].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 #[repr(align(64))]
 pub struct CircumcentreFrame {
-    /// The circumcentre relative to corners 0, 1, 2 (entry 3 is padding).
+    /// The circumcentre relative to corners 0, 1, 2, then `(1/D, 0)`.
     pub vertex_from: [[f64; 2]; 4],
+}
+
+impl CircumcentreFrame {
+    /// `1/D` for the circumcentre `u = N / D` of corners `(0, b, c)`,
+    /// `D = 2 (b_x c_y - b_y c_x)`: computed once per triangle by the sweep,
+    /// it spares the force Jacobians (physics.md sec. 2) a division.
+    #[inline]
+    pub fn inverse_denominator(&self) -> f64 {
+        self.vertex_from[3][0]
+    }
 }
 
 /// What the in-circle filter needs of a triangle with corner 0 at the
@@ -1445,7 +1456,7 @@ impl CircumcentreFrame {
                 u,
                 [u[0] - b[0], u[1] - b[1]],
                 [u[0] - e[0], u[1] - e[1]],
-                [0.0; 2],
+                [inv_d, 0.0],
             ],
         };
         let lifted = LiftedTriangle {
