@@ -31,8 +31,6 @@ pub fn circumcentre_from_origin(b: [f64; 2], c: [f64; 2]) -> [f64; 2] {
 /// `P_i = sum_s |w_{s+1} - w_s|`.
 #[derive(Debug, Clone, Default)]
 pub struct VoronoiGeometry {
-    /// Per triangle: corners 1 and 2 relative to corner 0.
-    pub edge_vectors: Vec<[[f64; 2]; 2]>,
     /// Per triangle: circumcentre relative to corner 0.
     pub circumcentres: Vec<[f64; 2]>,
     /// Per fan slot: the Voronoi vertex relative to that slot's cell centre.
@@ -55,37 +53,16 @@ impl VoronoiGeometry {
         self.compute_cells(tri);
     }
 
-    /// Circumcentres and edge vectors of every triangle.
+    /// The circumcentre of every triangle, relative to its corner 0: read
+    /// from the frames the triangulation keeps in step with every move
+    /// ([`PeriodicTriangulation::circumcentre_frames`]), not recomputed.
     pub fn compute_circumcentres(&mut self, tri: &PeriodicTriangulation) {
-        let nt = tri.triangles().len();
-        self.edge_vectors.resize(nt, [[0.0; 2]; 2]);
-        self.circumcentres.resize(nt, [0.0; 2]);
-        let coords = tri.triangle_coordinates();
-        let kernel = |(t, (e, u)): (usize, (&mut [[f64; 2]; 2], &mut [f64; 2]))| {
-            let c = &coords[t];
-            let e1 = [c[1][0] - c[0][0], c[1][1] - c[0][1]];
-            let e2 = [c[2][0] - c[0][0], c[2][1] - c[0][1]];
-            *e = [e1, e2];
-            *u = circumcentre_from_origin(e1, e2);
-        };
-        if parallel(tri.n_cells()) {
-            self.edge_vectors
-                .par_iter_mut()
-                .zip(self.circumcentres.par_iter_mut())
-                .enumerate()
-                .with_min_len(PARALLEL_GRAIN)
-                .for_each(kernel);
-        } else {
-            self.edge_vectors
-                .iter_mut()
-                .zip(self.circumcentres.iter_mut())
-                .enumerate()
-                .for_each(kernel);
-        }
+        self.circumcentres.clear();
+        self.circumcentres
+            .extend(tri.circumcentre_frames().iter().map(|f| f.vertex_from[0]));
     }
 
-    /// Polygon vertices, edge directions, areas and perimeters (needs the
-    /// circumcentres). Each pass is a map over slots or cells, so the result
+    /// Polygon vertices, edge directions, areas and perimeters. Each pass is a map over slots or cells, so the result
     /// is the same for any number of threads.
     pub fn compute_cells(&mut self, tri: &PeriodicTriangulation) {
         let fans = tri.fans();
@@ -98,20 +75,14 @@ impl VoronoiGeometry {
         self.perimeters.resize(n, 0.0);
         let go_parallel = parallel(n);
         {
-            let (circumcentres, edge_vectors) = (&self.circumcentres, &self.edge_vectors);
+            let frames = tri.circumcentre_frames();
             let vertex = |(slot, w): (usize, &mut [f64; 2])| {
                 let packed = fans.corners[slot];
                 if packed == crate::CellFans::UNUSED {
                     return;
                 }
                 let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-                let u = circumcentres[t];
-                *w = if k == 0 {
-                    u
-                } else {
-                    let r = edge_vectors[t][k - 1];
-                    [u[0] - r[0], u[1] - r[1]]
-                };
+                *w = frames[t].vertex_from[k];
             };
             if go_parallel {
                 self.vertices
