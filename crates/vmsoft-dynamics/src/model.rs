@@ -17,7 +17,9 @@
 //! quotient rule; corner 0 gets `I - du/db - du/dc` (translation invariance).
 
 use rayon::prelude::*;
-use vmsoft_geometry::{parallel, DisjointSlices, PeriodicTriangulation, PARALLEL_GRAIN};
+use vmsoft_geometry::{
+    parallel, prefetch, prefetch_pays, DisjointSlices, PeriodicTriangulation, PARALLEL_GRAIN,
+};
 
 use crate::DynamicsError;
 
@@ -155,6 +157,7 @@ impl VoronoiModel {
         // All passes decide by the cell count: one thread or all for the
         // whole evaluation, never arrays handed between cores pass by pass.
         let threads = parallel(n);
+        let prefetching = prefetch_pays(n);
 
         // Per cell, with w_s its polygon's vertices relative to its centre:
         // A = 1/2 sum w_s x w_{s+1}, P = sum |w_{s+1} - w_s|, and
@@ -167,6 +170,12 @@ impl VoronoiModel {
             let perimeters = DisjointSlices::new(&mut ws.perimeters);
             let model = self;
             let kernel = |(i, energy): (usize, &mut f64)| {
+                if prefetching && i + PREFETCH_CELLS < n {
+                    for &packed in &fans.corners[fans.row(i + PREFETCH_CELLS)] {
+                        let (t, _) = PeriodicTriangulation::unpack_corner(packed);
+                        prefetch(frames.as_ptr().wrapping_add(t));
+                    }
+                }
                 let row = fans.row(i);
                 let (begin, end) = (row.start, row.end);
                 let corners = &fans.corners[begin..end];
@@ -212,6 +221,12 @@ impl VoronoiModel {
         {
             let (vertex_gradient, frames) = (&ws.vertex_gradient, tri.circumcentre_frames());
             let kernel = |(t, out): (usize, &mut [[f64; 2]; 3])| {
+                let ahead = fans.slot_of_corner.get(t + PREFETCH_TRIANGLES);
+                if let Some(ahead) = ahead.filter(|_| prefetching) {
+                    for &slot in ahead {
+                        prefetch(vertex_gradient.as_ptr().wrapping_add(slot as usize));
+                    }
+                }
                 let slot = fans.slot_of_corner[t];
                 let g0 = vertex_gradient[slot[0] as usize];
                 let g1 = vertex_gradient[slot[1] as usize];
@@ -236,6 +251,12 @@ impl VoronoiModel {
         {
             let corner_gradient = &ws.corner_gradient;
             let kernel = |(i, f): (usize, &mut [f64; 2])| {
+                if prefetching && i + PREFETCH_CELLS < n {
+                    for &packed in &fans.corners[fans.row(i + PREFETCH_CELLS)] {
+                        let (t, _) = PeriodicTriangulation::unpack_corner(packed);
+                        prefetch(corner_gradient.as_ptr().wrapping_add(t));
+                    }
+                }
                 let row = fans.row(i);
                 let (begin, end) = (row.start, row.end);
                 let mut sum = [0.0, 0.0];
@@ -270,6 +291,13 @@ pub(crate) fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(
         data.iter_mut().enumerate().for_each(kernel);
     }
 }
+
+/// How far ahead (in cells) the per-cell passes prefetch the records they
+/// will gather.
+const PREFETCH_CELLS: usize = 8;
+
+/// How far ahead (in triangles) the per-triangle pass prefetches.
+const PREFETCH_TRIANGLES: usize = 16;
 
 /// Polygons of up to this many vertices (all but pathological ones: the mean
 /// is six) are gathered onto the stack once instead of read twice.

@@ -151,8 +151,9 @@ fn minimisation_reaches_a_true_local_minimum_monotonically() {
 
 fn run_steps(threads: usize, steps: usize) -> (Vec<[f64; 2]>, Vec<vmsoft_dynamics::T1Event>) {
     // Large enough that every pass of a step runs on the pool (from 2048 cells,
-    // twice `PARALLEL_GRAIN`) in several chunks.
-    let n = 5000;
+    // twice `PARALLEL_GRAIN`) in several chunks, and prefetches (from 8192).
+    let n = 9000;
+    assert!(vmsoft_geometry::prefetch_pays(n));
     let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
     let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
     rayon::ThreadPoolBuilder::new()

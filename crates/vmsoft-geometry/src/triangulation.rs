@@ -22,7 +22,11 @@ use rayon::prelude::*;
 
 use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
 use crate::predicates::{in_circle_perturbed, orient2d};
-use crate::voronoi::{parallel, PARALLEL_GRAIN};
+use crate::voronoi::{parallel, prefetch, prefetch_pays, PARALLEL_GRAIN};
+
+/// How far ahead (in triangles) the Delaunay sweep prefetches the
+/// coordinates of the neighbours it will read.
+const PREFETCH_TRIANGLES: usize = 16;
 use crate::{GeometryError, PeriodicBox};
 
 /// A pair of cells whose Delaunay edge changed in one update.
@@ -1164,7 +1168,14 @@ impl PeriodicTriangulation {
         let any_illegal = AtomicBool::new(false);
         {
             let (coords, adjacency) = (&self.coords, &self.adjacency);
+            let prefetching = prefetch_pays(self.positions.len());
             let kernel = |(t, (flag, frame)): (usize, (&mut u8, &mut CircumcentreFrame))| {
+                let ahead = adjacency.get(t + PREFETCH_TRIANGLES);
+                if let Some(ahead) = ahead.filter(|_| prefetching) {
+                    for &twin in ahead {
+                        prefetch(coords.as_ptr().wrapping_add(unpack(twin).0 as usize));
+                    }
+                }
                 let (new_frame, lifted) = CircumcentreFrame::of(&coords[t]);
                 *frame = new_frame;
                 let mut bits = 0u8;

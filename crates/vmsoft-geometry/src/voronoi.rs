@@ -177,6 +177,32 @@ impl<'a, T> DisjointSlices<'a, T> {
     }
 }
 
+/// Start loading the cache line holding `*item` into the L1 cache without
+/// waiting for it; no effect on any result (a hint the CPU may drop, which
+/// never faults). Passes over large systems read through index arrays in an
+/// order the hardware prefetchers do not foresee: they call this a few items
+/// ahead (a no-op on architectures other than x86-64).
+#[inline(always)]
+pub fn prefetch<T>(item: *const T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is part of the x86-64 baseline, and a prefetch reads nothing
+    // architecturally: any address, valid or not, is allowed.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(item.cast::<i8>());
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = item;
+}
+
+/// Whether a system of `cells` cells is large enough for [`prefetch`] to
+/// pay: its per-step data (about 700 bytes per cell) no longer fits a 2 MB L2
+/// cache. Below, everything is cached already and the look-ahead only adds
+/// instructions (about 190 per cell-step, +11%, at 1024 cells).
+#[inline]
+pub fn prefetch_pays(cells: usize) -> bool {
+    cells >= 8192
+}
+
 /// Passes over fewer than twice this many items run on the calling thread
 /// (same arithmetic either way); parallel passes hand out chunks of at least
 /// this many. At 1024, a step of 4096 cells runs 1.3x faster on two threads
