@@ -23,11 +23,11 @@ use rayon::prelude::*;
 use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
 use crate::predicates::{in_circle_perturbed, orient2d};
 use crate::voronoi::{parallel, prefetch, prefetch_pays, PARALLEL_GRAIN};
+use crate::{GeometryError, PeriodicBox};
 
 /// How far ahead (in triangles) the Delaunay sweep prefetches the
 /// coordinates of the neighbours it will read.
 const PREFETCH_TRIANGLES: usize = 16;
-use crate::{GeometryError, PeriodicBox};
 
 /// A pair of cells whose Delaunay edge changed in one update.
 ///
