@@ -1,6 +1,9 @@
 //! Files that vmsoft-io holds open are not inherited by spawned processes.
 
-use vmsoft_io::{Header, Record, Trajectory, TrajectoryWriter};
+mod common;
+
+use common::four_cell_header;
+use vmsoft_io::{Record, Trajectory, TrajectoryWriter};
 
 /// The `flags:` field of `/proc/self/fdinfo` for every descriptor open on `path`.
 #[cfg(target_os = "linux")]
@@ -29,13 +32,7 @@ fn hdf5_descriptors_are_close_on_exec() {
     const O_CLOEXEC: u32 = 0o2_000_000;
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("t.h5");
-    let header = Header {
-        scene: "[system]\nn = 4\n".into(),
-        n: 4,
-        box_size: [2.0, 2.0],
-        dt: 0.01,
-        effective_temperature: 0.0,
-    };
+    let header = four_cell_header();
     let record = Record {
         positions: true,
         polarization: false,

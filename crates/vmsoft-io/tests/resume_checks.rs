@@ -2,7 +2,10 @@
 //! with the first damaged frame named.
 
 use std::path::Path;
-use vmsoft_io::{Frame, Header, Record, Trajectory, TrajectoryWriter};
+mod common;
+
+use common::four_cell_header;
+use vmsoft_io::{Frame, Record, Trajectory, TrajectoryWriter};
 
 fn record(t1: bool) -> Record {
     Record {
@@ -30,13 +33,7 @@ fn frame(step: u64) -> Frame<'static> {
 
 /// A trajectory of 4 cells with frames at steps 0, 10, 20.
 fn three_frames(path: &Path) {
-    let header = Header {
-        scene: "[system]\nn = 4\n".into(),
-        n: 4,
-        box_size: [2.0, 2.0],
-        dt: 0.01,
-        effective_temperature: 0.0,
-    };
+    let header = four_cell_header();
     let mut w = TrajectoryWriter::create(path, &header, record(false)).unwrap();
     for step in [0u64, 10, 20] {
         w.write_frame(&frame(step)).unwrap();
