@@ -18,6 +18,12 @@ same_bits=$(GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-AVX512F \
   normals_and_active_runs_are_the_same_on_every_machine 2>&1) || { echo "$same_bits"; exit 1; }
 echo "$same_bits"
 grep -q "1 passed" <<<"$same_bits"
+echo "== same bits without AVX2"   # the portable build of the polygon kernel
+same_bits=$(VMSOFT_SIMD=baseline \
+  cargo test -p vmsoft-dynamics --test dynamics --quiet -- --exact \
+  normals_and_active_runs_are_the_same_on_every_machine 2>&1) || { echo "$same_bits"; exit 1; }
+echo "$same_bits"
+grep -q "1 passed" <<<"$same_bits"
 echo "== python build"; maturin develop --release --quiet
 echo "== ruff";         ruff check python tests/python benches scripts && ruff format --check python tests/python benches scripts
 echo "== pytest";       pytest -q tests/python

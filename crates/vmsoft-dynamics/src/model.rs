@@ -18,7 +18,8 @@
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    parallel, prefetch, prefetch_pays, DisjointSlices, PeriodicTriangulation, PARALLEL_GRAIN,
+    parallel, prefetch, prefetch_pays, CellFans, CircumcentreFrame, DisjointSlices,
+    PeriodicTriangulation, PARALLEL_GRAIN,
 };
 
 use crate::DynamicsError;
@@ -164,55 +165,25 @@ impl VoronoiModel {
         // dA/dh_s = (y_+ - y_-, x_- - x_+)/2,
         // dP/dh_s = unit(w_s - w_-) + unit(w_s - w_+) = units[s-1] - units[s].
         {
-            let frames = tri.circumcentre_frames();
-            let gradient = DisjointSlices::new(&mut ws.vertex_gradient);
-            let areas = DisjointSlices::new(&mut ws.areas);
-            let perimeters = DisjointSlices::new(&mut ws.perimeters);
-            let model = self;
-            let kernel = |(i, energy): (usize, &mut f64)| {
-                if prefetching && i + PREFETCH_CELLS < n {
-                    for &packed in &fans.corners[fans.row(i + PREFETCH_CELLS)] {
-                        let (t, _) = PeriodicTriangulation::unpack_corner(packed);
-                        prefetch(frames.as_ptr().wrapping_add(t));
-                    }
-                }
-                let row = fans.row(i);
-                let (begin, end) = (row.start, row.end);
-                let corners = &fans.corners[begin..end];
-                let vertex = |s: usize| {
-                    let (t, k) = PeriodicTriangulation::unpack_corner(corners[s]);
-                    frames[t].vertex_from[k]
-                };
-                // SAFETY: cells own disjoint slot ranges and one entry each.
-                let (g, area, perimeter) = unsafe {
-                    (
-                        gradient.range(begin, end),
-                        &mut areas.range(i, i + 1)[0],
-                        &mut perimeters.range(i, i + 1)[0],
-                    )
-                };
-                let cell = CellTargets {
-                    a0: model.a0[i],
-                    p0: model.p0[i],
-                    ka: model.ka,
-                    kp: model.kp,
-                };
-                let m = corners.len();
-                *energy = if m <= LOCAL_POLYGON {
-                    // Gathered once into a closed loop (`w[m] = w[0]`) on the
-                    // stack: both passes over the polygon then read it there.
-                    let mut w = [[0.0; 2]; LOCAL_POLYGON + 1];
-                    for (s, slot) in w.iter_mut().enumerate().take(m) {
-                        *slot = vertex(s);
-                    }
-                    w[m] = w[0];
-                    polygon_gradient(m, |s| w[s], cell, g, area, perimeter)
-                } else {
-                    let closed = |s: usize| vertex(if s == m { 0 } else { s });
-                    polygon_gradient(m, closed, cell, g, area, perimeter)
-                };
+            let pass = PolygonPass {
+                fans,
+                frames: tri.circumcentre_frames(),
+                gradient: DisjointSlices::new(&mut ws.vertex_gradient),
+                areas: DisjointSlices::new(&mut ws.areas),
+                perimeters: DisjointSlices::new(&mut ws.perimeters),
+                model: self,
+                prefetching,
             };
-            for_each_indexed(&mut ws.cell_energy, threads, PARALLEL_GRAIN / 8, kernel);
+            let wide = wide_lanes();
+            let energies = &mut ws.cell_energy;
+            if threads {
+                energies
+                    .par_chunks_mut(POLYGON_CHUNK)
+                    .enumerate()
+                    .for_each(|(c, chunk)| pass.run(c * POLYGON_CHUNK, chunk, wide));
+            } else {
+                pass.run(0, energies, wide);
+            }
         }
         // Summed in cell order: the same total whatever the thread count.
         let energy: f64 = ws.cell_energy.iter().sum();
@@ -298,6 +269,367 @@ const PREFETCH_CELLS: usize = 8;
 
 /// How far ahead (in triangles) the per-triangle pass prefetches.
 const PREFETCH_TRIANGLES: usize = 16;
+
+/// Cells per task of the parallel polygon pass.
+const POLYGON_CHUNK: usize = 128;
+
+/// The first force pass: per cell, its polygon's area, perimeter, energy and
+/// `dE/dh` at each vertex (in its fan slots).
+struct PolygonPass<'a> {
+    fans: &'a CellFans,
+    frames: &'a [CircumcentreFrame],
+    gradient: DisjointSlices<'a, [f64; 2]>,
+    areas: DisjointSlices<'a, f64>,
+    perimeters: DisjointSlices<'a, f64>,
+    model: &'a VoronoiModel,
+    prefetching: bool,
+}
+
+impl PolygonPass<'_> {
+    /// Cells `start..start + energies.len()`, each writing its energy; with
+    /// `wide`, compiled for AVX2 (the same operations in the same order, so
+    /// the same bits: AVX2 only holds four lanes per register instead of two).
+    fn run(&self, start: usize, energies: &mut [f64], wide: bool) {
+        #[cfg(target_arch = "x86_64")]
+        if wide {
+            // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
+            unsafe { self.cells_avx2(start, energies) };
+            return;
+        }
+        let _ = wide;
+        self.cells::<false>(start, energies);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn cells_avx2(&self, start: usize, energies: &mut [f64]) {
+        self.cells::<true>(start, energies);
+    }
+
+    #[inline(always)]
+    fn cells<const WIDE: bool>(&self, start: usize, energies: &mut [f64]) {
+        for (j, energy) in energies.iter_mut().enumerate() {
+            *energy = self.cell::<WIDE>(start + j);
+        }
+    }
+
+    #[inline(always)]
+    fn cell<const WIDE: bool>(&self, i: usize) -> f64 {
+        let (fans, frames) = (self.fans, self.frames);
+        let n = fans.len.len();
+        if self.prefetching && i + PREFETCH_CELLS < n {
+            for &packed in &fans.corners[fans.row(i + PREFETCH_CELLS)] {
+                let (t, _) = PeriodicTriangulation::unpack_corner(packed);
+                prefetch(frames.as_ptr().wrapping_add(t));
+            }
+        }
+        let row = fans.row(i);
+        let (begin, end) = (row.start, row.end);
+        let corners = &fans.corners[begin..end];
+        let vertex = |s: usize| {
+            let (t, k) = PeriodicTriangulation::unpack_corner(corners[s]);
+            frames[t].vertex_from[k]
+        };
+        // SAFETY: cells own disjoint slot ranges and one entry each.
+        let (g, area, perimeter) = unsafe {
+            (
+                self.gradient.range(begin, end),
+                &mut self.areas.range(i, i + 1)[0],
+                &mut self.perimeters.range(i, i + 1)[0],
+            )
+        };
+        let model = self.model;
+        let cell = CellTargets {
+            a0: model.a0[i],
+            p0: model.p0[i],
+            ka: model.ka,
+            kp: model.kp,
+        };
+        let m = corners.len();
+        if m <= LANES {
+            #[cfg(target_arch = "x86_64")]
+            if WIDE {
+                // SAFETY: only `cells_avx2` runs with `WIDE`.
+                return unsafe {
+                    wide::polygon_gradient(corners, frames, cell, g, area, perimeter)
+                };
+            }
+            polygon_gradient_lanes(m, vertex, cell, g, area, perimeter)
+        } else if m <= LOCAL_POLYGON {
+            // Gathered once into a closed loop (`w[m] = w[0]`) on the stack:
+            // both passes over the polygon then read it there.
+            let mut w = [[0.0; 2]; LOCAL_POLYGON + 1];
+            for (s, slot) in w.iter_mut().enumerate().take(m) {
+                *slot = vertex(s);
+            }
+            w[m] = w[0];
+            polygon_gradient(m, |s| w[s], cell, g, area, perimeter)
+        } else {
+            let closed = |s: usize| vertex(if s == m { 0 } else { s });
+            polygon_gradient(m, closed, cell, g, area, perimeter)
+        }
+    }
+}
+
+/// Whether the polygon pass may run its AVX2 build: the CPU has AVX2 and
+/// `VMSOFT_SIMD` is not `baseline` (which forces the SSE2 build, to check
+/// that both give the same bits). Decided once per process.
+fn wide_lanes() -> bool {
+    static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *WIDE.get_or_init(|| {
+        let baseline = std::env::var("VMSOFT_SIMD").is_ok_and(|v| v == "baseline");
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = false;
+        avx2 && !baseline
+    })
+}
+
+/// Polygons of up to this many vertices (nearly every cell of a tissue:
+/// the mean is six) take the fixed-width kernel [`polygon_gradient_lanes`].
+const LANES: usize = 8;
+
+/// `((v0 + v4) + (v2 + v6)) + ((v1 + v5) + (v3 + v7))`: a sum in a fixed
+/// order that four-lane and two-lane registers both compute without
+/// shuffling, so every build gets the same bits.
+#[inline(always)]
+fn lane_sum(v: &[f64; LANES]) -> f64 {
+    ((v[0] + v[4]) + (v[2] + v[6])) + ((v[1] + v[5]) + (v[3] + v[7]))
+}
+
+/// For a polygon of `m` vertices (row `m - 1`), the vertex that each entry
+/// of the padded ring of [`polygon_gradient_lanes`] holds: entry `e` is
+/// vertex `(e + m - 1) mod m`, so entries `s`, `s + 1`, `s + 2` are vertex
+/// `s`'s predecessor, itself and its successor (the AVX2 kernel loads all
+/// twelve, three registers of four).
+const RING: [[u8; LANES + 4]; LANES] = {
+    let mut table = [[0u8; LANES + 4]; LANES];
+    let mut m = 1;
+    while m <= LANES {
+        let mut e = 0;
+        while e < LANES + 4 {
+            table[m - 1][e] = ((e + m - 1) % m) as u8;
+            e += 1;
+        }
+        m += 1;
+    }
+    table
+};
+
+/// [`polygon_gradient`] for `m <= LANES` vertices, one lane per vertex
+/// (struct of arrays over fixed-width loops, so that the compiler computes
+/// several edges per instruction, without branches). Lane `s` holds vertex
+/// `s` and the edge that ends there; lanes `m..` repeat vertices and are
+/// masked out of the sums. The area and perimeter are summed by
+/// [`lane_sum`].
+#[inline(always)]
+fn polygon_gradient_lanes(
+    m: usize,
+    vertex: impl Fn(usize) -> [f64; 2],
+    cell: CellTargets,
+    g: &mut [[f64; 2]],
+    area: &mut f64,
+    perimeter: &mut f64,
+) -> f64 {
+    assert!((1..=LANES).contains(&m) && g.len() == m);
+    let ring = &RING[m - 1][..LANES + 2];
+    let (mut ring_x, mut ring_y) = ([0.0; LANES + 2], [0.0; LANES + 2]);
+    for e in 0..LANES + 2 {
+        [ring_x[e], ring_y[e]] = vertex(ring[e] as usize);
+    }
+    // Edge `s - 1 -> s` (the one ending at vertex s), its cross product,
+    // length and direction.
+    let (mut cross, mut length) = ([0.0; LANES], [0.0; LANES]);
+    let (mut unit_x, mut unit_y) = ([0.0; LANES], [0.0; LANES]);
+    for s in 0..LANES {
+        let (x0, y0, x1, y1) = (ring_x[s], ring_y[s], ring_x[s + 1], ring_y[s + 1]);
+        let d = [x1 - x0, y1 - y0];
+        let l = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        // A zero-length edge contributes its subgradient 0.
+        let inv = if l > 0.0 { 1.0 / l } else { 0.0 };
+        let live = s < m;
+        cross[s] = if live { x0 * y1 - y0 * x1 } else { 0.0 };
+        length[s] = if live { l } else { 0.0 };
+        unit_x[s] = d[0] * inv;
+        unit_y[s] = d[1] * inv;
+    }
+    *area = 0.5 * lane_sum(&cross);
+    *perimeter = lane_sum(&length);
+    let da = *area - cell.a0;
+    let dp = *perimeter - cell.p0;
+    let (ca, cp) = (0.5 * cell.ka * da, cell.kp * dp);
+    // The edge leaving vertex s ends at vertex s + 1: lane s + 1, or lane 0
+    // when s = 7 = m - 1 (for m < 8, lane m is the edge m - 1 -> 0 already).
+    let (mut gx, mut gy) = ([0.0; LANES], [0.0; LANES]);
+    for s in 0..LANES {
+        let after = (s + 1) % LANES;
+        gx[s] = ca * (ring_y[s + 2] - ring_y[s]) + cp * (unit_x[s] - unit_x[after]);
+        gy[s] = ca * (ring_x[s] - ring_x[s + 2]) + cp * (unit_y[s] - unit_y[after]);
+    }
+    for (s, slot) in g.iter_mut().enumerate() {
+        *slot = [gx[s], gy[s]];
+    }
+    0.5 * (cell.ka * da * da + cell.kp * dp * dp)
+}
+
+/// The AVX2 build of [`polygon_gradient_lanes`]: the same operations on the
+/// same lanes in the same order (no fused multiply-add), four lanes per
+/// register, so its results are bit for bit those of the portable kernel
+/// (checked by `avx2_polygons_match_the_portable_kernel`).
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use std::arch::x86_64::*;
+
+    use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, LANES, RING};
+
+    /// `[a1, a2, a3, b0]`: the lanes one entry further along the ring.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn one_on(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_shuffle_pd::<0b0101>(a, two_on(a, b))
+    }
+
+    /// `[a2, a3, b0, b1]`: the lanes two entries further along the ring.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn two_on(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_permute2f128_pd::<0x21>(a, b)
+    }
+
+    /// [`super::lane_sum`] of lanes `lo = v0..v3`, `hi = v4..v7`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lane_sum(lo: __m256d, hi: __m256d) -> f64 {
+        let s = _mm256_add_pd(lo, hi);
+        let t = _mm_add_pd(_mm256_castpd256_pd128(s), _mm256_extractf128_pd::<1>(s));
+        _mm_cvtsd_f64(_mm_add_sd(t, _mm_unpackhi_pd(t, t)))
+    }
+
+    /// Ring entries `e..e + 4` of `ring` over the vertex `pairs`, as x and y
+    /// registers.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn ring_group(pairs: &[__m128d; LANES], ring: &[u8], e: usize) -> (__m256d, __m256d) {
+        let pair = |k: usize| pairs[ring[e + k] as usize % LANES];
+        let (a, b) = (
+            _mm256_set_m128d(pair(1), pair(0)),
+            _mm256_set_m128d(pair(3), pair(2)),
+        );
+        // [x0 x2 x1 x3] -> [x0 x1 x2 x3]
+        let x = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpacklo_pd(a, b));
+        let y = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpackhi_pd(a, b));
+        (x, y)
+    }
+
+    /// [`super::polygon_gradient_lanes`] for the polygon whose vertex `s` is
+    /// corner `corners[s]`'s entry of `frames`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) fn polygon_gradient(
+        corners: &[u32],
+        frames: &[CircumcentreFrame],
+        cell: CellTargets,
+        g: &mut [[f64; 2]],
+        area: &mut f64,
+        perimeter: &mut f64,
+    ) -> f64 {
+        let m = corners.len();
+        assert!((1..=LANES).contains(&m) && g.len() == m);
+        let mut pairs = [_mm_setzero_pd(); LANES];
+        for (pair, &packed) in pairs.iter_mut().zip(corners) {
+            let (t, k) = PeriodicTriangulation::unpack_corner(packed);
+            let v = &frames[t].vertex_from[k];
+            // SAFETY: `v` is two contiguous f64.
+            *pair = unsafe { _mm_loadu_pd(v.as_ptr()) };
+        }
+        let ring = &RING[m - 1];
+        let (x0, y0) = ring_group(&pairs, ring, 0);
+        let (x1, y1) = ring_group(&pairs, ring, 4);
+        let (x2, y2) = ring_group(&pairs, ring, 8);
+        // Lane s of each half: ring entries s (vertex s - 1), s + 1 (vertex
+        // s) and s + 2 (vertex s + 1).
+        let before = [(x0, y0), (x1, y1)];
+        let here = [
+            (one_on(x0, x1), one_on(y0, y1)),
+            (one_on(x1, x2), one_on(y1, y2)),
+        ];
+        let after = [
+            (two_on(x0, x1), two_on(y0, y1)),
+            (two_on(x1, x2), two_on(y1, y2)),
+        ];
+        let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
+        let lanes = [
+            _mm256_set_pd(3.0, 2.0, 1.0, 0.0),
+            _mm256_set_pd(7.0, 6.0, 5.0, 4.0),
+        ];
+        let vertices = _mm256_set1_pd(m as f64);
+        let mut cross = [zero; 2];
+        let mut length = [zero; 2];
+        let mut unit = [(zero, zero); 2];
+        for h in 0..2 {
+            let ((x0, y0), (x1, y1)) = (before[h], here[h]);
+            let (dx, dy) = (_mm256_sub_pd(x1, x0), _mm256_sub_pd(y1, y0));
+            let l = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)));
+            let positive = _mm256_cmp_pd::<_CMP_GT_OQ>(l, zero);
+            let inv = _mm256_and_pd(positive, _mm256_div_pd(one, l));
+            let live = _mm256_cmp_pd::<_CMP_LT_OQ>(lanes[h], vertices);
+            let c = _mm256_sub_pd(_mm256_mul_pd(x0, y1), _mm256_mul_pd(y0, x1));
+            cross[h] = _mm256_and_pd(live, c);
+            length[h] = _mm256_and_pd(live, l);
+            unit[h] = (_mm256_mul_pd(dx, inv), _mm256_mul_pd(dy, inv));
+        }
+        *area = 0.5 * lane_sum(cross[0], cross[1]);
+        *perimeter = lane_sum(length[0], length[1]);
+        let da = *area - cell.a0;
+        let dp = *perimeter - cell.p0;
+        let (ca, cp) = (0.5 * cell.ka * da, cell.kp * dp);
+        let (ca, cp) = (_mm256_set1_pd(ca), _mm256_set1_pd(cp));
+        // The edge leaving vertex s: lane s + 1, wrapping from 7 to 0.
+        let leaving = [
+            (one_on(unit[0].0, unit[1].0), one_on(unit[0].1, unit[1].1)),
+            (one_on(unit[1].0, unit[0].0), one_on(unit[1].1, unit[0].1)),
+        ];
+        let vertices = _mm256_set1_epi64x(m as i64);
+        let slots = g.as_mut_ptr().cast::<f64>();
+        for h in 0..2 {
+            let ((xb, yb), (xa, ya)) = (before[h], after[h]);
+            let gx = _mm256_add_pd(
+                _mm256_mul_pd(ca, _mm256_sub_pd(ya, yb)),
+                _mm256_mul_pd(cp, _mm256_sub_pd(unit[h].0, leaving[h].0)),
+            );
+            let gy = _mm256_add_pd(
+                _mm256_mul_pd(ca, _mm256_sub_pd(xb, xa)),
+                _mm256_mul_pd(cp, _mm256_sub_pd(unit[h].1, leaving[h].1)),
+            );
+            let (even, odd) = (_mm256_unpacklo_pd(gx, gy), _mm256_unpackhi_pd(gx, gy));
+            // Slots 4h, 4h + 1, then 4h + 2, 4h + 3; those from m on are
+            // another cell's and are masked out of the stores.
+            for (pair, value) in [
+                _mm256_permute2f128_pd::<0x20>(even, odd),
+                _mm256_permute2f128_pd::<0x31>(even, odd),
+            ]
+            .into_iter()
+            .enumerate()
+            {
+                let first = 4 * h + 2 * pair;
+                if first < m {
+                    let slot = _mm256_set_epi64x(
+                        first as i64 + 1,
+                        first as i64 + 1,
+                        first as i64,
+                        first as i64,
+                    );
+                    let mask = _mm256_cmpgt_epi64(vertices, slot);
+                    // SAFETY: the unmasked lanes are slots below m, in `g`;
+                    // masked lanes are neither read nor written.
+                    unsafe { _mm256_maskstore_pd(slots.wrapping_add(2 * first), mask, value) };
+                }
+            }
+        }
+        0.5 * (cell.ka * da * da + cell.kp * dp * dp)
+    }
+}
 
 /// Polygons of up to this many vertices (all but pathological ones: the mean
 /// is six) are gathered onto the stack once instead of read twice.
@@ -398,4 +730,113 @@ pub fn circumcentre_pullback(
         -2.0 * (c[1] * qb + gu * b[0]) + gs[0] * bb,
     ];
     (grad_b, grad_c)
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+
+    /// Random polygons of 1 to 8 vertices, some with repeated vertices (zero
+    /// edges), as the per-vertex closure and as frames plus packed corners.
+    fn polygons() -> Vec<(Vec<[f64; 2]>, CellTargets)> {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let mut found = Vec::new();
+        for trial in 0..4000 {
+            let m = 1 + trial % LANES;
+            let mut w: Vec<[f64; 2]> = (0..m)
+                .map(|s| {
+                    let angle = std::f64::consts::TAU * (s as f64 + rng.random::<f64>()) / m as f64;
+                    let r = 0.3 + rng.random::<f64>();
+                    [r * angle.cos(), r * angle.sin()]
+                })
+                .collect();
+            if trial % 5 == 0 && m > 1 {
+                let s = trial % m;
+                w[s] = w[(s + 1) % m];
+            }
+            let cell = CellTargets {
+                a0: 0.5 + rng.random::<f64>(),
+                p0: 3.0 + rng.random::<f64>(),
+                ka: rng.random::<f64>(),
+                kp: rng.random::<f64>(),
+            };
+            found.push((w, cell));
+        }
+        found
+    }
+
+    fn lanes_kernel(w: &[[f64; 2]], cell: CellTargets) -> (Vec<[f64; 2]>, f64, f64, f64) {
+        let (mut g, mut area, mut perimeter) = (vec![[0.0; 2]; w.len()], 0.0, 0.0);
+        let e = polygon_gradient_lanes(w.len(), |s| w[s], cell, &mut g, &mut area, &mut perimeter);
+        (g, area, perimeter, e)
+    }
+
+    #[test]
+    fn the_lanes_kernel_agrees_with_the_sequential_one() {
+        for (w, cell) in polygons() {
+            let m = w.len();
+            let (g, area, perimeter, e) = lanes_kernel(&w, cell);
+            let (mut g_seq, mut area_seq, mut perimeter_seq) = (vec![[0.0; 2]; m], 0.0, 0.0);
+            let closed = |s: usize| w[s % m];
+            let e_seq = polygon_gradient(
+                m,
+                closed,
+                cell,
+                &mut g_seq,
+                &mut area_seq,
+                &mut perimeter_seq,
+            );
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-13 * (1.0 + b.abs());
+            assert!(close(area, area_seq) && close(perimeter, perimeter_seq) && close(e, e_seq));
+            for (a, b) in g.iter().zip(&g_seq) {
+                assert!(
+                    close(a[0], b[0]) && close(a[1], b[1]),
+                    "m = {m}: {a:?} vs {b:?}"
+                );
+            }
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_polygons_match_the_portable_kernel() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        for (w, cell) in polygons() {
+            let m = w.len();
+            // Vertex s is corner s % 3 of triangle s / 3.
+            let mut frames = vec![CircumcentreFrame::default(); m.div_ceil(3)];
+            let corners: Vec<u32> = (0..m)
+                .map(|s| {
+                    frames[s / 3].vertex_from[s % 3] = w[s];
+                    (((s / 3) << 2) | (s % 3)) as u32
+                })
+                .collect();
+            // The slots after the polygon's belong to other cells: untouched.
+            let sentinel = [f64::from_bits(0x7ff8_dead_beef_0000); 2];
+            let mut padded = vec![sentinel; m + LANES];
+            let (mut area, mut perimeter) = (0.0, 0.0);
+            // SAFETY: the CPU has AVX2 (checked above).
+            let e = unsafe {
+                let g = &mut padded[..m];
+                wide::polygon_gradient(&corners, &frames, cell, g, &mut area, &mut perimeter)
+            };
+            let bits = |v: f64| v.to_bits();
+            assert!(padded[m..]
+                .iter()
+                .all(|v| v.map(bits) == sentinel.map(bits)));
+            let g = &padded[..m];
+            let (g_lanes, area_lanes, perimeter_lanes, e_lanes) = lanes_kernel(&w, cell);
+            assert_eq!(bits(area), bits(area_lanes), "area, m = {m}");
+            assert_eq!(bits(perimeter), bits(perimeter_lanes), "perimeter, m = {m}");
+            assert_eq!(bits(e), bits(e_lanes), "energy, m = {m}");
+            for (a, b) in g.iter().zip(&g_lanes) {
+                assert_eq!(a.map(bits), b.map(bits), "gradient, m = {m}");
+            }
+        }
+    }
 }

@@ -466,8 +466,10 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     // runs this test a second time with glibc's FMA versions masked. It
     // fails on any change to the noise stream or the active equations (with
     // the C library's exp/log the normals hash to 0x1d1d48f1f1165143). The
-    // active run's answer last changed with the pull-back through 1/D
-    // (session 6), which rounds differently from the one before.
+    // active run's answer last changed with the fixed-width polygon kernel
+    // (session 7), which sums each polygon's area and perimeter in a fixed
+    // tree order; its AVX2 and portable builds give these same bits
+    // (scripts/test.sh also runs this test with `VMSOFT_SIMD=baseline`).
     use vmsoft_dynamics::rng::{normal_pair, Stream};
     let normals =
         (0..200_000u64).flat_map(|k| normal_pair(42, Stream::Translation, k / 8, (k % 8) as u32));
@@ -498,7 +500,7 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     );
     println!("normals {normal_hash:#018x}, active run {active_hash:#018x}");
     assert_eq!(normal_hash, 0xf1d9_53cd_ee08_0728);
-    assert_eq!(active_hash, 0x627b_9826_be0a_0426);
+    assert_eq!(active_hash, 0xaee6_ec2b_05ea_0466);
 }
 
 #[test]
