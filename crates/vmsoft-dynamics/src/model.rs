@@ -190,32 +190,22 @@ impl VoronoiModel {
 
         // Through the circumcentre Jacobians onto the three corners of each triangle.
         {
-            let (vertex_gradient, frames) = (&ws.vertex_gradient, tri.circumcentre_frames());
-            let kernel = |(t, out): (usize, &mut [[f64; 2]; 3])| {
-                let ahead = fans.slot_of_corner.get(t + PREFETCH_TRIANGLES);
-                if let Some(ahead) = ahead.filter(|_| prefetching) {
-                    for &slot in ahead {
-                        prefetch(vertex_gradient.as_ptr().wrapping_add(slot as usize));
-                    }
-                }
-                let slot = fans.slot_of_corner[t];
-                let g0 = vertex_gradient[slot[0] as usize];
-                let g1 = vertex_gradient[slot[1] as usize];
-                let g2 = vertex_gradient[slot[2] as usize];
-                let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
-                let frame = &frames[t];
-                let [u, from_b, from_c, _] = frame.vertex_from;
-                let b = [u[0] - from_b[0], u[1] - from_b[1]];
-                let c = [u[0] - from_c[0], u[1] - from_c[1]];
-                let (grad_b, grad_c) =
-                    circumcentre_pullback(b, c, u, frame.inverse_denominator(), g);
-                *out = [
-                    [g[0] - grad_b[0] - grad_c[0], g[1] - grad_b[1] - grad_c[1]],
-                    grad_b,
-                    grad_c,
-                ];
+            let pass = PullbackPass {
+                slot_of_corner: &fans.slot_of_corner,
+                vertex_gradient: &ws.vertex_gradient,
+                frames: tri.circumcentre_frames(),
+                prefetching,
             };
-            for_each_indexed(&mut ws.corner_gradient, threads, PARALLEL_GRAIN, kernel);
+            let wide = wide_lanes();
+            let records = &mut ws.corner_gradient;
+            if threads {
+                records
+                    .par_chunks_mut(PULLBACK_CHUNK)
+                    .enumerate()
+                    .for_each(|(c, chunk)| pass.run(c * PULLBACK_CHUNK, chunk, wide));
+            } else {
+                pass.run(0, records, wide);
+            }
         }
 
         // Gather per cell in fan order: the same sums whatever the thread count.
@@ -371,6 +361,89 @@ impl PolygonPass<'_> {
     }
 }
 
+/// Triangles per task of the parallel pull-back pass (a multiple of four).
+const PULLBACK_CHUNK: usize = 512;
+
+/// The second force pass: per triangle, `dE/dh` summed over its three cells'
+/// polygons and pulled back through the circumcentre Jacobians onto its
+/// corners ([`circumcentre_pullback`]).
+struct PullbackPass<'a> {
+    slot_of_corner: &'a [[u32; 3]],
+    vertex_gradient: &'a [[f64; 2]],
+    frames: &'a [CircumcentreFrame],
+    prefetching: bool,
+}
+
+impl PullbackPass<'_> {
+    /// Triangles `start..start + out.len()`; with `wide`, four at a time in
+    /// AVX2 (the same operations, so the same bits).
+    fn run(&self, start: usize, out: &mut [[[f64; 2]; 3]], wide: bool) {
+        #[cfg(target_arch = "x86_64")]
+        if wide {
+            // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
+            unsafe { self.triangles_avx2(start, out) };
+            return;
+        }
+        let _ = wide;
+        for (j, record) in out.iter_mut().enumerate() {
+            *record = self.triangle(start + j);
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn triangles_avx2(&self, start: usize, out: &mut [[[f64; 2]; 3]]) {
+        let mut fours = out.chunks_exact_mut(4);
+        let mut t = start;
+        for four in &mut fours {
+            self.prefetch_ahead(t, 4);
+            wide::pullback_four(self, t, four);
+            t += 4;
+        }
+        for (j, record) in fours.into_remainder().iter_mut().enumerate() {
+            *record = self.triangle(t + j);
+        }
+    }
+
+    /// On large systems, start loading the vertex gradients that triangles
+    /// `t + PREFETCH_TRIANGLES ..` (`count` of them) will read.
+    #[inline(always)]
+    fn prefetch_ahead(&self, t: usize, count: usize) {
+        if !self.prefetching {
+            return;
+        }
+        let ahead = t + PREFETCH_TRIANGLES;
+        let end = (ahead + count).min(self.slot_of_corner.len());
+        for slots in self.slot_of_corner.get(ahead..end).unwrap_or(&[]) {
+            for &slot in slots {
+                prefetch(self.vertex_gradient.as_ptr().wrapping_add(slot as usize));
+            }
+        }
+    }
+
+    /// The corner gradients `[I - du/db - du/dc, du/db, du/dc]^T g` of
+    /// triangle `t`, `g` being the sum of its vertex's three `dE/dh`.
+    #[inline(always)]
+    fn triangle(&self, t: usize) -> [[f64; 2]; 3] {
+        self.prefetch_ahead(t, 1);
+        let slot = self.slot_of_corner[t];
+        let g0 = self.vertex_gradient[slot[0] as usize];
+        let g1 = self.vertex_gradient[slot[1] as usize];
+        let g2 = self.vertex_gradient[slot[2] as usize];
+        let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
+        let frame = &self.frames[t];
+        let [u, from_b, from_c, _] = frame.vertex_from;
+        let b = [u[0] - from_b[0], u[1] - from_b[1]];
+        let c = [u[0] - from_c[0], u[1] - from_c[1]];
+        let (grad_b, grad_c) = circumcentre_pullback(b, c, u, frame.inverse_denominator(), g);
+        [
+            [g[0] - grad_b[0] - grad_c[0], g[1] - grad_b[1] - grad_c[1]],
+            grad_b,
+            grad_c,
+        ]
+    }
+}
+
 /// Whether the polygon pass may run its AVX2 build: the CPU has AVX2 and
 /// `VMSOFT_SIMD` is not `baseline` (which forces the SSE2 build, to check
 /// that both give the same bits). Decided once per process.
@@ -473,15 +546,17 @@ fn polygon_gradient_lanes(
     0.5 * (cell.ka * da * da + cell.kp * dp * dp)
 }
 
-/// The AVX2 build of [`polygon_gradient_lanes`]: the same operations on the
+/// The AVX2 builds of the polygon kernel ([`polygon_gradient_lanes`]) and
+/// of the pull-back ([`PullbackPass::triangle`]): the same operations on the
 /// same lanes in the same order (no fused multiply-add), four lanes per
-/// register, so its results are bit for bit those of the portable kernel
-/// (checked by `avx2_polygons_match_the_portable_kernel`).
+/// register, so their results are bit for bit those of the portable kernels
+/// (checked by `avx2_polygons_match_the_portable_kernel` and
+/// `avx2_pullbacks_match_the_portable_kernel`).
 #[cfg(target_arch = "x86_64")]
 mod wide {
     use std::arch::x86_64::*;
 
-    use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, LANES, RING};
+    use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, PullbackPass, LANES, RING};
 
     /// `[a1, a2, a3, b0]`: the lanes one entry further along the ring.
     #[inline]
@@ -628,6 +703,91 @@ mod wide {
             }
         }
         0.5 * (cell.ka * da * da + cell.kp * dp * dp)
+    }
+
+    /// Registers `(x, y)` of four points given as `[x, y]` pairs, lane `j`
+    /// holding `pairs[j]`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes_of(pairs: [__m128d; 4]) -> (__m256d, __m256d) {
+        let a = _mm256_set_m128d(pairs[1], pairs[0]);
+        let b = _mm256_set_m128d(pairs[3], pairs[2]);
+        // [x0 x2 x1 x3] -> [x0 x1 x2 x3]
+        let x = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpacklo_pd(a, b));
+        let y = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpackhi_pd(a, b));
+        (x, y)
+    }
+
+    /// The point `v` as a register pair.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn pair(v: &[f64; 2]) -> __m128d {
+        // SAFETY: `v` is two contiguous f64.
+        unsafe { _mm_loadu_pd(v.as_ptr()) }
+    }
+
+    /// [`super::PullbackPass::triangle`] for the four triangles `t..t + 4`,
+    /// one per lane, into `out` (four entries).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) fn pullback_four(pass: &PullbackPass<'_>, t: usize, out: &mut [[[f64; 2]; 3]]) {
+        assert!(out.len() == 4);
+        let (gradient, frames) = (pass.vertex_gradient, &pass.frames[t..t + 4]);
+        let slots: [[u32; 3]; 4] = pass.slot_of_corner[t..t + 4].try_into().unwrap();
+        let corner = |k: usize| lanes_of(slots.map(|s| pair(&gradient[s[k] as usize])));
+        let ((g0x, g0y), (g1x, g1y), (g2x, g2y)) = (corner(0), corner(1), corner(2));
+        let gx = _mm256_add_pd(_mm256_add_pd(g0x, g1x), g2x);
+        let gy = _mm256_add_pd(_mm256_add_pd(g0y, g1y), g2y);
+        let from = |k: usize| lanes_of([0, 1, 2, 3].map(|j| pair(&frames[j].vertex_from[k])));
+        let ((ux, uy), (fbx, fby), (fcx, fcy)) = (from(0), from(1), from(2));
+        let inv_d = _mm256_set_pd(
+            frames[3].inverse_denominator(),
+            frames[2].inverse_denominator(),
+            frames[1].inverse_denominator(),
+            frames[0].inverse_denominator(),
+        );
+        let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
+        let (bx, by) = (sub(ux, fbx), sub(uy, fby));
+        let (cx, cy) = (sub(ux, fcx), sub(uy, fcy));
+        // As in `circumcentre_pullback`, operation for operation.
+        let bb = add(mul(bx, bx), mul(by, by));
+        let cc = add(mul(cx, cx), mul(cy, cy));
+        let (gsx, gsy) = (mul(gx, inv_d), mul(gy, inv_d));
+        let gu = add(mul(gsx, ux), mul(gsy, uy));
+        let qc = sub(mul(gsx, cy), mul(gsy, cx));
+        let qb = sub(mul(gsx, by), mul(gsy, bx));
+        let (two, minus_two) = (_mm256_set1_pd(2.0), _mm256_set1_pd(-2.0));
+        let gbx = add(mul(two, sub(mul(bx, qc), mul(gu, cy))), mul(gsy, cc));
+        let gby = sub(mul(two, add(mul(by, qc), mul(gu, cx))), mul(gsx, cc));
+        let gcx = sub(mul(minus_two, sub(mul(cx, qb), mul(gu, by))), mul(gsy, bb));
+        let gcy = add(mul(minus_two, add(mul(cy, qb), mul(gu, bx))), mul(gsx, bb));
+        let g0x = sub(sub(gx, gbx), gcx);
+        let g0y = sub(sub(gy, gby), gcy);
+        // Back to one record per triangle: [g0x g0y gbx gby] by a 4 x 4
+        // transpose, then [gcx gcy].
+        let (t0, t1) = (_mm256_unpacklo_pd(g0x, g0y), _mm256_unpackhi_pd(g0x, g0y));
+        let (t2, t3) = (_mm256_unpacklo_pd(gbx, gby), _mm256_unpackhi_pd(gbx, gby));
+        let heads = [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ];
+        let (even, odd) = (_mm256_unpacklo_pd(gcx, gcy), _mm256_unpackhi_pd(gcx, gcy));
+        let tails = [
+            _mm256_castpd256_pd128(even),
+            _mm256_castpd256_pd128(odd),
+            _mm256_extractf128_pd::<1>(even),
+            _mm256_extractf128_pd::<1>(odd),
+        ];
+        for ((record, head), tail) in out.iter_mut().zip(heads).zip(tails) {
+            let record = record.as_mut_ptr().cast::<f64>();
+            // SAFETY: a record is six contiguous f64.
+            unsafe {
+                _mm256_storeu_pd(record, head);
+                _mm_storeu_pd(record.add(4), tail);
+            }
+        }
     }
 }
 
@@ -837,6 +997,56 @@ mod tests {
             for (a, b) in g.iter().zip(&g_lanes) {
                 assert_eq!(a.map(bits), b.map(bits), "gradient, m = {m}");
             }
+        }
+    }
+
+    #[test]
+    fn avx2_pullbacks_match_the_portable_kernel() {
+        let mut rng = rand::rngs::StdRng::seed_from_u64(12);
+        // Divided by 3 for full mantissas: sums of the raw draws (multiples
+        // of 2^-51) would be exact in any order.
+        let mut value = || (4.0 * rng.random::<f64>() - 2.0) / 3.0;
+        let slots = 3000;
+        let vertex_gradient: Vec<[f64; 2]> = (0..slots).map(|_| [value(), value()]).collect();
+        // 4003 triangles: groups of four and a remainder of three.
+        let frames: Vec<CircumcentreFrame> = (0..4003)
+            .map(|_| CircumcentreFrame {
+                vertex_from: [
+                    [value(), value()],
+                    [value(), value()],
+                    [value(), value()],
+                    [value(), 0.0],
+                ],
+            })
+            .collect();
+        let mut index = rand::rngs::StdRng::seed_from_u64(13);
+        let slot_of_corner: Vec<[u32; 3]> = (0..frames.len())
+            .map(|_| [0; 3].map(|_| index.random_range(0..slots as u32)))
+            .collect();
+        let pass = PullbackPass {
+            slot_of_corner: &slot_of_corner,
+            vertex_gradient: &vertex_gradient,
+            frames: &frames,
+            prefetching: true,
+        };
+        let run = |wide: bool| {
+            let mut out = vec![[[0.0; 2]; 3]; frames.len()];
+            for (c, chunk) in out.chunks_mut(PULLBACK_CHUNK).enumerate() {
+                pass.run(c * PULLBACK_CHUNK, chunk, wide);
+            }
+            out
+        };
+        let portable = run(false);
+        for (t, record) in portable.iter().enumerate() {
+            assert_eq!(*record, pass.triangle(t), "triangle {t}");
+        }
+        if wide_lanes() {
+            let bits = |r: &[[f64; 2]; 3]| r.map(|v| v.map(f64::to_bits));
+            for (t, (a, b)) in run(true).iter().zip(&portable).enumerate() {
+                assert_eq!(bits(a), bits(b), "triangle {t}");
+            }
+        } else {
+            eprintln!("AVX2 build not in use on this CPU: nothing to compare");
         }
     }
 }
