@@ -18,7 +18,7 @@
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    parallel, prefetch, prefetch_pays, CellFans, CircumcentreFrame, DisjointSlices,
+    parallel, prefetch, prefetch_pays, wide_lanes, CellFans, CircumcentreFrame, DisjointSlices,
     PeriodicTriangulation, PARALLEL_GRAIN,
 };
 
@@ -444,21 +444,6 @@ impl PullbackPass<'_> {
     }
 }
 
-/// Whether the polygon pass may run its AVX2 build: the CPU has AVX2 and
-/// `VMSOFT_SIMD` is not `baseline` (which forces the SSE2 build, to check
-/// that both give the same bits). Decided once per process.
-fn wide_lanes() -> bool {
-    static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *WIDE.get_or_init(|| {
-        let baseline = std::env::var("VMSOFT_SIMD").is_ok_and(|v| v == "baseline");
-        #[cfg(target_arch = "x86_64")]
-        let avx2 = std::arch::is_x86_feature_detected!("avx2");
-        #[cfg(not(target_arch = "x86_64"))]
-        let avx2 = false;
-        avx2 && !baseline
-    })
-}
-
 /// Polygons of up to this many vertices (nearly every cell of a tissue:
 /// the mean is six) take the fixed-width kernel [`polygon_gradient_lanes`].
 const LANES: usize = 8;
@@ -556,6 +541,8 @@ fn polygon_gradient_lanes(
 mod wide {
     use std::arch::x86_64::*;
 
+    use vmsoft_geometry::lanes::avx2::{lanes_of, pair, transpose};
+
     use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, PullbackPass, LANES, RING};
 
     /// `[a1, a2, a3, b0]`: the lanes one entry further along the ring.
@@ -586,15 +573,7 @@ mod wide {
     #[inline]
     #[target_feature(enable = "avx2")]
     fn ring_group(pairs: &[__m128d; LANES], ring: &[u8], e: usize) -> (__m256d, __m256d) {
-        let pair = |k: usize| pairs[ring[e + k] as usize % LANES];
-        let (a, b) = (
-            _mm256_set_m128d(pair(1), pair(0)),
-            _mm256_set_m128d(pair(3), pair(2)),
-        );
-        // [x0 x2 x1 x3] -> [x0 x1 x2 x3]
-        let x = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpacklo_pd(a, b));
-        let y = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpackhi_pd(a, b));
-        (x, y)
+        lanes_of([0, 1, 2, 3].map(|k| pairs[ring[e + k] as usize % LANES]))
     }
 
     /// [`super::polygon_gradient_lanes`] for the polygon whose vertex `s` is
@@ -612,11 +591,9 @@ mod wide {
         let m = corners.len();
         assert!((1..=LANES).contains(&m) && g.len() == m);
         let mut pairs = [_mm_setzero_pd(); LANES];
-        for (pair, &packed) in pairs.iter_mut().zip(corners) {
+        for (slot, &packed) in pairs.iter_mut().zip(corners) {
             let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-            let v = &frames[t].vertex_from[k];
-            // SAFETY: `v` is two contiguous f64.
-            *pair = unsafe { _mm_loadu_pd(v.as_ptr()) };
+            *slot = pair(&frames[t].vertex_from[k]);
         }
         let ring = &RING[m - 1];
         let (x0, y0) = ring_group(&pairs, ring, 0);
@@ -705,27 +682,6 @@ mod wide {
         0.5 * (cell.ka * da * da + cell.kp * dp * dp)
     }
 
-    /// Registers `(x, y)` of four points given as `[x, y]` pairs, lane `j`
-    /// holding `pairs[j]`.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn lanes_of(pairs: [__m128d; 4]) -> (__m256d, __m256d) {
-        let a = _mm256_set_m128d(pairs[1], pairs[0]);
-        let b = _mm256_set_m128d(pairs[3], pairs[2]);
-        // [x0 x2 x1 x3] -> [x0 x1 x2 x3]
-        let x = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpacklo_pd(a, b));
-        let y = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpackhi_pd(a, b));
-        (x, y)
-    }
-
-    /// The point `v` as a register pair.
-    #[inline]
-    #[target_feature(enable = "avx2")]
-    fn pair(v: &[f64; 2]) -> __m128d {
-        // SAFETY: `v` is two contiguous f64.
-        unsafe { _mm_loadu_pd(v.as_ptr()) }
-    }
-
     /// [`super::PullbackPass::triangle`] for the four triangles `t..t + 4`,
     /// one per lane, into `out` (four entries).
     #[inline]
@@ -763,16 +719,8 @@ mod wide {
         let gcy = add(mul(minus_two, add(mul(cy, qb), mul(gu, bx))), mul(gsx, bb));
         let g0x = sub(sub(gx, gbx), gcx);
         let g0y = sub(sub(gy, gby), gcy);
-        // Back to one record per triangle: [g0x g0y gbx gby] by a 4 x 4
-        // transpose, then [gcx gcy].
-        let (t0, t1) = (_mm256_unpacklo_pd(g0x, g0y), _mm256_unpackhi_pd(g0x, g0y));
-        let (t2, t3) = (_mm256_unpacklo_pd(gbx, gby), _mm256_unpackhi_pd(gbx, gby));
-        let heads = [
-            _mm256_permute2f128_pd::<0x20>(t0, t2),
-            _mm256_permute2f128_pd::<0x20>(t1, t3),
-            _mm256_permute2f128_pd::<0x31>(t0, t2),
-            _mm256_permute2f128_pd::<0x31>(t1, t3),
-        ];
+        // Back to one record per triangle: [g0x g0y gbx gby], then [gcx gcy].
+        let heads = transpose([g0x, g0y, gbx, gby]);
         let (even, odd) = (_mm256_unpacklo_pd(gcx, gcy), _mm256_unpackhi_pd(gcx, gcy));
         let tails = [
             _mm256_castpd256_pd128(even),

@@ -27,6 +27,7 @@
 //! ```
 
 mod error;
+pub mod lanes;
 mod periodic_box;
 mod planar;
 pub use planar::hilbert_order;
@@ -35,6 +36,7 @@ mod triangulation;
 mod voronoi;
 
 pub use error::GeometryError;
+pub use lanes::wide_lanes;
 pub use periodic_box::{PeriodicBox, GRID_BITS};
 pub use triangulation::{
     CellFans, CircumcentreFrame, EdgeFlip, PeriodicTriangulation, TopologyCounters,

@@ -20,6 +20,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
 
+use crate::lanes::wide_lanes;
 use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
 use crate::predicates::{in_circle_perturbed, orient2d};
 use crate::voronoi::{parallel, prefetch, prefetch_pays, PARALLEL_GRAIN};
@@ -1167,45 +1168,26 @@ impl PeriodicTriangulation {
         self.frames.resize(nt, CircumcentreFrame::default());
         let any_illegal = AtomicBool::new(false);
         {
-            let (coords, adjacency) = (&self.coords, &self.adjacency);
-            let prefetching = prefetch_pays(self.positions.len());
-            let kernel = |(t, (flag, frame)): (usize, (&mut u8, &mut CircumcentreFrame))| {
-                let ahead = adjacency.get(t + PREFETCH_TRIANGLES);
-                if let Some(ahead) = ahead.filter(|_| prefetching) {
-                    for &twin in ahead {
-                        prefetch(coords.as_ptr().wrapping_add(unpack(twin).0 as usize));
-                    }
-                }
-                let (new_frame, lifted) = CircumcentreFrame::of(&coords[t]);
-                *frame = new_frame;
-                let mut bits = 0u8;
-                for k in 0..3 {
-                    let twin = adjacency[t][k];
-                    if twin > pack(t as u32, k) {
-                        let (t2, k2) = unpack(twin);
-                        if lifted.contains_far_apex(coords, t, k, t2 as usize, k2) {
-                            bits |= 1 << k;
-                        }
-                    }
-                }
-                if bits != 0 {
-                    any_illegal.store(true, Ordering::Relaxed);
-                }
-                *flag = bits;
+            let pass = SweepPass {
+                coords: &self.coords,
+                adjacency: &self.adjacency,
+                prefetching: prefetch_pays(self.positions.len()),
             };
+            let wide = wide_lanes();
+            let flags = &mut self.edge_flags;
+            let frames = &mut self.frames;
             if parallel(self.positions.len()) {
-                self.edge_flags
-                    .par_iter_mut()
-                    .zip(self.frames.par_iter_mut())
+                flags
+                    .par_chunks_mut(SWEEP_CHUNK)
+                    .zip(frames.par_chunks_mut(SWEEP_CHUNK))
                     .enumerate()
-                    .with_min_len(PARALLEL_GRAIN)
-                    .for_each(kernel);
-            } else {
-                self.edge_flags
-                    .iter_mut()
-                    .zip(self.frames.iter_mut())
-                    .enumerate()
-                    .for_each(kernel);
+                    .for_each(|(c, (flags, frames))| {
+                        if pass.run(c * SWEEP_CHUNK, flags, frames, wide) {
+                            any_illegal.store(true, Ordering::Relaxed);
+                        }
+                    });
+            } else if pass.run(0, flags, frames, wide) {
+                any_illegal.store(true, Ordering::Relaxed);
             }
         }
         // Most steps flag nothing: then the serial scan is skipped.
@@ -1402,6 +1384,211 @@ fn edge_illegal(coords: &[[[f64; 2]; 3]], adjacency: &[[u32; 3]], t: usize, k: u
     let (t2, k2) = unpack(adjacency[t][k]);
     let [r, p, q, s] = quad_points(coords, t, k, t2 as usize, k2);
     in_circle_perturbed(r, p, q, s)
+}
+
+/// Triangles per task of the parallel Delaunay sweep (a multiple of four).
+const SWEEP_CHUNK: usize = 1024;
+
+/// The first, read-only sweep of [`PeriodicTriangulation::restore_delaunay`]:
+/// per triangle, its circumcentre frame and which of its edges (each tested
+/// from its lower `(triangle, corner)` side) are not locally Delaunay.
+struct SweepPass<'a> {
+    coords: &'a [[[f64; 2]; 3]],
+    adjacency: &'a [[u32; 3]],
+    prefetching: bool,
+}
+
+impl SweepPass<'_> {
+    /// Triangles `start..start + flags.len()`: bit `k` of a flag marks edge
+    /// `k` illegal. Whether any is. With `wide`, four triangles at a time in
+    /// AVX2 (the same frames to the bit, the same exact answers).
+    fn run(
+        &self,
+        start: usize,
+        flags: &mut [u8],
+        frames: &mut [CircumcentreFrame],
+        wide: bool,
+    ) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if wide {
+            // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
+            return unsafe { self.triangles_avx2(start, flags, frames) };
+        }
+        let _ = wide;
+        let mut any = 0;
+        for (j, (flag, frame)) in flags.iter_mut().zip(frames).enumerate() {
+            (*frame, *flag) = self.triangle(start + j);
+            any |= *flag;
+        }
+        any != 0
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn triangles_avx2(
+        &self,
+        start: usize,
+        flags: &mut [u8],
+        frames: &mut [CircumcentreFrame],
+    ) -> bool {
+        let mut any = 0;
+        let mut flag_fours = flags.chunks_exact_mut(4);
+        let mut frame_fours = frames.chunks_exact_mut(4);
+        let mut t = start;
+        for (flags, frames) in (&mut flag_fours).zip(&mut frame_fours) {
+            for j in 0..4 {
+                self.prefetch_ahead(t + j);
+            }
+            any |= wide::sweep_four(self, t, flags, frames);
+            t += 4;
+        }
+        let rest = flag_fours.into_remainder().iter_mut();
+        for (j, (flag, frame)) in rest.zip(frame_fours.into_remainder()).enumerate() {
+            (*frame, *flag) = self.triangle(t + j);
+            any |= *flag;
+        }
+        any != 0
+    }
+
+    /// On large systems, start loading the coordinates of the neighbours that
+    /// triangle `t + PREFETCH_TRIANGLES` will read.
+    #[inline(always)]
+    fn prefetch_ahead(&self, t: usize) {
+        if let Some(ahead) = self
+            .adjacency
+            .get(t + PREFETCH_TRIANGLES)
+            .filter(|_| self.prefetching)
+        {
+            for &twin in ahead {
+                prefetch(self.coords.as_ptr().wrapping_add(unpack(twin).0 as usize));
+            }
+        }
+    }
+
+    /// Triangle `t`'s frame and illegal-edge bits.
+    #[inline(always)]
+    fn triangle(&self, t: usize) -> (CircumcentreFrame, u8) {
+        self.prefetch_ahead(t);
+        let (frame, lifted) = CircumcentreFrame::of(&self.coords[t]);
+        let mut bits = 0u8;
+        for k in 0..3 {
+            let twin = self.adjacency[t][k];
+            if twin > pack(t as u32, k) {
+                let (t2, k2) = unpack(twin);
+                if lifted.contains_far_apex(self.coords, t, k, t2 as usize, k2) {
+                    bits |= 1 << k;
+                }
+            }
+        }
+        (frame, bits)
+    }
+}
+
+/// The AVX2 build of [`SweepPass::triangle`], four triangles per register.
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use std::arch::x86_64::*;
+
+    use super::{
+        in_circle_perturbed, next, pack, prev, quad_points, unpack, CircumcentreFrame, SweepPass,
+        LIFTED_ERRBOUND,
+    };
+    use crate::lanes::avx2::{abs, lanes_of, pair, transpose};
+
+    /// Triangles `t..t + 4` (`flags` and `frames` have four entries): as
+    /// [`CircumcentreFrame::of`] and [`super::LiftedTriangle::contains_far_apex`],
+    /// operation for operation; the few edges whose filter cannot decide go
+    /// to the exact predicate one by one. Returns the union of the flags.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) fn sweep_four(
+        pass: &SweepPass<'_>,
+        t: usize,
+        flags: &mut [u8],
+        frames: &mut [CircumcentreFrame],
+    ) -> u8 {
+        assert!(flags.len() == 4 && frames.len() == 4);
+        let coords: &[[[f64; 2]; 3]; 4] = pass.coords[t..t + 4].try_into().unwrap();
+        let [a, b, c, d] = coords;
+        let corners = [
+            lanes_of([pair(&a[0]), pair(&b[0]), pair(&c[0]), pair(&d[0])]),
+            lanes_of([pair(&a[1]), pair(&b[1]), pair(&c[1]), pair(&d[1])]),
+            lanes_of([pair(&a[2]), pair(&b[2]), pair(&c[2]), pair(&d[2])]),
+        ];
+        let [(c0x, c0y), (c1x, c1y), (c2x, c2y)] = corners;
+        let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
+        let (bx, by) = (sub(c1x, c0x), sub(c1y, c0y));
+        let (ex, ey) = (sub(c2x, c0x), sub(c2y, c0y));
+        let bb = add(mul(bx, bx), mul(by, by));
+        let ee = add(mul(ex, ex), mul(ey, ey));
+        let half_det = sub(mul(bx, ey), mul(by, ex));
+        let inv_d = _mm256_div_pd(_mm256_set1_pd(0.5), half_det);
+        let (nx, ny) = (sub(mul(ey, bb), mul(by, ee)), sub(mul(bx, ee), mul(ex, bb)));
+        let (ux, uy) = (mul(nx, inv_d), mul(ny, inv_d));
+        let heads = transpose([ux, uy, sub(ux, bx), sub(uy, by)]);
+        let tails = transpose([sub(ux, ex), sub(uy, ey), inv_d, _mm256_setzero_pd()]);
+        for ((frame, head), tail) in frames.iter_mut().zip(heads).zip(tails) {
+            let record = frame.vertex_from.as_mut_ptr().cast::<f64>();
+            // SAFETY: a frame is eight contiguous f64.
+            unsafe {
+                _mm256_storeu_pd(record, head);
+                _mm256_storeu_pd(record.add(4), tail);
+            }
+        }
+        let scale_x = add(mul(abs(ey), bb), mul(abs(by), ee));
+        let scale_y = add(mul(abs(bx), ee), mul(abs(ex), bb));
+        let half_det_scale = add(abs(mul(bx, ey)), abs(mul(by, ex)));
+        let errbound = _mm256_set1_pd(LIFTED_ERRBOUND);
+        let mut bits = [0u8; 4];
+        for k in 0..3 {
+            let adjacency: &[[u32; 3]; 4] = pass.adjacency[t..t + 4].try_into().unwrap();
+            let mut far = [(0usize, 0usize); 4];
+            let mut live = 0;
+            for j in 0..4 {
+                let twin = adjacency[j][k];
+                // Each edge is tested from its lower (triangle, corner) side.
+                live |= i32::from(twin > pack((t + j) as u32, k)) << j;
+                let (t2, k2) = unpack(twin);
+                far[j] = (t2 as usize, k2);
+            }
+            if live == 0 {
+                continue;
+            }
+            let apex = |j: usize| pair(&pass.coords[far[j].0][far[j].1]);
+            let shared = |j: usize| pair(&pass.coords[far[j].0][prev(far[j].1)]);
+            let (ax, ay) = lanes_of([apex(0), apex(1), apex(2), apex(3)]);
+            let (qx, qy) = lanes_of([shared(0), shared(1), shared(2), shared(3)]);
+            let (px, py) = corners[next(k)];
+            // The far apex in t's frame, relative to corner 0.
+            let sx = sub(add(ax, sub(px, qx)), c0x);
+            let sy = sub(add(ay, sub(py, qy)), c0y);
+            let ss = add(mul(sx, sx), mul(sy, sy));
+            let det = sub(mul(ss, half_det), add(mul(sx, nx), mul(sy, ny)));
+            let permanent = add(
+                add(mul(ss, half_det_scale), mul(abs(sx), scale_x)),
+                mul(abs(sy), scale_y),
+            );
+            let bound = mul(errbound, permanent);
+            let outside = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(det, bound));
+            let minus_det = _mm256_xor_pd(det, _mm256_set1_pd(-0.0));
+            let inside = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(minus_det, bound));
+            // Inside for sure, or undecided by the filter.
+            let mut open = live & !outside;
+            while open != 0 {
+                let j = open.trailing_zeros() as usize;
+                open &= open - 1;
+                let illegal = inside & (1 << j) != 0 || {
+                    let [r, p, q, apex] = quad_points(pass.coords, t + j, k, far[j].0, far[j].1);
+                    in_circle_perturbed(r, p, q, apex)
+                };
+                if illegal {
+                    bits[j] |= 1 << k;
+                }
+            }
+        }
+        flags.copy_from_slice(&bits);
+        bits[0] | bits[1] | bits[2] | bits[3]
+    }
 }
 
 /// The Voronoi vertex of one triangle (its circumcentre `u`) relative to
@@ -1656,5 +1843,73 @@ mod tests {
             assert!(agrees(&quad_of(hexagon, [1.5, grid(h)], shift)));
             assert!(agrees(&quad_of(hexagon, [0.5, -grid(h)], shift)));
         }
+    }
+
+    #[test]
+    fn avx2_sweep_matches_the_portable_one() {
+        if !wide_lanes() {
+            eprintln!("AVX2 build not in use on this CPU: nothing to compare");
+            return;
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        let b = PeriodicBox::new(16.0, 16.0).unwrap();
+        let square: Vec<[f64; 2]> = (0..256)
+            .map(|k| [f64::from(k % 16) + 0.5, f64::from(k / 16) + 0.5])
+            .collect();
+        let random: Vec<[f64; 2]> = (0..1001)
+            .map(|_| [16.0 * rng.random::<f64>(), 16.0 * rng.random::<f64>()])
+            .collect();
+        let mut illegal = [0; 5];
+        // The lattice's edges are all cocircular ties, which the filter
+        // leaves to the exact predicate; turned by a quarter, its diagonals
+        // are the ones the tie-break rejects. Moved points leave many edges
+        // illegal.
+        let cases = [
+            (&square, 0.0, false),
+            (&square, 0.0, true),
+            (&square, 1e-9, false),
+        ];
+        let cases = cases
+            .into_iter()
+            .chain([(&random, 0.0, false), (&random, 0.2, false)]);
+        for (case, (points, step, turn)) in cases.enumerate() {
+            let mut tri = PeriodicTriangulation::new(points, b).unwrap();
+            for p in &mut tri.positions {
+                if turn {
+                    *p = [p[1], 16.0 - p[0]];
+                }
+                *p = [
+                    b.snap(p[0] + step * (rng.random::<f64>() - 0.5)),
+                    b.snap(p[1] + step * (rng.random::<f64>() - 0.5)),
+                ];
+            }
+            tri.refresh_coordinates();
+            let pass = SweepPass {
+                coords: &tri.coords,
+                adjacency: &tri.adjacency,
+                prefetching: true,
+            };
+            let nt = tri.coords.len();
+            let run = |wide: bool| {
+                let mut flags = vec![0u8; nt];
+                let mut frames = vec![CircumcentreFrame::default(); nt];
+                // Chunks of 12, then a remainder of 2 or 1 (nt is 512 or 2002).
+                let chunks = flags.chunks_mut(12).zip(frames.chunks_mut(12)).enumerate();
+                for (c, (f, fr)) in chunks {
+                    pass.run(12 * c, f, fr, wide);
+                }
+                (flags, frames)
+            };
+            let (flags, frames) = run(false);
+            let (wide_flags, wide_frames) = run(true);
+            assert_eq!(flags, wide_flags);
+            let bits = |f: &CircumcentreFrame| f.vertex_from.map(|v| v.map(f64::to_bits));
+            for (t, (a, b)) in frames.iter().zip(&wide_frames).enumerate() {
+                assert_eq!(bits(a), bits(b), "triangle {t}");
+            }
+            illegal[case] = flags.iter().filter(|&&f| f != 0).count();
+        }
+        eprintln!("triangles with illegal edges: {illegal:?}");
+        assert!(illegal[1] > 100 && illegal[4] > 100, "{illegal:?}");
     }
 }

@@ -1,0 +1,89 @@
+//! Four-lane AVX2 builds of the per-step kernels, chosen at run time.
+//!
+//! The hot passes of a time step (the Delaunay sweep here, the force passes
+//! in vmsoft-dynamics) each have a portable kernel and an AVX2 build of it
+//! that processes four triangles or polygon vertices per instruction. Both
+//! perform the same IEEE-754 operations in the same order, never a fused
+//! multiply-add, so a run gives the same bits on every x86-64 machine with
+//! or without AVX2, and on other architectures (checked by unit tests that
+//! compare the two builds bit for bit, and by the known-answer test run once
+//! more with `VMSOFT_SIMD=baseline`).
+
+/// Whether the AVX2 builds may run: the CPU has AVX2 and the environment
+/// variable `VMSOFT_SIMD` is not `baseline` (which forces the portable
+/// kernels, to check that they give the same bits). Decided once per
+/// process.
+pub fn wide_lanes() -> bool {
+    static WIDE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *WIDE.get_or_init(|| {
+        let baseline = std::env::var("VMSOFT_SIMD").is_ok_and(|v| v == "baseline");
+        #[cfg(target_arch = "x86_64")]
+        let avx2 = std::arch::is_x86_feature_detected!("avx2");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2 = false;
+        avx2 && !baseline
+    })
+}
+
+/// Register helpers shared by the AVX2 kernels (safe to call only from code
+/// compiled with AVX2, such as the kernels themselves).
+#[cfg(target_arch = "x86_64")]
+pub mod avx2 {
+    use std::arch::x86_64::*;
+
+    /// The point `v` as one register.
+    ///
+    /// # Safety
+    /// Only on a CPU with AVX2 ([`super::wide_lanes`]).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn pair(v: &[f64; 2]) -> __m128d {
+        // SAFETY: `v` is two contiguous f64.
+        unsafe { _mm_loadu_pd(v.as_ptr()) }
+    }
+
+    /// Registers `(x, y)` of four points given as `[x, y]` registers, lane
+    /// `j` holding point `j`.
+    ///
+    /// # Safety
+    /// Only on a CPU with AVX2 ([`super::wide_lanes`]).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn lanes_of(points: [__m128d; 4]) -> (__m256d, __m256d) {
+        let a = _mm256_set_m128d(points[1], points[0]);
+        let b = _mm256_set_m128d(points[3], points[2]);
+        // [x0 x2 x1 x3] -> [x0 x1 x2 x3]
+        let x = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpacklo_pd(a, b));
+        let y = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpackhi_pd(a, b));
+        (x, y)
+    }
+
+    /// Four lane registers `[a, b, c, d]` as four records: record `j` is
+    /// `[a_j, b_j, c_j, d_j]`.
+    ///
+    /// # Safety
+    /// Only on a CPU with AVX2 ([`super::wide_lanes`]).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn transpose(rows: [__m256d; 4]) -> [__m256d; 4] {
+        let [a, b, c, d] = rows;
+        let (t0, t1) = (_mm256_unpacklo_pd(a, b), _mm256_unpackhi_pd(a, b));
+        let (t2, t3) = (_mm256_unpacklo_pd(c, d), _mm256_unpackhi_pd(c, d));
+        [
+            _mm256_permute2f128_pd::<0x20>(t0, t2),
+            _mm256_permute2f128_pd::<0x20>(t1, t3),
+            _mm256_permute2f128_pd::<0x31>(t0, t2),
+            _mm256_permute2f128_pd::<0x31>(t1, t3),
+        ]
+    }
+
+    /// `|v|` in every lane (the sign bit cleared, as `f64::abs`).
+    ///
+    /// # Safety
+    /// Only on a CPU with AVX2 ([`super::wide_lanes`]).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn abs(v: __m256d) -> __m256d {
+        _mm256_andnot_pd(_mm256_set1_pd(-0.0), v)
+    }
+}
