@@ -15,7 +15,9 @@
 use robust::Coord;
 
 const EPS: f64 = f64::EPSILON * 0.5;
-const CCW_ERRBOUND_A: f64 = (3.0 + 16.0 * EPS) * EPS;
+/// Shewchuk's bound A for [`orient2d`]'s filter, relative to the sum of
+/// the magnitudes of its two products.
+pub(crate) const CCW_ERRBOUND_A: f64 = (3.0 + 16.0 * EPS) * EPS;
 const ICC_ERRBOUND_A: f64 = (10.0 + 96.0 * EPS) * EPS;
 
 #[inline]

@@ -943,36 +943,30 @@ impl PeriodicTriangulation {
         let b = self.periodic_box;
         let nt = self.triangles.len();
         self.flags.resize(3 * nt, 0);
-        let (triangles, offsets, candidate) = (&self.triangles, &self.offsets, &self.candidate);
-        let any_inverted = AtomicBool::new(false);
-        let kernel = |(t, (c, flag)): (usize, (&mut [[f64; 2]; 3], &mut u8))| {
-            let (v, o) = (&triangles[t], &offsets[t]);
-            let a = candidate[v[0] as usize];
-            let p = b.shifted(candidate[v[1] as usize], o[1]);
-            let q = b.shifted(candidate[v[2] as usize], o[2]);
-            *c = [a, p, q];
-            let inverted = orient2d(a, p, q) <= 0.0;
-            if inverted {
-                any_inverted.store(true, Ordering::Relaxed);
-            }
-            *flag = u8::from(inverted);
+        let pass = OrientPass {
+            triangles: &self.triangles,
+            offsets: &self.offsets,
+            candidate: &self.candidate,
+            periodic_box: b,
         };
+        let any_inverted = AtomicBool::new(false);
+        let wide = wide_lanes();
+        let (coords, flags) = (&mut self.coords, &mut self.flags[..nt]);
         // Every pass of an update decides by the cell count, so a step runs
         // wholly on one thread or wholly on all: mixing hands the arrays
         // between cores each pass (measured slower at N = 4096).
         if parallel(self.positions.len()) {
-            self.coords
-                .par_iter_mut()
-                .zip(self.flags[..nt].par_iter_mut())
+            coords
+                .par_chunks_mut(SWEEP_CHUNK)
+                .zip(flags.par_chunks_mut(SWEEP_CHUNK))
                 .enumerate()
-                .with_min_len(PARALLEL_GRAIN)
-                .for_each(kernel);
-        } else {
-            self.coords
-                .iter_mut()
-                .zip(self.flags[..nt].iter_mut())
-                .enumerate()
-                .for_each(kernel);
+                .for_each(|(c, (coords, flags))| {
+                    if pass.run(c * SWEEP_CHUNK, coords, flags, wide) {
+                        any_inverted.store(true, Ordering::Relaxed);
+                    }
+                });
+        } else if pass.run(0, coords, flags, wide) {
+            any_inverted.store(true, Ordering::Relaxed);
         }
         self.inverted.clear();
         if any_inverted.into_inner() {
@@ -1386,6 +1380,71 @@ fn edge_illegal(coords: &[[[f64; 2]; 3]], adjacency: &[[u32; 3]], t: usize, k: u
     in_circle_perturbed(r, p, q, s)
 }
 
+/// The orientation pass of [`PeriodicTriangulation::displace`]: every
+/// triangle's corner coordinates at the candidate positions, and whether it
+/// is inverted (not strictly counter-clockwise, by the exact [`orient2d`]).
+struct OrientPass<'a> {
+    triangles: &'a [[u32; 3]],
+    offsets: &'a [[[i32; 2]; 3]],
+    candidate: &'a [[f64; 2]],
+    periodic_box: PeriodicBox,
+}
+
+impl OrientPass<'_> {
+    /// Triangles `start..start + coords.len()`; whether any is inverted
+    /// (its flag 1). With `wide`, four at a time in AVX2 (the same
+    /// coordinates to the bit, the same exact answers).
+    fn run(
+        &self,
+        start: usize,
+        coords: &mut [[[f64; 2]; 3]],
+        flags: &mut [u8],
+        wide: bool,
+    ) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if wide {
+            // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
+            return unsafe { self.triangles_avx2(start, coords, flags) };
+        }
+        let _ = wide;
+        let mut any = 0;
+        for (j, (c, flag)) in coords.iter_mut().zip(flags).enumerate() {
+            (*c, *flag) = self.triangle(start + j);
+            any |= *flag;
+        }
+        any != 0
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn triangles_avx2(&self, start: usize, coords: &mut [[[f64; 2]; 3]], flags: &mut [u8]) -> bool {
+        let mut any = 0;
+        let mut coord_fours = coords.chunks_exact_mut(4);
+        let mut flag_fours = flags.chunks_exact_mut(4);
+        let mut t = start;
+        for (coords, flags) in (&mut coord_fours).zip(&mut flag_fours) {
+            any |= wide::orient_four(self, t, coords, flags);
+            t += 4;
+        }
+        let rest = coord_fours.into_remainder().iter_mut();
+        for (j, (c, flag)) in rest.zip(flag_fours.into_remainder()).enumerate() {
+            (*c, *flag) = self.triangle(t + j);
+            any |= *flag;
+        }
+        any != 0
+    }
+
+    /// Triangle `t`'s corners and inverted flag.
+    #[inline(always)]
+    fn triangle(&self, t: usize) -> ([[f64; 2]; 3], u8) {
+        let (v, o, b) = (&self.triangles[t], &self.offsets[t], &self.periodic_box);
+        let a = self.candidate[v[0] as usize];
+        let p = b.shifted(self.candidate[v[1] as usize], o[1]);
+        let q = b.shifted(self.candidate[v[2] as usize], o[2]);
+        ([a, p, q], u8::from(orient2d(a, p, q) <= 0.0))
+    }
+}
+
 /// Triangles per task of the parallel Delaunay sweep (a multiple of four).
 const SWEEP_CHUNK: usize = 1024;
 
@@ -1490,10 +1549,11 @@ mod wide {
     use std::arch::x86_64::*;
 
     use super::{
-        in_circle_perturbed, next, pack, prev, quad_points, unpack, CircumcentreFrame, SweepPass,
-        LIFTED_ERRBOUND,
+        in_circle_perturbed, next, orient2d, pack, prev, quad_points, unpack, CircumcentreFrame,
+        OrientPass, SweepPass, LIFTED_ERRBOUND,
     };
     use crate::lanes::avx2::{abs, lanes_of, pair, transpose};
+    use crate::predicates::CCW_ERRBOUND_A;
 
     /// Triangles `t..t + 4` (`flags` and `frames` have four entries): as
     /// [`CircumcentreFrame::of`] and [`super::LiftedTriangle::contains_far_apex`],
@@ -1588,6 +1648,83 @@ mod wide {
         }
         flags.copy_from_slice(&bits);
         bits[0] | bits[1] | bits[2] | bits[3]
+    }
+
+    /// Triangles `t..t + 4` of the orientation pass (`coords` and `flags`
+    /// have four entries), as [`OrientPass::triangle`] with the filter of
+    /// [`orient2d`]; the undecided go to it one by one. Whether any is
+    /// inverted.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) fn orient_four(
+        pass: &OrientPass<'_>,
+        t: usize,
+        coords: &mut [[[f64; 2]; 3]],
+        flags: &mut [u8],
+    ) -> u8 {
+        assert!(coords.len() == 4 && flags.len() == 4);
+        let v: &[[u32; 3]; 4] = pass.triangles[t..t + 4].try_into().unwrap();
+        let o: &[[[i32; 2]; 3]; 4] = pass.offsets[t..t + 4].try_into().unwrap();
+        let at = |j: usize, k: usize| pair(&pass.candidate[v[j][k] as usize]);
+        let (ax, ay) = lanes_of([at(0, 0), at(1, 0), at(2, 0), at(3, 0)]);
+        let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
+        let (lx, ly) = (
+            _mm256_set1_pd(pass.periodic_box.lx()),
+            _mm256_set1_pd(pass.periodic_box.ly()),
+        );
+        // As `PeriodicBox::shifted`: p + offset * side, the offset exact in f64.
+        let shifted = |k: usize| {
+            let (x, y) = lanes_of([at(0, k), at(1, k), at(2, k), at(3, k)]);
+            let ox = _mm256_cvtepi32_pd(_mm_setr_epi32(
+                o[0][k][0], o[1][k][0], o[2][k][0], o[3][k][0],
+            ));
+            let oy = _mm256_cvtepi32_pd(_mm_setr_epi32(
+                o[0][k][1], o[1][k][1], o[2][k][1], o[3][k][1],
+            ));
+            (add(x, mul(ox, lx)), add(y, mul(oy, ly)))
+        };
+        let ((px, py), (qx, qy)) = (shifted(1), shifted(2));
+        let heads = transpose([ax, ay, px, py]);
+        let (even, odd) = (_mm256_unpacklo_pd(qx, qy), _mm256_unpackhi_pd(qx, qy));
+        let tails = [
+            _mm256_castpd256_pd128(even),
+            _mm256_castpd256_pd128(odd),
+            _mm256_extractf128_pd::<1>(even),
+            _mm256_extractf128_pd::<1>(odd),
+        ];
+        for ((record, head), tail) in coords.iter_mut().zip(heads).zip(tails) {
+            let record = record.as_mut_ptr().cast::<f64>();
+            // SAFETY: a triangle's coordinates are six contiguous f64.
+            unsafe {
+                _mm256_storeu_pd(record, head);
+                _mm_storeu_pd(record.add(4), tail);
+            }
+        }
+        // `orient2d`'s filter: (a - q) x (p - q) against its error bound.
+        let det_left = mul(sub(ax, qx), sub(py, qy));
+        let det_right = mul(sub(ay, qy), sub(px, qx));
+        let det = sub(det_left, det_right);
+        let bound = mul(
+            _mm256_set1_pd(CCW_ERRBOUND_A),
+            add(abs(det_left), abs(det_right)),
+        );
+        let positive = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(det, bound));
+        let minus_det = _mm256_xor_pd(det, _mm256_set1_pd(-0.0));
+        let negative = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(minus_det, bound));
+        let mut any = 0;
+        for (j, flag) in flags.iter_mut().enumerate() {
+            let inverted = if positive & (1 << j) != 0 {
+                false
+            } else if negative & (1 << j) != 0 {
+                true
+            } else {
+                let [a, p, q] = coords[j];
+                orient2d(a, p, q) <= 0.0
+            };
+            *flag = u8::from(inverted);
+            any |= *flag;
+        }
+        any
     }
 }
 
@@ -1911,5 +2048,70 @@ mod tests {
         }
         eprintln!("triangles with illegal edges: {illegal:?}");
         assert!(illegal[1] > 100 && illegal[4] > 100, "{illegal:?}");
+    }
+
+    #[test]
+    fn avx2_orientation_matches_the_portable_one() {
+        if !wide_lanes() {
+            eprintln!("AVX2 build not in use on this CPU: nothing to compare");
+            return;
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(6);
+        let b = PeriodicBox::new(16.0, 16.0).unwrap();
+        let square: Vec<[f64; 2]> = (0..256)
+            .map(|k| [f64::from(k % 16) + 0.5, f64::from(k / 16) + 0.5])
+            .collect();
+        let random: Vec<[f64; 2]> = (0..1001)
+            .map(|_| [16.0 * rng.random::<f64>(), 16.0 * rng.random::<f64>()])
+            .collect();
+        let mut inverted = [0; 2];
+        for (case, points) in [&square, &random].into_iter().enumerate() {
+            let tri = PeriodicTriangulation::new(points, b).unwrap();
+            let mut candidate: Vec<[f64; 2]> = tri
+                .positions
+                .iter()
+                .map(|p| {
+                    let step = if case == 0 { 0.0 } else { 0.6 };
+                    [
+                        b.snap(p[0] + step * (rng.random::<f64>() - 0.5)),
+                        b.snap(p[1] + step * (rng.random::<f64>() - 0.5)),
+                    ]
+                })
+                .collect();
+            // On the lattice, every fifth cell moved onto its right-hand
+            // neighbour: degenerate triangles, which the filter leaves to
+            // the exact predicate.
+            if case == 0 {
+                for k in (0..256).step_by(5).filter(|k| k % 16 != 15) {
+                    candidate[k] = candidate[k + 1];
+                }
+            }
+            let pass = OrientPass {
+                triangles: &tri.triangles,
+                offsets: &tri.offsets,
+                candidate: &candidate,
+                periodic_box: b,
+            };
+            let nt = tri.triangles.len();
+            let run = |wide: bool| {
+                let mut coords = vec![[[0.0; 2]; 3]; nt];
+                let mut flags = vec![0u8; nt];
+                let chunks = coords.chunks_mut(12).zip(flags.chunks_mut(12)).enumerate();
+                for (c, (co, f)) in chunks {
+                    pass.run(12 * c, co, f, wide);
+                }
+                (coords, flags)
+            };
+            let (coords, flags) = run(false);
+            let (wide_coords, wide_flags) = run(true);
+            assert_eq!(flags, wide_flags);
+            let bits = |c: &[[f64; 2]; 3]| c.map(|v| v.map(f64::to_bits));
+            for (t, (a, b)) in coords.iter().zip(&wide_coords).enumerate() {
+                assert_eq!(bits(a), bits(b), "triangle {t}");
+            }
+            inverted[case] = flags.iter().filter(|&&f| f != 0).count();
+        }
+        eprintln!("inverted triangles: {inverted:?}");
+        assert!(inverted[0] > 10 && inverted[1] > 10, "{inverted:?}");
     }
 }
