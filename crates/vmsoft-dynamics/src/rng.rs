@@ -171,7 +171,99 @@ fn ziggurat_slow(
 /// further blocks at counters no other key uses.
 #[inline]
 pub fn normal_pair(seed: u64, stream: Stream, step: u64, cell: u32) -> [f64; 2] {
-    let r = philox(seed, stream, step, cell);
+    normals_of_block(philox(seed, stream, step, cell), seed, stream, step, cell)
+}
+
+/// [`normal_pair`] for four cells at once, `cells[j]` in entry `j`, bit
+/// for bit; with `wide` (from [`vmsoft_geometry::wide_lanes`]) the four
+/// Philox blocks are computed together in AVX2 (integer arithmetic: exact).
+#[inline]
+pub fn normal_pairs(
+    seed: u64,
+    stream: Stream,
+    step: u64,
+    cells: [u32; 4],
+    wide: bool,
+) -> [[f64; 2]; 4] {
+    let blocks = philox_four(seed, stream, step, cells, wide);
+    let mut normals = [[0.0; 2]; 4];
+    for j in 0..4 {
+        normals[j] = normals_of_block(blocks[j], seed, stream, step, cells[j]);
+    }
+    normals
+}
+
+/// [`philox`] for four cells: entry `j` is the block of `cells[j]`.
+#[inline]
+pub fn philox_four(
+    seed: u64,
+    stream: Stream,
+    step: u64,
+    cells: [u32; 4],
+    wide: bool,
+) -> [[u32; 4]; 4] {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
+        return unsafe { philox_four_avx2(seed, stream, step, cells) };
+    }
+    let _ = wide;
+    cells.map(|cell| philox(seed, stream, step, cell))
+}
+
+/// [`philox4x32_10`] on four counters that differ only in their first word,
+/// one per 64-bit lane (the 32 x 32 -> 64 bit products are `vpmuludq`'s).
+/// The high halves of the lanes carry junk that no later step reads: the
+/// multiplications read only the low halves, and so does the result.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn philox_four_avx2(seed: u64, stream: Stream, step: u64, cells: [u32; 4]) -> [[u32; 4]; 4] {
+    use std::arch::x86_64::*;
+    let word = |w: u32| _mm256_set1_epi64x(i64::from(w));
+    let mut c0 = _mm256_setr_epi64x(
+        i64::from(cells[0]),
+        i64::from(cells[1]),
+        i64::from(cells[2]),
+        i64::from(cells[3]),
+    );
+    let (mut c1, mut c2, mut c3) = (
+        word(step as u32),
+        word((step >> 32) as u32),
+        word(stream as u32),
+    );
+    let (m0, m1) = (word(M0 as u32), word(M1 as u32));
+    let mut k = [seed as u32, (seed >> 32) as u32];
+    for _ in 0..10 {
+        let p0 = _mm256_mul_epu32(m0, c0);
+        let p1 = _mm256_mul_epu32(m1, c2);
+        c0 = _mm256_xor_si256(
+            _mm256_xor_si256(_mm256_srli_epi64::<32>(p1), c1),
+            word(k[0]),
+        );
+        c1 = p1;
+        c2 = _mm256_xor_si256(
+            _mm256_xor_si256(_mm256_srli_epi64::<32>(p0), c3),
+            word(k[1]),
+        );
+        c3 = p0;
+        k = [k[0].wrapping_add(W0), k[1].wrapping_add(W1)];
+    }
+    let mut lanes = [[0u64; 4]; 4];
+    for (lane, c) in lanes.iter_mut().zip([c0, c1, c2, c3]) {
+        // SAFETY: four u64, in bounds.
+        unsafe { _mm256_storeu_si256(lane.as_mut_ptr().cast(), c) };
+    }
+    let mut blocks = [[0u32; 4]; 4];
+    for (j, block) in blocks.iter_mut().enumerate() {
+        *block = [0, 1, 2, 3].map(|w| lanes[w][j] as u32);
+    }
+    blocks
+}
+
+/// The two normals of one Philox block `r` of key `(seed, stream, step,
+/// cell)`, whose redraws (rare) read further blocks of the same key.
+#[inline]
+fn normals_of_block(r: [u32; 4], seed: u64, stream: Stream, step: u64, cell: u32) -> [f64; 2] {
     let (first, second) = (
         ((r[0] as u64) << 32) | r[1] as u64,
         ((r[2] as u64) << 32) | r[3] as u64,
@@ -396,5 +488,29 @@ mod tests {
         assert_ne!(a, normal_pair(1, Stream::Translation, 6, 3));
         assert_ne!(a, normal_pair(1, Stream::Translation, 5, 4));
         assert_eq!(a, normal_pair(1, Stream::Translation, 5, 3));
+    }
+
+    #[test]
+    fn four_lane_normals_are_the_single_ones() {
+        let wide = vmsoft_geometry::wide_lanes();
+        for (seed, step) in [
+            (0u64, 0u64),
+            (7, 1),
+            (u64::MAX, u64::MAX - 3),
+            (0x1234_5678_9abc, 1 << 40),
+        ] {
+            for first in [0u32, 1, 1000, u32::MAX - 3] {
+                let cells = [first, first + 1, first.wrapping_mul(7) / 3, first ^ 0x5555];
+                for stream in [Stream::Translation, Stream::Rotation] {
+                    let blocks = philox_four(seed, stream, step, cells, wide);
+                    let pairs = normal_pairs(seed, stream, step, cells, wide);
+                    for j in 0..4 {
+                        assert_eq!(blocks[j], philox(seed, stream, step, cells[j]));
+                        let single = normal_pair(seed, stream, step, cells[j]);
+                        assert_eq!(pairs[j].map(f64::to_bits), single.map(f64::to_bits));
+                    }
+                }
+            }
+        }
     }
 }

@@ -15,12 +15,11 @@
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    hilbert_order, parallel, PeriodicBox, PeriodicTriangulation, TriangulationParts, NO_CELL,
-    PARALLEL_GRAIN,
+    hilbert_order, parallel, wide_lanes, PeriodicBox, PeriodicTriangulation, TriangulationParts,
+    NO_CELL, PARALLEL_GRAIN,
 };
 
-use crate::model::for_each_indexed;
-use crate::rng::{coarse_normal_pair, uniform_pair, Stream};
+use crate::rng::{coarse_normal_pair, normal_pairs, uniform_pair, Stream};
 use crate::{DynamicsError, ForceWorkspace, VoronoiModel};
 
 /// Stochastic integrator for thermal motion.
@@ -394,11 +393,23 @@ impl Simulation {
             seed,
         } = self.dynamics;
         let refinement = self.noise_refinement;
-        let normal_pair =
-            |stream, step, cell| coarse_normal_pair(seed, stream, step, cell, refinement);
         let step = self.step;
         let order = &self.order;
         let forces = &self.forces;
+        let wide = wide_lanes();
+        // The normal pairs of cells `i..i + count` (count <= 4) for one
+        // stream and step, four Philox blocks at a time when it can.
+        let noise = |stream: Stream, step: u64, i: usize, count: usize| {
+            if count == 4 && refinement == 1 {
+                let cells = [order[i], order[i + 1], order[i + 2], order[i + 3]];
+                return normal_pairs(seed, stream, step, cells, wide);
+            }
+            let mut xi = [[0.0; 2]; 4];
+            for (j, pair) in xi.iter_mut().enumerate().take(count) {
+                *pair = coarse_normal_pair(seed, stream, step, order[i + j], refinement);
+            }
+            xi
+        };
         match motion {
             Motion::Thermal {
                 temperature,
@@ -408,32 +419,40 @@ impl Simulation {
                 if integrator == Integrator::LeimkuhlerMatthews {
                     let cached = self.next_noise_step == Some(step);
                     self.next_noise.resize(self.displacement.len(), [0.0; 2]);
-                    let kernel = |(i, (d, pending)): (usize, (&mut [f64; 2], &mut [f64; 2]))| {
-                        let u = order[i];
+                    let kernel = |i: usize, d: &mut [[f64; 2]], pending: &mut [[f64; 2]]| {
                         let now = if cached {
-                            *pending
+                            let mut now = [[0.0; 2]; 4];
+                            now[..pending.len()].copy_from_slice(pending);
+                            now
                         } else {
-                            normal_pair(Stream::Translation, step, u)
+                            noise(Stream::Translation, step, i, d.len())
                         };
-                        let next = normal_pair(Stream::Translation, step + 1, u);
-                        *pending = next;
-                        *d = [
-                            mu * forces[i][0] * dt + amplitude * 0.5 * (now[0] + next[0]),
-                            mu * forces[i][1] * dt + amplitude * 0.5 * (now[1] + next[1]),
-                        ];
+                        let next = noise(Stream::Translation, step + 1, i, d.len());
+                        for j in 0..d.len() {
+                            let f = forces[i + j];
+                            pending[j] = next[j];
+                            d[j] = [
+                                mu * f[0] * dt + amplitude * 0.5 * (now[j][0] + next[j][0]),
+                                mu * f[1] * dt + amplitude * 0.5 * (now[j][1] + next[j][1]),
+                            ];
+                        }
                     };
-                    for_each_zipped(&mut self.displacement, &mut self.next_noise, kernel);
+                    for_each_group(&mut self.displacement, &mut self.next_noise, kernel);
                     self.next_noise_step = Some(step + 1);
                 } else {
-                    let kernel = |(i, d): (usize, &mut [f64; 2])| {
-                        let xi = normal_pair(Stream::Translation, step, order[i]);
-                        *d = [
-                            mu * forces[i][0] * dt + amplitude * xi[0],
-                            mu * forces[i][1] * dt + amplitude * xi[1],
-                        ];
+                    let kernel = |i: usize, d: &mut [[f64; 2]], _: &mut [()]| {
+                        let xi = noise(Stream::Translation, step, i, d.len());
+                        for j in 0..d.len() {
+                            let f = forces[i + j];
+                            d[j] = [
+                                mu * f[0] * dt + amplitude * xi[j][0],
+                                mu * f[1] * dt + amplitude * xi[j][1],
+                            ];
+                        }
                     };
-                    let threads = parallel(self.displacement.len());
-                    for_each_indexed(&mut self.displacement, threads, PARALLEL_GRAIN, kernel);
+                    // No second array: a slice of `()` costs no memory.
+                    let mut nothing = vec![(); self.displacement.len()];
+                    for_each_group(&mut self.displacement, &mut nothing, kernel);
                 }
             }
             Motion::Active {
@@ -443,23 +462,27 @@ impl Simulation {
             } => {
                 let amplitude = (2.0 * mu * temperature * dt).sqrt();
                 let rotation = (2.0 * dr * dt).sqrt();
-                let kernel = |(i, (d, theta)): (usize, (&mut [f64; 2], &mut f64))| {
-                    let u = order[i];
-                    // Portable, unlike the C library's (see `rng`).
-                    let (s, c) = libm::sincos(*theta);
-                    let mut step_vec = [
-                        (mu * forces[i][0] + v0 * c) * dt,
-                        (mu * forces[i][1] + v0 * s) * dt,
-                    ];
-                    if temperature > 0.0 {
-                        let xi = normal_pair(Stream::Translation, step, u);
-                        step_vec[0] += amplitude * xi[0];
-                        step_vec[1] += amplitude * xi[1];
+                let kernel = |i: usize, d: &mut [[f64; 2]], theta: &mut [f64]| {
+                    let xi = if temperature > 0.0 {
+                        noise(Stream::Translation, step, i, d.len())
+                    } else {
+                        [[0.0; 2]; 4]
+                    };
+                    let turn = noise(Stream::Rotation, step, i, d.len());
+                    for j in 0..d.len() {
+                        let f = forces[i + j];
+                        // Portable, unlike the C library's (see `rng`).
+                        let (s, c) = libm::sincos(theta[j]);
+                        let mut step_vec = [(mu * f[0] + v0 * c) * dt, (mu * f[1] + v0 * s) * dt];
+                        if temperature > 0.0 {
+                            step_vec[0] += amplitude * xi[j][0];
+                            step_vec[1] += amplitude * xi[j][1];
+                        }
+                        d[j] = step_vec;
+                        theta[j] += rotation * turn[j][0];
                     }
-                    *d = step_vec;
-                    *theta += rotation * normal_pair(Stream::Rotation, step, u)[0];
                 };
-                for_each_zipped(&mut self.displacement, &mut self.angles, kernel);
+                for_each_group(&mut self.displacement, &mut self.angles, kernel);
             }
         }
         self.apply_displacement()
@@ -818,21 +841,28 @@ fn first_position<T: Sync, P: Fn(&T) -> bool + Sync + Send>(
     }
 }
 
-/// Run `kernel` over `(index, (&mut a[i], &mut b[i]))`, on rayon's pool when
-/// it pays.
-fn for_each_zipped<A: Send, B: Send, F: Fn((usize, (&mut A, &mut B))) + Sync + Send>(
+/// Run `kernel(i, &mut a[i..i + k], &mut b[i..i + k])` over groups of
+/// `k = 4` cells (fewer at the end), on rayon's pool when it pays: the
+/// integrators draw the noise of four cells at once
+/// ([`crate::rng::normal_pairs`]). Each cell's result depends only on its
+/// own index, so any grouping and thread count give the same bits.
+fn for_each_group<A: Send, B: Send, F: Fn(usize, &mut [A], &mut [B]) + Sync + Send>(
     a: &mut [A],
     b: &mut [B],
     kernel: F,
 ) {
+    let groups = |start: usize, a: &mut [A], b: &mut [B]| {
+        for (g, (a, b)) in a.chunks_mut(4).zip(b.chunks_mut(4)).enumerate() {
+            kernel(start + 4 * g, a, b);
+        }
+    };
     if parallel(a.len()) {
-        a.par_iter_mut()
-            .zip(b.par_iter_mut())
+        a.par_chunks_mut(PARALLEL_GRAIN)
+            .zip(b.par_chunks_mut(PARALLEL_GRAIN))
             .enumerate()
-            .with_min_len(PARALLEL_GRAIN)
-            .for_each(kernel);
+            .for_each(|(c, (a, b))| groups(c * PARALLEL_GRAIN, a, b));
     } else {
-        a.iter_mut().zip(b.iter_mut()).enumerate().for_each(kernel);
+        groups(0, a, b);
     }
 }
 
