@@ -1821,7 +1821,7 @@ impl LiftedTriangle {
     /// the sums of absolute values of the products. A certified sign is the
     /// exact sign, so the answer equals [`in_circle_perturbed`]'s, which
     /// decides the rest.
-    #[inline]
+    #[inline(always)]
     fn contains_far_apex(
         &self,
         coords: &[[[f64; 2]; 3]],
