@@ -16,6 +16,8 @@
 //! `D = 2 (b_x c_y - b_y c_x)`, and the Jacobians `du/db`, `du/dc` follow by the
 //! quotient rule; corner 0 gets `I - du/db - du/dc` (translation invariance).
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use rayon::prelude::*;
 use vmsoft_geometry::{
     parallel, prefetch, prefetch_pays, wide_lanes, CellFans, CircumcentreFrame, DisjointSlices,
@@ -139,6 +141,21 @@ impl VoronoiModel {
         ws: &mut ForceWorkspace,
         forces: &mut [[f64; 2]],
     ) -> Result<f64, DynamicsError> {
+        Ok(self.compute_bounded(tri, ws, forces, None)?.0)
+    }
+
+    /// [`Self::compute`], and with `bound = Some((scale, limit))` also
+    /// whether some cell's force fails `|scale F_x| <= limit` and
+    /// `|scale F_y| <= limit` (a non-finite force fails it too), tested as
+    /// the forces are gathered, so that a caller's drift check needs no
+    /// pass of its own.
+    pub fn compute_bounded(
+        &self,
+        tri: &PeriodicTriangulation,
+        ws: &mut ForceWorkspace,
+        forces: &mut [[f64; 2]],
+        bound: Option<(f64, f64)>,
+    ) -> Result<(f64, bool), DynamicsError> {
         let n = tri.n_cells();
         if self.n_cells() != n || forces.len() != n {
             return Err(DynamicsError::Parameter(format!(
@@ -209,6 +226,7 @@ impl VoronoiModel {
         }
 
         // Gather per cell in fan order: the same sums whatever the thread count.
+        let beyond = AtomicBool::new(false);
         {
             let corner_gradient = &ws.corner_gradient;
             let kernel = |(i, f): (usize, &mut [f64; 2])| {
@@ -228,10 +246,15 @@ impl VoronoiModel {
                     sum[1] -= g[1];
                 }
                 *f = sum;
+                if let Some((scale, limit)) = bound {
+                    if !((scale * sum[0]).abs() <= limit && (scale * sum[1]).abs() <= limit) {
+                        beyond.store(true, Ordering::Relaxed);
+                    }
+                }
             };
             for_each_indexed(forces, threads, PARALLEL_GRAIN / 8, kernel);
         }
-        Ok(energy)
+        Ok((energy, beyond.into_inner()))
     }
 }
 

@@ -13,6 +13,8 @@
 //! internal cell order. Cells are stored internally in Hilbert-curve order for
 //! memory locality; every input and output uses the caller's order.
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use rayon::prelude::*;
 use vmsoft_geometry::{
     hilbert_order, parallel, wide_lanes, PeriodicBox, PeriodicTriangulation, TriangulationParts,
@@ -328,17 +330,27 @@ impl Simulation {
 
     /// Energy and forces of the current triangulation; an error if a force
     /// is not finite. Also finds the first cell whose drift would be refused
-    /// by the next step ([`Self::check_drift`]): one scan for both, since a
-    /// non-finite force fails the drift bound too.
+    /// by the next step ([`Self::check_drift`]). The force gather flags
+    /// whether there is one (a non-finite force fails the bound too); only
+    /// then are the forces scanned.
     fn update_forces(&mut self) -> Result<(), DynamicsError> {
-        self.energy = self
-            .model
-            .compute(&self.tri, &mut self.ws, &mut self.forces)?;
         let scale = self.dynamics.mu * self.dynamics.dt;
         let limit = self.max_step_length;
+        let (energy, any_beyond) = self.model.compute_bounded(
+            &self.tri,
+            &mut self.ws,
+            &mut self.forces,
+            Some((scale, limit)),
+        )?;
+        self.energy = energy;
         let beyond =
             |f: &[f64; 2]| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit);
-        self.drift_beyond_spacing = first_position(&self.forces, beyond);
+        // The gather flagged it: only then is the first such cell looked for.
+        self.drift_beyond_spacing = if any_beyond {
+            first_position(&self.forces, beyond)
+        } else {
+            None
+        };
         if self.drift_beyond_spacing.is_some() {
             if let Some(i) = self
                 .forces
@@ -397,6 +409,15 @@ impl Simulation {
         let order = &self.order;
         let forces = &self.forces;
         let wide = wide_lanes();
+        // Set by the integrators when a cell would move by more than
+        // `apply_displacement` allows: only then is the move scanned.
+        let too_far = AtomicBool::new(false);
+        let limit = self.max_displacement;
+        let check = |d: &[f64; 2]| {
+            if !(d[0].abs() <= limit && d[1].abs() <= limit) {
+                too_far.store(true, Ordering::Relaxed);
+            }
+        };
         // The normal pairs of cells `i..i + count` (count <= 4) for one
         // stream and step, four Philox blocks at a time when it can.
         let noise = |stream: Stream, step: u64, i: usize, count: usize| {
@@ -435,6 +456,7 @@ impl Simulation {
                                 mu * f[0] * dt + amplitude * 0.5 * (now[j][0] + next[j][0]),
                                 mu * f[1] * dt + amplitude * 0.5 * (now[j][1] + next[j][1]),
                             ];
+                            check(&d[j]);
                         }
                     };
                     for_each_group(&mut self.displacement, &mut self.next_noise, kernel);
@@ -448,6 +470,7 @@ impl Simulation {
                                 mu * f[0] * dt + amplitude * xi[j][0],
                                 mu * f[1] * dt + amplitude * xi[j][1],
                             ];
+                            check(&d[j]);
                         }
                     };
                     // No second array: a slice of `()` costs no memory.
@@ -479,13 +502,14 @@ impl Simulation {
                             step_vec[1] += amplitude * xi[j][1];
                         }
                         d[j] = step_vec;
+                        check(&d[j]);
                         theta[j] += rotation * turn[j][0];
                     }
                 };
                 for_each_group(&mut self.displacement, &mut self.angles, kernel);
             }
         }
-        self.apply_displacement()
+        self.move_cells(too_far.into_inner())
     }
 
     /// Refuse a step whose deterministic drift `mu F dt` exceeds one cell
@@ -510,10 +534,21 @@ impl Simulation {
     }
 
     fn apply_displacement(&mut self) -> Result<(), DynamicsError> {
+        self.move_cells(true)
+    }
+
+    /// Move every cell by its `displacement`, refusing moves beyond
+    /// `max_displacement`; `scan` says whether any might be (else the
+    /// caller has checked every move already).
+    fn move_cells(&mut self, scan: bool) -> Result<(), DynamicsError> {
         let limit = self.max_displacement;
-        if let Some(i) = first_position(&self.displacement, |d| {
-            !(d[0].abs() <= limit && d[1].abs() <= limit)
-        }) {
+        let beyond = |d: &[f64; 2]| !(d[0].abs() <= limit && d[1].abs() <= limit);
+        let first = if scan {
+            first_position(&self.displacement, beyond)
+        } else {
+            None
+        };
+        if let Some(i) = first {
             let d = self.displacement[i];
             return Err(DynamicsError::BlowUp(format!(
                 "step {}: cell {} would move by ({:.3e}, {:.3e}), more than a quarter box; \

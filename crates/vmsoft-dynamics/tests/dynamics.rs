@@ -258,6 +258,38 @@ fn very_high_temperature_keeps_a_valid_triangulation() {
 }
 
 #[test]
+fn a_move_beyond_a_quarter_box_is_refused_before_anything_moves() {
+    // Noise of rms sqrt(2 T dt) = 45 in a box of side 16 (the integrators
+    // flag the move; the check names the cell), with every integrator.
+    let n = 256;
+    let b = PeriodicBox::square(16.0).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let active = Motion::Active {
+        v0: 0.1,
+        dr: 1.0,
+        temperature: 1e5,
+    };
+    let lm = Motion::Thermal {
+        temperature: 1e5,
+        integrator: Integrator::LeimkuhlerMatthews,
+    };
+    for motion in [thermal(1e5, 0.01, 2).motion, lm, active] {
+        let d = Dynamics {
+            motion,
+            ..thermal(1e5, 0.01, 2)
+        };
+        let mut sim = Simulation::new(&relaxed_points(n, &b, 13), b, &model, d).unwrap();
+        let before = sim.unwrapped_positions();
+        match sim.step() {
+            Err(DynamicsError::BlowUp(msg)) => assert!(msg.contains("quarter box"), "{msg}"),
+            other => panic!("expected a blow-up error, got {other:?}"),
+        }
+        assert_eq!(sim.unwrapped_positions(), before);
+        assert_eq!(sim.step_count(), 0);
+    }
+}
+
+#[test]
 fn too_large_a_time_step_is_a_clear_error() {
     let n = 256;
     let b = PeriodicBox::square(16.0).unwrap();
