@@ -229,6 +229,7 @@ impl VoronoiModel {
         let beyond = AtomicBool::new(false);
         {
             let corner_gradient = &ws.corner_gradient;
+            let corners_flat = corner_gradient.as_flattened();
             let kernel = |(i, f): (usize, &mut [f64; 2])| {
                 if prefetching && i + PREFETCH_CELLS < n {
                     for &packed in &fans.corners[fans.row(i + PREFETCH_CELLS)] {
@@ -241,7 +242,8 @@ impl VoronoiModel {
                 let mut sum = [0.0, 0.0];
                 for &packed in &fans.corners[begin..end] {
                     let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-                    let g = corner_gradient[t][k];
+                    // One bounds check for both indices (a corner is below 3).
+                    let g = corners_flat[3 * t + k];
                     sum[0] -= g[0];
                     sum[1] -= g[1];
                 }
