@@ -566,7 +566,7 @@ fn polygon_gradient_lanes(
 mod wide {
     use std::arch::x86_64::*;
 
-    use vmsoft_geometry::lanes::avx2::{lanes_of, pair, transpose};
+    use vmsoft_geometry::lanes::avx2::{lanes_of, pair, store_records};
 
     use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, PullbackPass, LANES, RING};
 
@@ -744,23 +744,7 @@ mod wide {
         let gcy = add(mul(minus_two, add(mul(cy, qb), mul(gu, bx))), mul(gsx, bb));
         let g0x = sub(sub(gx, gbx), gcx);
         let g0y = sub(sub(gy, gby), gcy);
-        // Back to one record per triangle: [g0x g0y gbx gby], then [gcx gcy].
-        let heads = transpose([g0x, g0y, gbx, gby]);
-        let (even, odd) = (_mm256_unpacklo_pd(gcx, gcy), _mm256_unpackhi_pd(gcx, gcy));
-        let tails = [
-            _mm256_castpd256_pd128(even),
-            _mm256_castpd256_pd128(odd),
-            _mm256_extractf128_pd::<1>(even),
-            _mm256_extractf128_pd::<1>(odd),
-        ];
-        for ((record, head), tail) in out.iter_mut().zip(heads).zip(tails) {
-            let record = record.as_mut_ptr().cast::<f64>();
-            // SAFETY: a record is six contiguous f64.
-            unsafe {
-                _mm256_storeu_pd(record, head);
-                _mm_storeu_pd(record.add(4), tail);
-            }
-        }
+        store_records(out, [g0x, g0y, gbx, gby, gcx, gcy]);
     }
 }
 

@@ -77,6 +77,35 @@ pub mod avx2 {
         ]
     }
 
+    /// Four records of three points, record `j` being
+    /// `[(x0_j, y0_j), (x1_j, y1_j), (x2_j, y2_j)]` of the six lane registers
+    /// `lanes = [x0, y0, x1, y1, x2, y2]`; `records` has four entries.
+    ///
+    /// # Safety
+    /// Only on a CPU with AVX2 ([`super::wide_lanes`]).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn store_records(records: &mut [[[f64; 2]; 3]], lanes: [__m256d; 6]) {
+        assert!(records.len() == 4);
+        let [x0, y0, x1, y1, x2, y2] = lanes;
+        let heads = transpose([x0, y0, x1, y1]);
+        let (even, odd) = (_mm256_unpacklo_pd(x2, y2), _mm256_unpackhi_pd(x2, y2));
+        let tails = [
+            _mm256_castpd256_pd128(even),
+            _mm256_castpd256_pd128(odd),
+            _mm256_extractf128_pd::<1>(even),
+            _mm256_extractf128_pd::<1>(odd),
+        ];
+        for ((record, head), tail) in records.iter_mut().zip(heads).zip(tails) {
+            let record = record.as_mut_ptr().cast::<f64>();
+            // SAFETY: a record is six contiguous f64.
+            unsafe {
+                _mm256_storeu_pd(record, head);
+                _mm_storeu_pd(record.add(4), tail);
+            }
+        }
+    }
+
     /// `|v|` in every lane (the sign bit cleared, as `f64::abs`).
     ///
     /// # Safety

@@ -1552,7 +1552,7 @@ mod wide {
         in_circle_perturbed, next, orient2d, pack, prev, quad_points, unpack, CircumcentreFrame,
         OrientPass, SweepPass, LIFTED_ERRBOUND,
     };
-    use crate::lanes::avx2::{abs, lanes_of, pair, transpose};
+    use crate::lanes::avx2::{abs, lanes_of, pair, store_records, transpose};
     use crate::predicates::CCW_ERRBOUND_A;
 
     /// Triangles `t..t + 4` (`flags` and `frames` have four entries): as
@@ -1684,22 +1684,7 @@ mod wide {
             (add(x, mul(ox, lx)), add(y, mul(oy, ly)))
         };
         let ((px, py), (qx, qy)) = (shifted(1), shifted(2));
-        let heads = transpose([ax, ay, px, py]);
-        let (even, odd) = (_mm256_unpacklo_pd(qx, qy), _mm256_unpackhi_pd(qx, qy));
-        let tails = [
-            _mm256_castpd256_pd128(even),
-            _mm256_castpd256_pd128(odd),
-            _mm256_extractf128_pd::<1>(even),
-            _mm256_extractf128_pd::<1>(odd),
-        ];
-        for ((record, head), tail) in coords.iter_mut().zip(heads).zip(tails) {
-            let record = record.as_mut_ptr().cast::<f64>();
-            // SAFETY: a triangle's coordinates are six contiguous f64.
-            unsafe {
-                _mm256_storeu_pd(record, head);
-                _mm_storeu_pd(record.add(4), tail);
-            }
-        }
+        store_records(coords, [ax, ay, px, py, qx, qy]);
         // `orient2d`'s filter: (a - q) x (p - q) against its error bound.
         let det_left = mul(sub(ax, qx), sub(py, qy));
         let det_right = mul(sub(ay, qy), sub(px, qx));
