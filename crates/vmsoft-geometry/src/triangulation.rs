@@ -957,11 +957,11 @@ impl PeriodicTriangulation {
         // between cores each pass (measured slower at N = 4096).
         if parallel(self.positions.len()) {
             coords
-                .par_chunks_mut(SWEEP_CHUNK)
-                .zip(flags.par_chunks_mut(SWEEP_CHUNK))
+                .par_chunks_mut(TRIANGLE_CHUNK)
+                .zip(flags.par_chunks_mut(TRIANGLE_CHUNK))
                 .enumerate()
                 .for_each(|(c, (coords, flags))| {
-                    if pass.run(c * SWEEP_CHUNK, coords, flags, wide) {
+                    if pass.run(c * TRIANGLE_CHUNK, coords, flags, wide) {
                         any_inverted.store(true, Ordering::Relaxed);
                     }
                 });
@@ -1172,11 +1172,11 @@ impl PeriodicTriangulation {
             let frames = &mut self.frames;
             if parallel(self.positions.len()) {
                 flags
-                    .par_chunks_mut(SWEEP_CHUNK)
-                    .zip(frames.par_chunks_mut(SWEEP_CHUNK))
+                    .par_chunks_mut(TRIANGLE_CHUNK)
+                    .zip(frames.par_chunks_mut(TRIANGLE_CHUNK))
                     .enumerate()
                     .for_each(|(c, (flags, frames))| {
-                        if pass.run(c * SWEEP_CHUNK, flags, frames, wide) {
+                        if pass.run(c * TRIANGLE_CHUNK, flags, frames, wide) {
                             any_illegal.store(true, Ordering::Relaxed);
                         }
                     });
@@ -1445,8 +1445,9 @@ impl OrientPass<'_> {
     }
 }
 
-/// Triangles per task of the parallel Delaunay sweep (a multiple of four).
-const SWEEP_CHUNK: usize = 1024;
+/// Triangles per task of the parallel per-triangle passes of an update
+/// (the orientation pass and the Delaunay sweep; a multiple of four).
+const TRIANGLE_CHUNK: usize = 1024;
 
 /// The first, read-only sweep of [`PeriodicTriangulation::restore_delaunay`]:
 /// per triangle, its circumcentre frame and which of its edges (each tested
