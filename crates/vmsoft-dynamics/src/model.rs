@@ -192,15 +192,12 @@ impl VoronoiModel {
                 prefetching,
             };
             let wide = wide_lanes();
-            let energies = &mut ws.cell_energy;
-            if threads {
-                energies
-                    .par_chunks_mut(POLYGON_CHUNK)
-                    .enumerate()
-                    .for_each(|(c, chunk)| pass.run(c * POLYGON_CHUNK, chunk, wide));
-            } else {
-                pass.run(0, energies, wide);
-            }
+            for_each_chunk(
+                &mut ws.cell_energy,
+                threads,
+                POLYGON_CHUNK,
+                |start, chunk| pass.run(start, chunk, wide),
+            );
         }
         // Summed in cell order: the same total whatever the thread count.
         let energy: f64 = ws.cell_energy.iter().sum();
@@ -214,15 +211,12 @@ impl VoronoiModel {
                 prefetching,
             };
             let wide = wide_lanes();
-            let records = &mut ws.corner_gradient;
-            if threads {
-                records
-                    .par_chunks_mut(PULLBACK_CHUNK)
-                    .enumerate()
-                    .for_each(|(c, chunk)| pass.run(c * PULLBACK_CHUNK, chunk, wide));
-            } else {
-                pass.run(0, records, wide);
-            }
+            for_each_chunk(
+                &mut ws.corner_gradient,
+                threads,
+                PULLBACK_CHUNK,
+                |start, chunk| pass.run(start, chunk, wide),
+            );
         }
 
         // Gather per cell in fan order: the same sums whatever the thread count.
@@ -275,6 +269,24 @@ pub(crate) fn for_each_indexed<T: Send, F: Fn((usize, &mut T)) + Sync + Send>(
             .for_each(kernel);
     } else {
         data.iter_mut().enumerate().for_each(kernel);
+    }
+}
+
+/// Run `kernel(start, &mut data[start..start + k])` over chunks of `chunk`
+/// items (one chunk, the whole of `data`, unless `threads`), on rayon's
+/// pool if `threads`.
+fn for_each_chunk<T: Send, F: Fn(usize, &mut [T]) + Sync + Send>(
+    data: &mut [T],
+    threads: bool,
+    chunk: usize,
+    kernel: F,
+) {
+    if threads {
+        data.par_chunks_mut(chunk)
+            .enumerate()
+            .for_each(|(c, items)| kernel(c * chunk, items));
+    } else {
+        kernel(0, data);
     }
 }
 
