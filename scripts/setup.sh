@@ -18,7 +18,7 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 if ! command -v cargo >/dev/null 2>&1; then
-    echo "setup: cargo not found; vmsoft needs Rust >= 1.85 (https://rustup.rs)" >&2
+    echo "setup: cargo not found; vmsoft needs Rust >= 1.89 (https://rustup.rs)" >&2
     exit 1
 fi
 

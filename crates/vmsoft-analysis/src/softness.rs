@@ -109,7 +109,7 @@ impl SoftnessModel {
     /// standardised) feature matrix `x`.
     pub fn softness(&self, x: &[f64]) -> Result<Vec<f64>, AnalysisError> {
         let d = self.n_features();
-        if d == 0 || x.len() % d != 0 {
+        if d == 0 || !x.len().is_multiple_of(d) {
             return Err(AnalysisError::FeatureMismatch(format!(
                 "{} values are not rows of the model's {d} features",
                 x.len()

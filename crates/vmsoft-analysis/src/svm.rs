@@ -171,7 +171,7 @@ impl Standardizer {
     pub fn transform_in_place(&self, x: &mut [f64]) {
         let d = self.n_features();
         assert!(
-            d > 0 && x.len() % d == 0,
+            d > 0 && x.len().is_multiple_of(d),
             "Standardizer: {} values are not whole rows of {d} features",
             x.len()
         );
@@ -362,7 +362,7 @@ impl LinearSvm {
     pub fn decision_function(&self, x: &[f64]) -> Vec<f64> {
         let d = self.n_features();
         assert!(
-            d > 0 && x.len() % d == 0,
+            d > 0 && x.len().is_multiple_of(d),
             "LinearSvm: {} values are not whole rows of {d} features",
             x.len()
         );
@@ -570,7 +570,7 @@ fn check_matrix(x: &[f64], d: usize, name: &str) -> Result<usize, AnalysisError>
     if d == 0 {
         return Err(invalid("n_features must be at least 1"));
     }
-    if x.len() % d != 0 {
+    if !x.len().is_multiple_of(d) {
         return Err(invalid(format!(
             "{name} has {} values, not a whole number of rows of n_features = {d}",
             x.len()

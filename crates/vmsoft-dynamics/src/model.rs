@@ -20,8 +20,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    parallel, prefetch, prefetch_pays, wide_lanes, CellFans, CircumcentreFrame, DisjointSlices,
-    PeriodicTriangulation, PARALLEL_GRAIN,
+    avx512_lanes, parallel, prefetch, prefetch_pays, wide_lanes, CellFans, CircumcentreFrame,
+    DisjointSlices, PeriodicTriangulation, PARALLEL_GRAIN,
 };
 
 use crate::DynamicsError;
@@ -191,12 +191,12 @@ impl VoronoiModel {
                 model: self,
                 prefetching,
             };
-            let wide = wide_lanes();
+            let build = PolygonBuild::detect();
             for_each_chunk(
                 &mut ws.cell_energy,
                 threads,
                 POLYGON_CHUNK,
-                |start, chunk| pass.run(start, chunk, wide),
+                |start, chunk| pass.run(start, chunk, build),
             );
         }
         // Summed in cell order: the same total whatever the thread count.
@@ -312,36 +312,74 @@ struct PolygonPass<'a> {
     prefetching: bool,
 }
 
-impl PolygonPass<'_> {
-    /// Cells `start..start + energies.len()`, each writing its energy; with
-    /// `wide`, compiled for AVX2 (the same operations in the same order, so
-    /// the same bits: AVX2 only holds four lanes per register instead of two).
-    fn run(&self, start: usize, energies: &mut [f64], wide: bool) {
-        #[cfg(target_arch = "x86_64")]
-        if wide {
-            // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
-            unsafe { self.cells_avx2(start, energies) };
-            return;
+/// Which build of the polygon kernel runs: all three perform the same
+/// operations in the same order, so they give the same bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum PolygonBuild {
+    /// [`polygon_gradient_lanes`], as the compiler vectorises it.
+    Portable,
+    /// Four lanes per register ([`wide::polygon_gradient`]).
+    Avx2,
+    /// Eight lanes per register, a whole polygon in one
+    /// ([`wide::polygon_gradient_avx512`]).
+    Avx512,
+}
+
+impl PolygonBuild {
+    /// The widest build this CPU and `VMSOFT_SIMD` allow.
+    fn detect() -> Self {
+        if avx512_lanes() {
+            Self::Avx512
+        } else if wide_lanes() {
+            Self::Avx2
+        } else {
+            Self::Portable
         }
-        let _ = wide;
-        self.cells::<false>(start, energies);
+    }
+}
+
+/// The `WIDTH` parameter of [`PolygonPass::cell`]: lanes per register of
+/// the build that runs (2 is the portable one).
+const PORTABLE_WIDTH: usize = 2;
+
+impl PolygonPass<'_> {
+    /// Cells `start..start + energies.len()`, each writing its energy, with
+    /// the kernel `build` (the same operations in the same order in every
+    /// build, so the same bits: the builds differ only in how many lanes a
+    /// register holds).
+    fn run(&self, start: usize, energies: &mut [f64], build: PolygonBuild) {
+        #[cfg(target_arch = "x86_64")]
+        match build {
+            // SAFETY: `detect` chose these builds after checking the CPU.
+            PolygonBuild::Avx512 => return unsafe { self.cells_avx512(start, energies) },
+            PolygonBuild::Avx2 => return unsafe { self.cells_avx2(start, energies) },
+            PolygonBuild::Portable => {}
+        }
+        let _ = build;
+        self.cells::<PORTABLE_WIDTH>(start, energies);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn cells_avx2(&self, start: usize, energies: &mut [f64]) {
-        self.cells::<true>(start, energies);
+        self.cells::<4>(start, energies);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2")]
+    fn cells_avx512(&self, start: usize, energies: &mut [f64]) {
+        self.cells::<8>(start, energies);
     }
 
     #[inline(always)]
-    fn cells<const WIDE: bool>(&self, start: usize, energies: &mut [f64]) {
+    fn cells<const WIDTH: usize>(&self, start: usize, energies: &mut [f64]) {
         for (j, energy) in energies.iter_mut().enumerate() {
-            *energy = self.cell::<WIDE>(start + j);
+            *energy = self.cell::<WIDTH>(start + j);
         }
     }
 
     #[inline(always)]
-    fn cell<const WIDE: bool>(&self, i: usize) -> f64 {
+    fn cell<const WIDTH: usize>(&self, i: usize) -> f64 {
         let (fans, frames) = (self.fans, self.frames);
         let n = fans.len.len();
         if self.prefetching && i + PREFETCH_CELLS < n {
@@ -375,11 +413,20 @@ impl PolygonPass<'_> {
         let m = corners.len();
         if m <= LANES {
             #[cfg(target_arch = "x86_64")]
-            if WIDE {
-                // SAFETY: only `cells_avx2` runs with `WIDE`.
-                return unsafe {
-                    wide::polygon_gradient(corners, frames, cell, g, area, perimeter)
-                };
+            match WIDTH {
+                // SAFETY: only `cells_avx512` runs with width 8.
+                8 => {
+                    return unsafe {
+                        wide::polygon_gradient_avx512(corners, frames, cell, g, area, perimeter)
+                    }
+                }
+                // SAFETY: only `cells_avx2` runs with width 4.
+                4 => {
+                    return unsafe {
+                        wide::polygon_gradient(corners, frames, cell, g, area, perimeter)
+                    }
+                }
+                _ => {}
             }
             polygon_gradient_lanes(m, vertex, cell, g, area, perimeter)
         } else if m <= LOCAL_POLYGON {
@@ -719,6 +766,124 @@ mod wide {
         0.5 * (cell.ka * da * da + cell.kp * dp * dp)
     }
 
+    /// Per vertex count `m` (row `m - 1`), the lane indices of each lane's
+    /// predecessor, itself and successor on the polygon, for the eight-lane
+    /// build: lane `s` holds vertex `s mod m`, as entry `s + 1` of [`RING`]
+    /// does, so the padding lanes repeat the four-lane build's.
+    const AROUND: [[[i64; LANES]; 3]; LANES] = {
+        let mut table = [[[0i64; LANES]; 3]; LANES];
+        let mut m = 1;
+        while m <= LANES {
+            let mut s = 0;
+            while s < LANES {
+                table[m - 1][0][s] = ((s + m - 1) % m) as i64;
+                table[m - 1][1][s] = (s % m) as i64;
+                table[m - 1][2][s] = ((s + 1) % m) as i64;
+                s += 1;
+            }
+            m += 1;
+        }
+        table
+    };
+
+    /// [`super::lane_sum`] of the eight lanes of `v`, in its order.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2")]
+    fn lane_sum8(v: __m512d) -> f64 {
+        lane_sum(_mm512_castpd512_pd256(v), _mm512_extractf64x4_pd::<1>(v))
+    }
+
+    /// [`polygon_gradient`] with eight lanes per register: the whole polygon
+    /// in one, so one square root and one division per cell.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2")]
+    pub(super) fn polygon_gradient_avx512(
+        corners: &[u32],
+        frames: &[CircumcentreFrame],
+        cell: CellTargets,
+        g: &mut [[f64; 2]],
+        area: &mut f64,
+        perimeter: &mut f64,
+    ) -> f64 {
+        let m = corners.len();
+        assert!((1..=LANES).contains(&m) && g.len() == m);
+        let mut pairs = [_mm_setzero_pd(); LANES];
+        for (slot, &packed) in pairs.iter_mut().zip(corners) {
+            let (t, k) = PeriodicTriangulation::unpack_corner(packed);
+            *slot = pair(&frames[t].vertex_from[k]);
+        }
+        let four = |q: &[__m128d]| {
+            _mm512_insertf64x4::<1>(
+                _mm512_castpd256_pd512(_mm256_set_m128d(q[1], q[0])),
+                _mm256_set_m128d(q[3], q[2]),
+            )
+        };
+        // [x0 y0 .. x3 y3] and [x4 y4 .. x7 y7] into x and y registers.
+        let (low, high) = (four(&pairs[..4]), four(&pairs[4..]));
+        let x = _mm512_permutex2var_pd(low, _mm512_set_epi64(14, 12, 10, 8, 6, 4, 2, 0), high);
+        let y = _mm512_permutex2var_pd(low, _mm512_set_epi64(15, 13, 11, 9, 7, 5, 3, 1), high);
+        // SAFETY: each row of the table is eight contiguous i64.
+        let index = |k: usize| unsafe { _mm512_loadu_si512(AROUND[m - 1][k].as_ptr().cast()) };
+        let (before, here, after) = (index(0), index(1), index(2));
+        let (xb, yb) = (
+            _mm512_permutexvar_pd(before, x),
+            _mm512_permutexvar_pd(before, y),
+        );
+        let (xh, yh) = (
+            _mm512_permutexvar_pd(here, x),
+            _mm512_permutexvar_pd(here, y),
+        );
+        let (xa, ya) = (
+            _mm512_permutexvar_pd(after, x),
+            _mm512_permutexvar_pd(after, y),
+        );
+        let zero = _mm512_setzero_pd();
+        let (dx, dy) = (_mm512_sub_pd(xh, xb), _mm512_sub_pd(yh, yb));
+        let l = _mm512_sqrt_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)));
+        let positive = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(l, zero);
+        // Lanes that are not positive get +0, as the four-lane build's mask.
+        let inv = _mm512_maskz_div_pd(positive, _mm512_set1_pd(1.0), l);
+        let live = ((1u32 << m) - 1) as __mmask8;
+        let c = _mm512_sub_pd(_mm512_mul_pd(xb, yh), _mm512_mul_pd(yb, xh));
+        *area = 0.5 * lane_sum8(_mm512_maskz_mov_pd(live, c));
+        *perimeter = lane_sum8(_mm512_maskz_mov_pd(live, l));
+        let (ux, uy) = (_mm512_mul_pd(dx, inv), _mm512_mul_pd(dy, inv));
+        let da = *area - cell.a0;
+        let dp = *perimeter - cell.p0;
+        let (ca, cp) = (0.5 * cell.ka * da, cell.kp * dp);
+        let (ca, cp) = (_mm512_set1_pd(ca), _mm512_set1_pd(cp));
+        // The edge leaving vertex s: lane s + 1, wrapping from 7 to 0.
+        let next = _mm512_set_epi64(0, 7, 6, 5, 4, 3, 2, 1);
+        let (lx, ly) = (
+            _mm512_permutexvar_pd(next, ux),
+            _mm512_permutexvar_pd(next, uy),
+        );
+        let gx = _mm512_add_pd(
+            _mm512_mul_pd(ca, _mm512_sub_pd(ya, yb)),
+            _mm512_mul_pd(cp, _mm512_sub_pd(ux, lx)),
+        );
+        let gy = _mm512_add_pd(
+            _mm512_mul_pd(ca, _mm512_sub_pd(xb, xa)),
+            _mm512_mul_pd(cp, _mm512_sub_pd(uy, ly)),
+        );
+        // Slots 0..4 and 4..8 as [gx gy] pairs; those from m on are another
+        // cell's and are masked out of the stores.
+        let first = _mm512_permutex2var_pd(gx, _mm512_set_epi64(11, 3, 10, 2, 9, 1, 8, 0), gy);
+        let second = _mm512_permutex2var_pd(gx, _mm512_set_epi64(15, 7, 14, 6, 13, 5, 12, 4), gy);
+        let slots = g.as_mut_ptr().cast::<f64>();
+        let doubles = 2 * m as u32;
+        // SAFETY: the unmasked lanes are the 2m doubles of `g`; masked lanes
+        // are neither read nor written.
+        unsafe {
+            _mm512_mask_storeu_pd(slots, ((1u32 << doubles.min(8)) - 1) as __mmask8, first);
+            if m > 4 {
+                let mask = ((1u32 << (doubles - 8)) - 1) as __mmask8;
+                _mm512_mask_storeu_pd(slots.wrapping_add(8), mask, second);
+            }
+        }
+        0.5 * (cell.ka * da * da + cell.kp * dp * dp)
+    }
+
     /// [`super::PullbackPass::triangle`] for the four triangles `t..t + 4`,
     /// one per lane, into `out` (four entries).
     #[inline]
@@ -928,6 +1093,17 @@ mod tests {
         }
     }
 
+    /// The signature of the wide polygon kernels.
+    #[cfg(target_arch = "x86_64")]
+    type WideKernel = unsafe fn(
+        &[u32],
+        &[CircumcentreFrame],
+        CellTargets,
+        &mut [[f64; 2]],
+        &mut f64,
+        &mut f64,
+    ) -> f64;
+
     #[cfg(target_arch = "x86_64")]
     #[test]
     fn avx2_polygons_match_the_portable_kernel() {
@@ -935,6 +1111,23 @@ mod tests {
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
         }
+        wide_polygons_match_the_portable_kernel(wide::polygon_gradient);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx512_polygons_match_the_portable_kernel() {
+        if !std::arch::is_x86_feature_detected!("avx512f") {
+            eprintln!("no AVX-512 on this CPU: nothing to compare");
+            return;
+        }
+        wide_polygons_match_the_portable_kernel(wide::polygon_gradient_avx512);
+    }
+
+    /// Bit-for-bit comparison of `kernel` (which the CPU must support) with
+    /// [`polygon_gradient_lanes`], and a check that it writes only its slots.
+    #[cfg(target_arch = "x86_64")]
+    fn wide_polygons_match_the_portable_kernel(kernel: WideKernel) {
         for (w, cell) in polygons() {
             let m = w.len();
             // Vertex s is corner s % 3 of triangle s / 3.
@@ -949,10 +1142,10 @@ mod tests {
             let sentinel = [f64::from_bits(0x7ff8_dead_beef_0000); 2];
             let mut padded = vec![sentinel; m + LANES];
             let (mut area, mut perimeter) = (0.0, 0.0);
-            // SAFETY: the CPU has AVX2 (checked above).
+            // SAFETY: the caller checked that the CPU runs `kernel`.
             let e = unsafe {
                 let g = &mut padded[..m];
-                wide::polygon_gradient(&corners, &frames, cell, g, &mut area, &mut perimeter)
+                kernel(&corners, &frames, cell, g, &mut area, &mut perimeter)
             };
             let bits = |v: f64| v.to_bits();
             assert!(padded[m..]

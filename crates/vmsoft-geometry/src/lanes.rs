@@ -1,13 +1,16 @@
-//! Four-lane AVX2 builds of the per-step kernels, chosen at run time.
+//! Four-lane AVX2 (and eight-lane AVX-512) builds of the per-step kernels,
+//! chosen at run time.
 //!
 //! The hot passes of a time step (the Delaunay sweep here, the force passes
 //! in vmsoft-dynamics) each have a portable kernel and an AVX2 build of it
-//! that processes four triangles or polygon vertices per instruction. Both
-//! perform the same IEEE-754 operations in the same order, never a fused
-//! multiply-add, so a run gives the same bits on every x86-64 machine with
-//! or without AVX2, and on other architectures (checked by unit tests that
-//! compare the two builds bit for bit, and by the known-answer test run once
-//! more with `VMSOFT_SIMD=baseline`).
+//! that processes four triangles or polygon vertices per instruction; the
+//! polygon kernel also has an AVX-512 build, eight vertices (a whole cell)
+//! per instruction. All builds perform the same IEEE-754 operations in the
+//! same order, never a fused multiply-add, so a run gives the same bits on
+//! every x86-64 machine with or without AVX2 or AVX-512, and on other
+//! architectures (checked by unit tests that compare the builds bit for bit,
+//! and by the known-answer test run again with `VMSOFT_SIMD=avx2` and
+//! `VMSOFT_SIMD=baseline`).
 
 /// Whether the AVX2 builds may run: the CPU has AVX2 and the environment
 /// variable `VMSOFT_SIMD` is not `baseline` (which forces the portable
@@ -22,6 +25,22 @@ pub fn wide_lanes() -> bool {
         #[cfg(not(target_arch = "x86_64"))]
         let avx2 = false;
         avx2 && !baseline
+    })
+}
+
+/// Whether the eight-lane AVX-512 builds may run (where a kernel has one):
+/// [`wide_lanes`] holds, the CPU has AVX-512F, and `VMSOFT_SIMD` is not
+/// `avx2` (which keeps the four-lane builds, to compare the two). Decided
+/// once per process.
+pub fn avx512_lanes() -> bool {
+    static AVX512: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AVX512.get_or_init(|| {
+        let avx2_only = std::env::var("VMSOFT_SIMD").is_ok_and(|v| v == "avx2");
+        #[cfg(target_arch = "x86_64")]
+        let avx512 = std::arch::is_x86_feature_detected!("avx512f");
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx512 = false;
+        wide_lanes() && avx512 && !avx2_only
     })
 }
 

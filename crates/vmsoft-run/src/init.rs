@@ -111,7 +111,7 @@ pub fn initial_state(scene: &Scene) -> Result<InitialState, RunError> {
             let ideal = (n as f64 / (3f64.sqrt() / 2.0)).sqrt();
             let rows = (2..=n)
                 .step_by(2)
-                .filter(|r| n % r == 0)
+                .filter(|r| n.is_multiple_of(*r))
                 .min_by(|a, b| ((*a as f64) - ideal).abs().total_cmp(&((*b as f64) - ideal).abs()))
                 .ok_or_else(|| {
                     RunError::Scene(format!(
