@@ -20,8 +20,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    avx512_lanes, parallel, prefetch, prefetch_pays, wide_lanes, CellFans, CircumcentreFrame,
-    DisjointSlices, PeriodicTriangulation, PARALLEL_GRAIN,
+    parallel, prefetch, prefetch_pays, wide_lanes, CellFans, CircumcentreFrame, DisjointSlices,
+    KernelBuild, PeriodicTriangulation, PARALLEL_GRAIN,
 };
 
 use crate::DynamicsError;
@@ -191,7 +191,7 @@ impl VoronoiModel {
                 model: self,
                 prefetching,
             };
-            let build = PolygonBuild::detect();
+            let build = KernelBuild::detect();
             for_each_chunk(
                 &mut ws.cell_energy,
                 threads,
@@ -312,32 +312,6 @@ struct PolygonPass<'a> {
     prefetching: bool,
 }
 
-/// Which build of the polygon kernel runs: all three perform the same
-/// operations in the same order, so they give the same bits.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum PolygonBuild {
-    /// [`polygon_gradient_lanes`], as the compiler vectorises it.
-    Portable,
-    /// Four lanes per register ([`wide::polygon_gradient`]).
-    Avx2,
-    /// Eight lanes per register, a whole polygon in one
-    /// ([`wide::polygon_gradient_avx512`]).
-    Avx512,
-}
-
-impl PolygonBuild {
-    /// The widest build this CPU and `VMSOFT_SIMD` allow.
-    fn detect() -> Self {
-        if avx512_lanes() {
-            Self::Avx512
-        } else if wide_lanes() {
-            Self::Avx2
-        } else {
-            Self::Portable
-        }
-    }
-}
-
 /// The `WIDTH` parameter of [`PolygonPass::cell`]: lanes per register of
 /// the build that runs (2 is the portable one).
 const PORTABLE_WIDTH: usize = 2;
@@ -347,13 +321,13 @@ impl PolygonPass<'_> {
     /// the kernel `build` (the same operations in the same order in every
     /// build, so the same bits: the builds differ only in how many lanes a
     /// register holds).
-    fn run(&self, start: usize, energies: &mut [f64], build: PolygonBuild) {
+    fn run(&self, start: usize, energies: &mut [f64], build: KernelBuild) {
         #[cfg(target_arch = "x86_64")]
         match build {
             // SAFETY: `detect` chose these builds after checking the CPU.
-            PolygonBuild::Avx512 => return unsafe { self.cells_avx512(start, energies) },
-            PolygonBuild::Avx2 => return unsafe { self.cells_avx2(start, energies) },
-            PolygonBuild::Portable => {}
+            KernelBuild::Avx512 => return unsafe { self.cells_avx512(start, energies) },
+            KernelBuild::Avx2 => return unsafe { self.cells_avx2(start, energies) },
+            KernelBuild::Portable => {}
         }
         let _ = build;
         self.cells::<PORTABLE_WIDTH>(start, energies);
@@ -626,6 +600,7 @@ mod wide {
     use std::arch::x86_64::*;
 
     use vmsoft_geometry::lanes::avx2::{lanes_of, pair, store_records};
+    use vmsoft_geometry::lanes::avx512;
 
     use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, PullbackPass, LANES, RING};
 
@@ -790,7 +765,8 @@ mod wide {
     #[inline]
     #[target_feature(enable = "avx512f,avx2")]
     fn lane_sum8(v: __m512d) -> f64 {
-        lane_sum(_mm512_castpd512_pd256(v), _mm512_extractf64x4_pd::<1>(v))
+        let [lo, hi] = avx512::halves(v);
+        lane_sum(lo, hi)
     }
 
     /// [`polygon_gradient`] with eight lanes per register: the whole polygon
@@ -812,16 +788,7 @@ mod wide {
             let (t, k) = PeriodicTriangulation::unpack_corner(packed);
             *slot = pair(&frames[t].vertex_from[k]);
         }
-        let four = |q: &[__m128d]| {
-            _mm512_insertf64x4::<1>(
-                _mm512_castpd256_pd512(_mm256_set_m128d(q[1], q[0])),
-                _mm256_set_m128d(q[3], q[2]),
-            )
-        };
-        // [x0 y0 .. x3 y3] and [x4 y4 .. x7 y7] into x and y registers.
-        let (low, high) = (four(&pairs[..4]), four(&pairs[4..]));
-        let x = _mm512_permutex2var_pd(low, _mm512_set_epi64(14, 12, 10, 8, 6, 4, 2, 0), high);
-        let y = _mm512_permutex2var_pd(low, _mm512_set_epi64(15, 13, 11, 9, 7, 5, 3, 1), high);
+        let (x, y) = avx512::lanes_of(pairs);
         // SAFETY: each row of the table is eight contiguous i64.
         let index = |k: usize| unsafe { _mm512_loadu_si512(AROUND[m - 1][k].as_ptr().cast()) };
         let (before, here, after) = (index(0), index(1), index(2));

@@ -44,6 +44,33 @@ pub fn avx512_lanes() -> bool {
     })
 }
 
+/// Which build of the per-step kernels runs. All builds perform the same
+/// operations in the same order, so they give the same bits; a kernel
+/// without an eight-lane build runs its AVX2 build under [`Self::Avx512`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KernelBuild {
+    /// The portable kernels, as the compiler vectorises them.
+    Portable,
+    /// Four lanes per register.
+    Avx2,
+    /// Eight lanes per register.
+    Avx512,
+}
+
+impl KernelBuild {
+    /// The widest build that this CPU and `VMSOFT_SIMD` allow
+    /// ([`wide_lanes`], [`avx512_lanes`]).
+    pub fn detect() -> Self {
+        if avx512_lanes() {
+            Self::Avx512
+        } else if wide_lanes() {
+            Self::Avx2
+        } else {
+            Self::Portable
+        }
+    }
+}
+
 /// Register helpers shared by the AVX2 kernels (safe to call only from code
 /// compiled with AVX2, such as the kernels themselves).
 #[cfg(target_arch = "x86_64")]
@@ -133,5 +160,43 @@ pub mod avx2 {
     #[target_feature(enable = "avx2")]
     pub fn abs(v: __m256d) -> __m256d {
         _mm256_andnot_pd(_mm256_set1_pd(-0.0), v)
+    }
+}
+
+/// Register helpers shared by the AVX-512 kernels (safe to call only from
+/// code compiled with AVX-512F, such as the kernels themselves).
+#[cfg(target_arch = "x86_64")]
+pub mod avx512 {
+    use std::arch::x86_64::*;
+
+    /// Registers `(x, y)` of eight points given as `[x, y]` registers, lane
+    /// `j` holding point `j`.
+    ///
+    /// # Safety
+    /// Only on a CPU with AVX-512F ([`super::avx512_lanes`]).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2")]
+    pub fn lanes_of(points: [__m128d; 8]) -> (__m512d, __m512d) {
+        let four = |q: &[__m128d]| {
+            _mm512_insertf64x4::<1>(
+                _mm512_castpd256_pd512(_mm256_set_m128d(q[1], q[0])),
+                _mm256_set_m128d(q[3], q[2]),
+            )
+        };
+        // [x0 y0 .. x3 y3] and [x4 y4 .. x7 y7] into x and y registers.
+        let (low, high) = (four(&points[..4]), four(&points[4..]));
+        let x = _mm512_permutex2var_pd(low, _mm512_set_epi64(14, 12, 10, 8, 6, 4, 2, 0), high);
+        let y = _mm512_permutex2var_pd(low, _mm512_set_epi64(15, 13, 11, 9, 7, 5, 3, 1), high);
+        (x, y)
+    }
+
+    /// Lanes `0..4` and `4..8` of `v`.
+    ///
+    /// # Safety
+    /// Only on a CPU with AVX-512F ([`super::avx512_lanes`]).
+    #[inline]
+    #[target_feature(enable = "avx512f,avx2")]
+    pub fn halves(v: __m512d) -> [__m256d; 2] {
+        [_mm512_castpd512_pd256(v), _mm512_extractf64x4_pd::<1>(v)]
     }
 }

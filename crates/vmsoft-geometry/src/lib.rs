@@ -36,7 +36,7 @@ mod triangulation;
 mod voronoi;
 
 pub use error::GeometryError;
-pub use lanes::{avx512_lanes, wide_lanes};
+pub use lanes::{avx512_lanes, wide_lanes, KernelBuild};
 pub use periodic_box::{PeriodicBox, GRID_BITS};
 pub use triangulation::{
     CellFans, CircumcentreFrame, EdgeFlip, PeriodicTriangulation, TopologyCounters,
