@@ -4,14 +4,16 @@
 //! computes energy and forces, forms `F dt + noise` (noise of rms
 //! `sqrt(2 T dt)` per coordinate from pre-drawn fields used in turn, so drawing
 //! it is not timed) and updates the triangulation. "forces_only" is energy +
-//! forces on a fixed triangulation.
+//! forces on a fixed triangulation. Each batch of iterations runs on a worker
+//! of rayon's pool, as `Simulation::advance` steps.
 //!
 //! `cargo bench --bench dynamics_benchmark`
 
 #![allow(missing_docs)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use std::time::Duration;
+use std::time::{Duration, Instant};
+use vmsoft::geometry::on_pool_worker;
 
 #[path = "support/thermal_state.rs"]
 mod thermal_state;
@@ -26,7 +28,15 @@ fn thermal_step(c: &mut Criterion) {
         let mut state = ThermalState::new(n);
         group.throughput(Throughput::Elements(n as u64));
         group.bench_function(BenchmarkId::new("thermal_step", n), |bench| {
-            bench.iter(|| state.step())
+            bench.iter_custom(|iterations| {
+                on_pool_worker(|| {
+                    let started = Instant::now();
+                    for _ in 0..iterations {
+                        std::hint::black_box(state.step());
+                    }
+                    started.elapsed()
+                })
+            })
         });
         let ThermalState {
             tri,
@@ -36,7 +46,15 @@ fn thermal_step(c: &mut Criterion) {
             ..
         } = &mut state;
         group.bench_function(BenchmarkId::new("forces_only", n), |bench| {
-            bench.iter(|| model.compute(tri, ws, forces).unwrap())
+            bench.iter_custom(|iterations| {
+                on_pool_worker(|| {
+                    let started = Instant::now();
+                    for _ in 0..iterations {
+                        std::hint::black_box(model.compute(tri, ws, forces).unwrap());
+                    }
+                    started.elapsed()
+                })
+            })
         });
     }
     group.finish();

@@ -16,6 +16,11 @@ mod thermal_state;
 use thermal_state::ThermalState;
 
 fn main() {
+    // On a worker of the pool, as `Simulation::advance` steps.
+    vmsoft::geometry::on_pool_worker(run);
+}
+
+fn run() {
     let mut args = std::env::args().skip(1);
     let n: usize = args.next().map(|s| s.parse().unwrap()).unwrap_or(1024);
     let iterations: usize = args

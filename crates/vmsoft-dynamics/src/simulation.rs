@@ -17,8 +17,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    hilbert_order, parallel, wide_lanes, PeriodicBox, PeriodicTriangulation, TriangulationParts,
-    NO_CELL, PARALLEL_GRAIN,
+    hilbert_order, on_pool_worker, parallel, wide_lanes, PeriodicBox, PeriodicTriangulation,
+    TriangulationParts, NO_CELL, PARALLEL_GRAIN,
 };
 
 use crate::rng::{coarse_normal_pair, normal_pairs, uniform_pair, Stream};
@@ -395,6 +395,15 @@ impl Simulation {
         self.noise_refinement
     }
 
+    /// Advance `steps` time steps ([`Self::step`]), stopping at the first
+    /// error. The steps run on a worker of the current rayon pool
+    /// ([`vmsoft_geometry::on_pool_worker`]): called in a loop from the main
+    /// thread, [`Self::step`] would wake the pool for every pass. The same
+    /// bits either way.
+    pub fn advance(&mut self, steps: u64) -> Result<(), DynamicsError> {
+        on_pool_worker(|| (0..steps).try_for_each(|_| self.step()))
+    }
+
     /// Advance one time step.
     pub fn step(&mut self) -> Result<(), DynamicsError> {
         self.check_drift()?;
@@ -591,6 +600,15 @@ impl Simulation {
         tolerance: f64,
         max_iterations: u64,
     ) -> Result<MinimizeReport, DynamicsError> {
+        // On a worker of the pool, as `advance`.
+        on_pool_worker(|| self.minimize_on_this_thread(tolerance, max_iterations))
+    }
+
+    fn minimize_on_this_thread(
+        &mut self,
+        tolerance: f64,
+        max_iterations: u64,
+    ) -> Result<MinimizeReport, DynamicsError> {
         if !(tolerance.is_finite() && tolerance > 0.0) {
             return Err(DynamicsError::Parameter(format!(
                 "minimisation tolerance must be > 0, got {tolerance}"
@@ -705,6 +723,15 @@ impl Simulation {
     /// energy has kinks where edges vanish (|edge length| terms), where the
     /// one-sided forces stay finite but need not fall below the target.
     pub fn relax(&mut self, target_drift: f64, max_iterations: u64) -> Result<f64, DynamicsError> {
+        // On a worker of the pool, as `advance`.
+        on_pool_worker(|| self.relax_on_this_thread(target_drift, max_iterations))
+    }
+
+    fn relax_on_this_thread(
+        &mut self,
+        target_drift: f64,
+        max_iterations: u64,
+    ) -> Result<f64, DynamicsError> {
         if !(target_drift.is_finite() && target_drift > 0.0) {
             return Err(DynamicsError::Parameter(format!(
                 "relaxation target must be > 0, got {target_drift}"

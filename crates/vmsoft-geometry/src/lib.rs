@@ -43,6 +43,6 @@ pub use triangulation::{
     TriangulationParts, UpdateReport, NO_CELL,
 };
 pub use voronoi::{
-    circumcentre_from_origin, parallel, prefetch, prefetch_pays, DisjointSlices, Tessellation,
-    VoronoiGeometry, PARALLEL_GRAIN,
+    circumcentre_from_origin, on_pool_worker, parallel, prefetch, prefetch_pays, DisjointSlices,
+    Tessellation, VoronoiGeometry, PARALLEL_GRAIN,
 };

@@ -7,7 +7,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use vmsoft_dynamics::{DynamicsError, Integrator, Motion, Simulation};
-use vmsoft_geometry::NO_CELL;
+use vmsoft_geometry::{on_pool_worker, NO_CELL};
 
 use crate::convert::{dynamics_error, points_arg, rows_to_array};
 use crate::model::PyVoronoiModel;
@@ -205,16 +205,19 @@ impl PySimulation {
     #[pyo3(signature = (n = 1))]
     fn step(&mut self, py: Python<'_>, n: u64) -> PyResult<()> {
         let sim = &mut self.inner;
+        // On a worker of the pool, as `Simulation::advance`.
         let result = py.detach(move || {
-            let mut last_check = Instant::now();
-            for _ in 0..n {
-                sim.step().map_err(StepStop::Dynamics)?;
-                if last_check.elapsed() >= SIGNAL_CHECK {
-                    last_check = Instant::now();
-                    Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
+            on_pool_worker(move || {
+                let mut last_check = Instant::now();
+                for _ in 0..n {
+                    sim.step().map_err(StepStop::Dynamics)?;
+                    if last_check.elapsed() >= SIGNAL_CHECK {
+                        last_check = Instant::now();
+                        Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
+                    }
                 }
-            }
-            Ok(())
+                Ok(())
+            })
         });
         match result {
             Ok(()) => Ok(()),

@@ -297,13 +297,24 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
             flush_events(&mut sim, &mut writer)?;
             checkpoint(&sim, &writer)?;
         }
-        if let Err(e) = sim.step() {
+        // Up to the next frame, checkpoint or progress report (after every
+        // step count 64 k + 1), in one call: `advance` runs the steps on a
+        // worker of the pool.
+        let mut stop = total.min(s + 1 + (64 - s % 64) % 64);
+        if let Some(&frame) = frame_steps.get(next_frame) {
+            stop = stop.min(frame.max(s + 1));
+        }
+        if let Some(blocks) = s.checked_div(scene.checkpoint_every) {
+            stop = stop.min((blocks + 1) * scene.checkpoint_every);
+        }
+        if let Err(e) = sim.advance(stop - s) {
             // Keep every frame and event written so far; the error says why it stopped.
             flush_events(&mut sim, &mut writer)?;
             writer.finish_t1(sim.step_count())?;
             return Err(e.into());
         }
-        if s % 64 == 0 {
+        let s = stop - 1;
+        if s.is_multiple_of(64) {
             if let Some(cb) = options.progress.as_deref_mut() {
                 t1_count = (writer.events_written() + writer.pending_events().len()) as u64;
                 let phase = if s + 1 < equilibrate {
