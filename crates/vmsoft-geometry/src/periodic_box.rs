@@ -123,8 +123,16 @@ impl PeriodicBox {
             // `+ 0.0` maps -0.0 to 0.0, as the slow path does.
             ([p[0] + 0.0, p[1] + 0.0], [0, 0])
         } else {
-            self.wrap(p)
+            self.wrap_outside(p)
         }
+    }
+
+    /// [`Self::wrap`] out of line: the rare case of [`Self::wrap_grid_point`],
+    /// kept apart so that the common one inlines into the per-cell loops.
+    #[cold]
+    #[inline(never)]
+    fn wrap_outside(&self, p: [f64; 2]) -> ([f64; 2], [i32; 2]) {
+        self.wrap(p)
     }
 
     /// The minimum-image form of a separation vector.

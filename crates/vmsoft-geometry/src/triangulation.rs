@@ -211,8 +211,9 @@ pub struct TriangulationParts {
     pub counters: TopologyCounters,
 }
 
-/// One cell's position, remaining move and wrap, as the commit pass zips them.
-type CommitItem<'a> = ((&'a mut [f64; 2], &'a mut [f64; 2]), &'a mut [i32; 2]);
+/// A chunk of cells' positions, remaining moves and wraps, as the commit
+/// pass zips them.
+type CommitChunk<'a> = ((&'a mut [[f64; 2]], &'a mut [[f64; 2]]), &'a mut [[i32; 2]]);
 
 /// Where the Lawson pass stopped.
 enum FlipOutcome {
@@ -916,25 +917,32 @@ impl PeriodicTriangulation {
         self.candidate.resize(n, [0.0; 2]);
         let moves = caller_moves.unwrap_or(&self.remaining);
         let positions = &self.positions;
-        let too_large = AtomicBool::new(false);
         let limit = max_step.unwrap_or(f64::INFINITY);
-        let kernel = |(i, c): (usize, &mut [f64; 2])| {
-            let (p, d) = (positions[i], moves[i]);
-            if !(d[0].abs() < limit && d[1].abs() < limit) {
-                too_large.store(true, Ordering::Relaxed);
+        // One call per chunk, so the loop inlines (a closure per cell did not).
+        let fill = |start: usize, candidate: &mut [[f64; 2]]| {
+            let end = start + candidate.len();
+            let mut fine = true;
+            for ((c, p), d) in candidate
+                .iter_mut()
+                .zip(&positions[start..end])
+                .zip(&moves[start..end])
+            {
+                fine &= d[0].abs() < limit && d[1].abs() < limit;
+                *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
             }
-            *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
+            fine
         };
-        if parallel(n) {
-            self.candidate
-                .par_iter_mut()
+        let too_large = if parallel(n) {
+            !self
+                .candidate
+                .par_chunks_mut(PARALLEL_GRAIN)
                 .enumerate()
-                .with_min_len(PARALLEL_GRAIN)
-                .for_each(kernel);
+                .map(|(k, chunk)| fill(k * PARALLEL_GRAIN, chunk))
+                .reduce(|| true, |a, b| a & b)
         } else {
-            self.candidate.iter_mut().enumerate().for_each(kernel);
-        }
-        max_step.is_none() || !too_large.into_inner()
+            !fill(0, &mut self.candidate)
+        };
+        max_step.is_none() || !too_large
     }
 
     /// Store every triangle's corner coordinates at the candidate positions
@@ -1017,40 +1025,44 @@ impl PeriodicTriangulation {
         let n = self.positions.len();
         self.wraps.resize(n, [0; 2]);
         self.remaining.resize(n, [0.0; 2]);
-        let any_wrap = AtomicBool::new(false);
-        {
-            // A map over cells; the rare wraps are applied serially after.
-            let candidate = &self.candidate;
-            let kernel = |(i, ((position, remaining), wrap)): (usize, CommitItem<'_>)| {
-                let c = candidate[i];
-                let left = caller_moves.map_or(*remaining, |moves| moves[i]);
+        // A map over cells, one call per chunk so that the loop inlines; the
+        // rare wraps are applied serially after.
+        let candidate = &self.candidate;
+        let commit = |start: usize, ((positions, remaining), wraps): CommitChunk<'_>| {
+            let end = start + positions.len();
+            let cells = positions
+                .iter_mut()
+                .zip(remaining.iter_mut())
+                .zip(wraps.iter_mut())
+                .zip(&candidate[start..end]);
+            let mut wrapped = false;
+            for (k, (((position, remaining), wrap), c)) in cells.enumerate() {
+                let left = caller_moves.map_or(*remaining, |moves| moves[start + k]);
                 *remaining = [
                     left[0] - (c[0] - position[0]),
                     left[1] - (c[1] - position[1]),
                 ];
-                (*position, *wrap) = b.wrap_grid_point(c);
-                if *wrap != [0, 0] {
-                    any_wrap.store(true, Ordering::Relaxed);
-                }
-            };
-            if parallel(n) {
-                self.positions
-                    .par_iter_mut()
-                    .zip(self.remaining.par_iter_mut())
-                    .zip(self.wraps.par_iter_mut())
-                    .enumerate()
-                    .with_min_len(PARALLEL_GRAIN)
-                    .for_each(kernel);
-            } else {
-                self.positions
-                    .iter_mut()
-                    .zip(self.remaining.iter_mut())
-                    .zip(self.wraps.iter_mut())
-                    .enumerate()
-                    .for_each(kernel);
+                (*position, *wrap) = b.wrap_grid_point(*c);
+                wrapped |= *wrap != [0, 0];
             }
-        }
-        if !any_wrap.into_inner() {
+            wrapped
+        };
+        let any_wrap = if parallel(n) {
+            self.positions
+                .par_chunks_mut(PARALLEL_GRAIN)
+                .zip(self.remaining.par_chunks_mut(PARALLEL_GRAIN))
+                .zip(self.wraps.par_chunks_mut(PARALLEL_GRAIN))
+                .enumerate()
+                .map(|(k, chunk)| commit(k * PARALLEL_GRAIN, chunk))
+                .reduce(|| false, |a, b| a | b)
+        } else {
+            let whole = (
+                (&mut self.positions[..], &mut self.remaining[..]),
+                &mut self.wraps[..],
+            );
+            commit(0, whole)
+        };
+        if !any_wrap {
             return;
         }
         for i in 0..n {
