@@ -222,7 +222,8 @@ pub fn parallel(items: usize) -> bool {
 /// until they finish; started from a worker, it keeps the worker busy with
 /// its own share while the others, still spinning from the last pass, steal
 /// the rest. Loops of time steps run this way: at N = 4096 on two threads,
-/// the steps ran 1.3-1.6x faster than when called from the main thread.
+/// `vmsoft simulate` ran 1.1-1.3x faster than when it stepped from the main
+/// thread (docs/benchmarks.md, section 2, session 8).
 pub fn on_pool_worker<R: Send>(op: impl FnOnce() -> R + Send) -> R {
     if rayon::current_thread_index().is_some() || rayon::current_num_threads() == 1 {
         op()
