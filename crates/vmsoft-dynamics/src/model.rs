@@ -635,6 +635,19 @@ mod wide {
         lanes_of([0, 1, 2, 3].map(|k| pairs[ring[e + k] as usize % LANES]))
     }
 
+    /// The polygon's vertices, vertex `s` (corner `corners[s]`'s entry of
+    /// `frames`) as register `s`; the registers past the polygon are zero.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn vertex_pairs(corners: &[u32], frames: &[CircumcentreFrame]) -> [__m128d; LANES] {
+        let mut pairs = [_mm_setzero_pd(); LANES];
+        for (slot, &packed) in pairs.iter_mut().zip(corners) {
+            let (t, k) = PeriodicTriangulation::unpack_corner(packed);
+            *slot = pair(&frames[t].vertex_from[k]);
+        }
+        pairs
+    }
+
     /// [`super::polygon_gradient_lanes`] for the polygon whose vertex `s` is
     /// corner `corners[s]`'s entry of `frames`.
     #[inline]
@@ -649,11 +662,7 @@ mod wide {
     ) -> f64 {
         let m = corners.len();
         assert!((1..=LANES).contains(&m) && g.len() == m);
-        let mut pairs = [_mm_setzero_pd(); LANES];
-        for (slot, &packed) in pairs.iter_mut().zip(corners) {
-            let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-            *slot = pair(&frames[t].vertex_from[k]);
-        }
+        let pairs = vertex_pairs(corners, frames);
         let ring = &RING[m - 1];
         let (x0, y0) = ring_group(&pairs, ring, 0);
         let (x1, y1) = ring_group(&pairs, ring, 4);
@@ -783,11 +792,7 @@ mod wide {
     ) -> f64 {
         let m = corners.len();
         assert!((1..=LANES).contains(&m) && g.len() == m);
-        let mut pairs = [_mm_setzero_pd(); LANES];
-        for (slot, &packed) in pairs.iter_mut().zip(corners) {
-            let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-            *slot = pair(&frames[t].vertex_from[k]);
-        }
+        let pairs = vertex_pairs(corners, frames);
         let (x, y) = avx512::lanes_of(pairs);
         // SAFETY: each row of the table is eight contiguous i64.
         let index = |k: usize| unsafe { _mm512_loadu_si512(AROUND[m - 1][k].as_ptr().cast()) };
