@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import vmsoft
 
 SCENE = {
@@ -25,19 +26,21 @@ import signal, sys, vmsoft
 signal.signal(signal.SIGINT, signal.default_int_handler)
 scene = {scene!r}
 try:
-    vmsoft.simulate(scene, out=sys.argv[1])
+    vmsoft.simulate(scene, out=sys.argv[1], threads={threads!r})
 except KeyboardInterrupt as e:
     print("interrupted:", e)
     sys.exit(3)
 """
 
 
-def test_sigint_checkpoints_and_resume_matches(tmp_path: Path) -> None:
+@pytest.mark.parametrize("threads", [None, 2])
+def test_sigint_checkpoints_and_resume_matches(tmp_path: Path, threads: int | None) -> None:
+    # With `threads` the run goes to a pool of its own; the signal must still land.
     reference = tmp_path / "reference.h5"
     vmsoft.simulate(SCENE, out=reference)
     out = tmp_path / "interrupted.h5"
     proc = subprocess.Popen(
-        [sys.executable, "-c", SCRIPT.format(scene=SCENE), str(out)],
+        [sys.executable, "-c", SCRIPT.format(scene=SCENE, threads=threads), str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -59,3 +62,47 @@ def test_sigint_checkpoints_and_resume_matches(tmp_path: Path) -> None:
             np.testing.assert_array_equal(a.positions(k), b.positions(k))
         for key in ("step", "cells"):
             np.testing.assert_array_equal(a.t1[key], b.t1[key])
+
+
+STEP_SCRIPT = """
+import signal, sys
+import numpy as np
+import vmsoft
+signal.signal(signal.SIGINT, signal.default_int_handler)
+side = 64  # 4096 cells: each step's passes run on the thread pool
+box = vmsoft.Box.square(side)
+grid = np.stack(np.meshgrid(np.arange(side), np.arange(side)), -1).reshape(-1, 2) + 0.5
+points = grid + 0.05 * np.random.default_rng(1).standard_normal(grid.shape)
+sim = vmsoft.Simulation(points, box, vmsoft.VoronoiModel(box, p0=3.8), temperature=0.004)
+print("ready", flush=True)
+try:
+    sim.step(10**9)
+except KeyboardInterrupt:
+    print("interrupted at step", sim.step_count, flush=True)
+    sys.exit(3)
+"""
+
+
+def test_sigint_stops_a_long_step_call() -> None:
+    # The steps run on the pool's workers; the signal must still reach Python.
+    proc = subprocess.Popen(
+        [sys.executable, "-c", STEP_SCRIPT],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "ready"
+    time.sleep(1.0)
+    sent = time.time()
+    proc.send_signal(signal.SIGINT)
+    try:
+        stdout, stderr = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise AssertionError("Ctrl-C did not stop Simulation.step within 30 s") from None
+    assert proc.returncode == 3, (stdout, stderr)
+    assert time.time() - sent < 10, "the interrupt took too long to land"
+    step = int(stdout.split()[-1])
+    assert 0 < step < 10**9

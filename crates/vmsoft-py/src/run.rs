@@ -7,7 +7,10 @@
 //! then the `set=["key.path=value", ...]` overrides exactly as the CLI's
 //! `--set`. The result is validated by `vmsoft_run::Scene::from_table`.
 
+use std::panic;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
 
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -16,6 +19,7 @@ use toml::{Table, Value};
 use vmsoft_run::{run_scene, RunOptions, RunSummary, Scene};
 
 use crate::convert::{os_error, run_error};
+use crate::simulation::SIGNAL_CHECK;
 
 /// Where a scene came from, to prefix its errors (`in FILE: ...`).
 struct SceneSource {
@@ -545,26 +549,29 @@ pub fn simulate(
     };
     let output = out.clone();
     let summary = py
-        .detach(move || {
-            let run = || {
+        .detach(move || match pool {
+            None => {
                 // Ctrl-C reaches Python as a signal: check it every few steps.
                 let mut keep_going = |_: &vmsoft_run::Progress| {
                     Python::attach(|py| py.check_signals().is_ok())
                 };
-                run_scene(
-                    &scene,
-                    RunOptions {
-                        output,
-                        force,
-                        resume,
-                        progress: Some(&mut keep_going),
-                    },
-                )
-            };
-            match pool {
-                Some(pool) => pool.install(run),
-                None => run(),
+                let options = RunOptions {
+                    output,
+                    force,
+                    resume,
+                    progress: Some(&mut keep_going),
+                };
+                run_scene(&scene, options)
             }
+            Some(pool) => run_on_pool(&pool, move |keep_going| {
+                let options = RunOptions {
+                    output,
+                    force,
+                    resume,
+                    progress: Some(keep_going),
+                };
+                run_scene(&scene, options)
+            }),
         })
         .map_err(|e| match e {
             vmsoft_run::RunError::Io(vmsoft_io::IoError::Hdf5 { path, message })
@@ -583,4 +590,39 @@ pub fn simulate(
         output: out,
         summary,
     })
+}
+
+/// Run `run` on a worker of `pool`, so that its parallel passes use that
+/// pool, while this thread waits and checks for Ctrl-C: Python handles
+/// signals only on its main thread, so a check made on the worker would
+/// never see one. `run` gets the progress callback to pass on; it returns
+/// false once a signal has arrived, and the run then stops with a
+/// checkpoint ([`vmsoft_run::RunError::Interrupted`]).
+fn run_on_pool<R: Send + 'static>(
+    pool: &rayon::ThreadPool,
+    run: impl FnOnce(&mut dyn FnMut(&vmsoft_run::Progress) -> bool) -> R + Send + 'static,
+) -> R {
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let (done, finished) = mpsc::channel();
+    let flag = Arc::clone(&interrupted);
+    pool.spawn(move || {
+        let mut keep_going = |_: &vmsoft_run::Progress| !flag.load(Ordering::Relaxed);
+        // A panic comes back to this thread instead of aborting the process.
+        let result = panic::catch_unwind(panic::AssertUnwindSafe(|| run(&mut keep_going)));
+        let _ = done.send(result);
+    });
+    loop {
+        match finished.recv_timeout(SIGNAL_CHECK) {
+            Ok(Ok(result)) => return result,
+            Ok(Err(payload)) => panic::resume_unwind(payload),
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if Python::attach(|py| py.check_signals()).is_err() {
+                    interrupted.store(true, Ordering::Relaxed);
+                }
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                unreachable!("the run sends its result before it ends")
+            }
+        }
+    }
 }

@@ -7,7 +7,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use vmsoft_dynamics::{DynamicsError, Integrator, Motion, Simulation};
-use vmsoft_geometry::{on_pool_worker, NO_CELL};
+use vmsoft_geometry::NO_CELL;
 
 use crate::convert::{dynamics_error, points_arg, rows_to_array};
 use crate::model::PyVoronoiModel;
@@ -15,7 +15,7 @@ use crate::periodic_box::PyBox;
 use crate::run::{minimize_dict, topology_dict};
 
 /// How often a long `step(n)` looks for Ctrl-C.
-const SIGNAL_CHECK: Duration = Duration::from_millis(100);
+pub(crate) const SIGNAL_CHECK: Duration = Duration::from_millis(100);
 
 /// An overdamped Voronoi-model system, stepped in place.
 ///
@@ -205,19 +205,27 @@ impl PySimulation {
     #[pyo3(signature = (n = 1))]
     fn step(&mut self, py: Python<'_>, n: u64) -> PyResult<()> {
         let sim = &mut self.inner;
-        // On a worker of the pool, as `Simulation::advance`.
+        // The steps run on a worker of the pool (`Simulation::advance`), in
+        // chunks that grow while they take well under the signal-check
+        // interval; the signals are checked here, between chunks, because
+        // Python handles them only on its main thread.
         let result = py.detach(move || {
-            on_pool_worker(move || {
-                let mut last_check = Instant::now();
-                for _ in 0..n {
-                    sim.step().map_err(StepStop::Dynamics)?;
-                    if last_check.elapsed() >= SIGNAL_CHECK {
-                        last_check = Instant::now();
-                        Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
-                    }
+            let mut last_check = Instant::now();
+            let (mut done, mut chunk) = (0, 1);
+            while done < n {
+                let steps = chunk.min(n - done);
+                let started = Instant::now();
+                sim.advance(steps).map_err(StepStop::Dynamics)?;
+                done += steps;
+                if started.elapsed() < SIGNAL_CHECK / 4 {
+                    chunk *= 2;
                 }
-                Ok(())
-            })
+                if last_check.elapsed() >= SIGNAL_CHECK {
+                    last_check = Instant::now();
+                    Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
+                }
+            }
+            Ok(())
         });
         match result {
             Ok(()) => Ok(()),
