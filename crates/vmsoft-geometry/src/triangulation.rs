@@ -1419,31 +1419,15 @@ impl OrientPass<'_> {
             return unsafe { self.triangles_avx2(start, coords, flags) };
         }
         let _ = wide;
-        let mut any = 0;
-        for (j, (c, flag)) in coords.iter_mut().zip(flags).enumerate() {
-            (*c, *flag) = self.triangle(start + j);
-            any |= *flag;
-        }
-        any != 0
+        one_by_one(start, coords, flags, |t| self.triangle(t))
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn triangles_avx2(&self, start: usize, coords: &mut [[[f64; 2]; 3]], flags: &mut [u8]) -> bool {
-        let mut any = 0;
-        let mut coord_fours = coords.chunks_exact_mut(4);
-        let mut flag_fours = flags.chunks_exact_mut(4);
-        let mut t = start;
-        for (coords, flags) in (&mut coord_fours).zip(&mut flag_fours) {
-            any |= wide::orient_four(self, t, coords, flags);
-            t += 4;
-        }
-        let rest = coord_fours.into_remainder().iter_mut();
-        for (j, (c, flag)) in rest.zip(flag_fours.into_remainder()).enumerate() {
-            (*c, *flag) = self.triangle(t + j);
-            any |= *flag;
-        }
-        any != 0
+        let four =
+            |t, coords: &mut [_], flags: &mut [u8]| wide::orient_four(self, t, coords, flags);
+        by_fours(start, coords, flags, four, |t| self.triangle(t))
     }
 
     /// Triangle `t`'s corners and inverted flag.
@@ -1455,6 +1439,47 @@ impl OrientPass<'_> {
         let q = b.shifted(self.candidate[v[2] as usize], o[2]);
         ([a, p, q], u8::from(orient2d(a, p, q) <= 0.0))
     }
+}
+
+/// A per-triangle pass over triangles `start..start + records.len()`, one
+/// at a time: `one(t)` gives triangle `t`'s record and flag. Whether any
+/// flag is set.
+#[inline(always)]
+fn one_by_one<R>(
+    start: usize,
+    records: &mut [R],
+    flags: &mut [u8],
+    one: impl Fn(usize) -> (R, u8),
+) -> bool {
+    let mut any = 0;
+    for (j, (record, flag)) in records.iter_mut().zip(flags).enumerate() {
+        (*record, *flag) = one(start + j);
+        any |= *flag;
+    }
+    any != 0
+}
+
+/// [`one_by_one`] with the groups of four triangles through the wide
+/// kernel `four(t, records, flags)` (four entries each, returning the union
+/// of their flags) and only the remainder one at a time.
+#[inline(always)]
+fn by_fours<R>(
+    start: usize,
+    records: &mut [R],
+    flags: &mut [u8],
+    mut four: impl FnMut(usize, &mut [R], &mut [u8]) -> u8,
+    one: impl Fn(usize) -> (R, u8),
+) -> bool {
+    let mut any = 0;
+    let mut record_fours = records.chunks_exact_mut(4);
+    let mut flag_fours = flags.chunks_exact_mut(4);
+    let mut t = start;
+    for (records, flags) in (&mut record_fours).zip(&mut flag_fours) {
+        any |= four(t, records, flags);
+        t += 4;
+    }
+    let rest = record_fours.into_remainder();
+    one_by_one(t, rest, flag_fours.into_remainder(), one) || any != 0
 }
 
 /// Triangles per task of the parallel per-triangle passes of an update
@@ -1487,12 +1512,7 @@ impl SweepPass<'_> {
             return unsafe { self.triangles_avx2(start, flags, frames) };
         }
         let _ = wide;
-        let mut any = 0;
-        for (j, (flag, frame)) in flags.iter_mut().zip(frames).enumerate() {
-            (*frame, *flag) = self.triangle(start + j);
-            any |= *flag;
-        }
-        any != 0
+        one_by_one(start, frames, flags, |t| self.triangle(t))
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -1503,23 +1523,13 @@ impl SweepPass<'_> {
         flags: &mut [u8],
         frames: &mut [CircumcentreFrame],
     ) -> bool {
-        let mut any = 0;
-        let mut flag_fours = flags.chunks_exact_mut(4);
-        let mut frame_fours = frames.chunks_exact_mut(4);
-        let mut t = start;
-        for (flags, frames) in (&mut flag_fours).zip(&mut frame_fours) {
+        let four = |t, frames: &mut [_], flags: &mut [u8]| {
             for j in 0..4 {
                 self.prefetch_ahead(t + j);
             }
-            any |= wide::sweep_four(self, t, flags, frames);
-            t += 4;
-        }
-        let rest = flag_fours.into_remainder().iter_mut();
-        for (j, (flag, frame)) in rest.zip(frame_fours.into_remainder()).enumerate() {
-            (*frame, *flag) = self.triangle(t + j);
-            any |= *flag;
-        }
-        any != 0
+            wide::sweep_four(self, t, flags, frames)
+        };
+        by_fours(start, frames, flags, four, |t| self.triangle(t))
     }
 
     /// On large systems, start loading the coordinates of the neighbours that
