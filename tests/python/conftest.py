@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import time
+
 import numpy as np
 import pytest
 import vmsoft
@@ -21,3 +25,27 @@ def random_configuration(
 @pytest.fixture
 def config64() -> tuple[np.ndarray, vmsoft.Box]:
     return random_configuration(64, seed=7)
+
+
+def interrupt_after_line(
+    args: list[str], line: str, delay: float, timeout: float = 60.0
+) -> tuple[int, str, str, float]:
+    """Start ``args``, wait for it to print ``line``, sleep ``delay``, send SIGINT.
+
+    Returns the exit code, the rest of stdout, stderr, and the seconds from the
+    signal to the exit. A child still running ``timeout`` seconds after the
+    signal is killed and the test fails.
+    """
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == line
+    time.sleep(delay)
+    sent = time.time()
+    proc.send_signal(signal.SIGINT)
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise AssertionError(f"Ctrl-C did not stop the child within {timeout} s") from None
+    return proc.returncode, stdout, stderr, time.time() - sent

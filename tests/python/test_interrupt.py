@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import vmsoft
+from conftest import interrupt_after_line
 
 SCENE = {
     "system": {"n": 256, "p0": 3.8},
@@ -85,24 +86,10 @@ except KeyboardInterrupt:
 
 def test_sigint_stops_a_long_step_call() -> None:
     # The steps run on the pool's workers; the signal must still reach Python.
-    proc = subprocess.Popen(
-        [sys.executable, "-c", STEP_SCRIPT],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    code, stdout, stderr, waited = interrupt_after_line(
+        [sys.executable, "-c", STEP_SCRIPT], "ready", delay=1.0, timeout=30.0
     )
-    assert proc.stdout is not None
-    assert proc.stdout.readline().strip() == "ready"
-    time.sleep(1.0)
-    sent = time.time()
-    proc.send_signal(signal.SIGINT)
-    try:
-        stdout, stderr = proc.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.communicate()
-        raise AssertionError("Ctrl-C did not stop Simulation.step within 30 s") from None
-    assert proc.returncode == 3, (stdout, stderr)
-    assert time.time() - sent < 10, "the interrupt took too long to land"
+    assert code == 3, (stdout, stderr)
+    assert waited < 10, "the interrupt took too long to land"
     step = int(stdout.split()[-1])
     assert 0 < step < 10**9

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import vmsoft
+from conftest import interrupt_after_line
 
 SCENE = {
     "system": {"n": 256, "p0": 3.8, "ka": 2.0, "kp": 2.0},
@@ -37,20 +35,10 @@ def test_sigint_stops_analyze(tmp_path: Path) -> None:
     model = tmp_path / "model.json"
     vmsoft.train(run, model, per_class=200, quiet_window=20.0, C=0.1, folds=3)
     report = tmp_path / "report.json"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", SCRIPT, str(run), str(model), str(report)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    code, stdout, stderr, waited = interrupt_after_line(
+        [sys.executable, "-c", SCRIPT, str(run), str(model), str(report)], "started", delay=0.4
     )
-    assert proc.stdout is not None
-    assert proc.stdout.readline().strip() == "started"
-    time.sleep(0.4)
-    sent = time.time()
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=60)
-    waited = time.time() - sent
-    assert proc.returncode == 3, (stdout, stderr)
+    assert code == 3, (stdout, stderr)
     assert "interrupted" in stdout
     assert waited < 2.0, f"Ctrl-C took {waited:.2f} s to take effect"
     assert not report.exists(), "an interrupted analysis writes no report"
