@@ -73,14 +73,19 @@ pub struct TopologyCounters {
 
 /// For each cell, the triangle corners around it in counter-clockwise order.
 ///
-/// Rows with spare capacity: cell `i` owns `corners[start[i]..start[i + 1]]`
-/// and uses the first `len[i]` of them ([`Self::row`]), so a flip, which
-/// changes four cells' fans by one corner each, is absorbed by re-walking just
-/// those four rows. Unused slots hold [`Self::UNUSED`].
+/// Rows with spare capacity: cell `i` owns `corners[start[i]..start[i] +
+/// capacity[i]]` and uses the first `len[i]` of them ([`Self::row`]), so a
+/// flip, which changes four cells' fans by one corner each, is absorbed by
+/// re-walking just those four rows. A row that outgrows its capacity moves
+/// to the end of `corners`, leaving its old slots unused, until so many are
+/// unused that all rows are laid out afresh. Unused slots hold
+/// [`Self::UNUSED`].
 #[derive(Debug, Clone, Default)]
 pub struct CellFans {
-    /// Row starts, `n + 1` entries (row capacity `start[i + 1] - start[i]`).
+    /// Row starts, one per cell, in cell order except for moved rows.
     pub start: Vec<u32>,
+    /// Slots owned by each row.
+    pub capacity: Vec<u32>,
     /// Corners in use in each row (the cell's number of Delaunay edges).
     pub len: Vec<u32>,
     /// Packed corners `(triangle << 2) | corner`, CCW around each cell.
@@ -89,10 +94,17 @@ pub struct CellFans {
     pub slot_of_corner: Vec<[u32; 3]>,
     /// For each slot, the cell whose fan holds it.
     pub cell_of_slot: Vec<u32>,
+    /// Slots left behind by moved rows since the last full rebuild.
+    dead_slots: usize,
 }
 
-/// Spare slots given to every row at a full rebuild of the fans.
+/// Spare slots given to every row at a full rebuild of the fans, and to a
+/// row when it moves.
 const FAN_HEADROOM: u32 = 2;
+
+/// A full rebuild of the fans lays the rows out afresh once more than one
+/// slot in this many is left behind by moved rows.
+const FAN_DEAD_FRACTION: usize = 8;
 
 impl CellFans {
     /// The value of an unused slot in [`Self::corners`].
@@ -667,11 +679,19 @@ impl PeriodicTriangulation {
             }
         }
         fans.start.clear();
-        fans.start.resize(n + 1, 0);
-        for i in 0..n {
-            fans.start[i + 1] = fans.start[i] + fans.len[i] + FAN_HEADROOM;
+        fans.capacity.clear();
+        let mut slots = 0usize;
+        for &len in &fans.len {
+            fans.start.push(slots as u32);
+            fans.capacity.push(len + FAN_HEADROOM);
+            slots += (len + FAN_HEADROOM) as usize;
         }
-        let slots = fans.start[n] as usize;
+        if u32::try_from(slots).is_err() {
+            return Err(GeometryError::Internal(format!(
+                "{slots} fan slots do not fit 32-bit indices"
+            )));
+        }
+        fans.dead_slots = 0;
         fans.corners.clear();
         fans.corners.resize(slots, CellFans::UNUSED);
         fans.slot_of_corner.clear();
@@ -680,12 +700,13 @@ impl PeriodicTriangulation {
         fans.cell_of_slot.resize(slots, 0);
         // Walk every cell's fan into its own row (rows are disjoint, so cells
         // run on all threads), then index the corners.
-        let (start, len) = (&fans.start, &fans.len);
+        let (start, capacity, len) = (&fans.start, &fans.capacity, &fans.len);
         let (vertex_corner, adjacency) = (&self.vertex_corner, &self.adjacency);
         let corners = crate::voronoi::DisjointSlices::new(&mut fans.corners);
         let cells = crate::voronoi::DisjointSlices::new(&mut fans.cell_of_slot);
         let walk = |i: usize| -> Result<(), GeometryError> {
-            let (begin, end) = (start[i] as usize, start[i + 1] as usize);
+            let begin = start[i] as usize;
+            let end = begin + capacity[i] as usize;
             // SAFETY: rows `start[i]..start[i + 1]` of different cells are disjoint.
             let (row, owner) = unsafe { (corners.range(begin, end), cells.range(begin, end)) };
             owner.fill(i as u32);
@@ -717,8 +738,14 @@ impl PeriodicTriangulation {
     }
 
     /// Bring the fans up to date after the flips of one update: re-walk the
-    /// rows of the cells the flips touched, or rebuild all rows if one no
-    /// longer fits its capacity or most cells were touched.
+    /// rows of the cells the flips touched, moving a row that no longer fits
+    /// its capacity to the end; rebuild all rows if most cells were touched
+    /// or moved rows left too many slots behind.
+    ///
+    /// Moving instead of rebuilding matters for large systems: with a few
+    /// hundred flips per step some row overflows nearly every step, and a
+    /// rebuild walks every fan (measured at N = 262144: about 8% of a step).
+    /// Where a row lies does not change any result, only which slots hold it.
     fn refresh_fans_after_flips(&mut self) -> Result<(), GeometryError> {
         let n = self.positions.len();
         self.cell_stamp.resize(n, 0);
@@ -739,12 +766,23 @@ impl PeriodicTriangulation {
         for m in 0..self.marked.len() {
             let i = self.marked[m] as usize;
             let fans = &mut self.fans;
-            let (begin, end) = (fans.start[i] as usize, fans.start[i + 1] as usize);
+            let mut begin = fans.start[i] as usize;
+            let end = begin + fans.capacity[i] as usize;
             let row = &mut fans.corners[begin..end];
-            let Some(found) = walk_fan(self.vertex_corner[i], &self.adjacency, row) else {
-                return self.rebuild_fans();
+            let found = match walk_fan(self.vertex_corner[i], &self.adjacency, row) {
+                Some(found) => found,
+                None => {
+                    let moved = self.move_fan_row(i)?;
+                    if self.fans.dead_slots * FAN_DEAD_FRACTION > self.fans.corners.len() {
+                        return self.rebuild_fans();
+                    }
+                    begin = moved;
+                    self.fans.len[i] as usize
+                }
             };
-            row[found..].fill(CellFans::UNUSED);
+            let fans = &mut self.fans;
+            let end = begin + fans.capacity[i] as usize;
+            fans.corners[begin + found..end].fill(CellFans::UNUSED);
             fans.len[i] = found as u32;
             for (slot, &packed) in fans.corners[begin..begin + found].iter().enumerate() {
                 let (t, k) = unpack(packed);
@@ -752,6 +790,53 @@ impl PeriodicTriangulation {
             }
         }
         Ok(())
+    }
+
+    /// Walk cell `i`'s fan, which outgrew its row, into a new row of
+    /// [`FAN_HEADROOM`] spare slots at the end of the fans; its old slots
+    /// become unused. Sets its length; returns where the row starts.
+    fn move_fan_row(&mut self, i: usize) -> Result<usize, GeometryError> {
+        let fans = &mut self.fans;
+        let old = fans.start[i] as usize..(fans.start[i] + fans.capacity[i]) as usize;
+        // A fan cannot hold more corners than there are.
+        let limit = 3 * self.triangles.len();
+        let mut capacity = 2 * old.len().max(4);
+        let found = loop {
+            fans.corners.truncate(fans.cell_of_slot.len());
+            let begin = fans.corners.len();
+            fans.corners.resize(begin + capacity, CellFans::UNUSED);
+            match walk_fan(
+                self.vertex_corner[i],
+                &self.adjacency,
+                &mut fans.corners[begin..],
+            ) {
+                Some(found) => break found,
+                None if capacity < limit => capacity *= 2,
+                None => {
+                    fans.corners.truncate(begin);
+                    return Err(GeometryError::Internal(format!(
+                        "the corner fan of cell {i} does not close"
+                    )));
+                }
+            }
+        };
+        let begin = fans.cell_of_slot.len();
+        let capacity = found + FAN_HEADROOM as usize;
+        if u32::try_from(begin + capacity).is_err() {
+            return Err(GeometryError::Internal(format!(
+                "{} fan slots do not fit 32-bit indices",
+                begin + capacity
+            )));
+        }
+        fans.corners.truncate(begin + capacity);
+        fans.corners[begin + found..].fill(CellFans::UNUSED);
+        fans.cell_of_slot.resize(begin + capacity, i as u32);
+        fans.corners[old.clone()].fill(CellFans::UNUSED);
+        fans.dead_slots += old.len();
+        fans.start[i] = begin as u32;
+        fans.capacity[i] = capacity as u32;
+        fans.len[i] = found as u32;
+        Ok(begin)
     }
 
     /// Move every point by `displacements` and restore the Delaunay property.
@@ -1360,10 +1445,16 @@ impl PeriodicTriangulation {
             return Err(format!("triangles cover {area}, box area {expected}"));
         }
         let f = &self.fans;
-        if f.start.len() != n + 1
+        if f.start.len() != n
+            || f.capacity.len() != n
             || f.len.len() != n
+            || f.cell_of_slot.len() != f.corners.len()
             || f.len.iter().map(|&l| l as usize).sum::<usize>() != 3 * nt
-            || (0..n).any(|i| f.start[i] + f.len[i] > f.start[i + 1])
+            || (0..n).any(|i| {
+                f.len[i] > f.capacity[i]
+                    || (f.start[i] + f.capacity[i]) as usize > f.corners.len()
+                    || f.cell_of_slot[f.row(i)].iter().any(|&c| c as usize != i)
+            })
         {
             return Err("fans do not cover every corner".into());
         }

@@ -327,6 +327,49 @@ fn fans_kept_up_by_flips_match_fans_built_from_scratch() {
 }
 
 #[test]
+fn fan_rows_that_outgrow_their_capacity_move_and_stay_exact() {
+    // Small moves in a large tissue: a few cells per step gain more edges
+    // than their row's spare slots, too few for a full rebuild, so their
+    // rows move to the end of the fans (a layout longer than a fresh one).
+    let b = PeriodicBox::new(50.0, 40.0).unwrap();
+    let pts = random_points(2000, &b, 23);
+    let mut tri = PeriodicTriangulation::new(&pts, b).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(24);
+    let mut steps_with_moved_rows = 0;
+    for step in 0..120 {
+        let d: Vec<[f64; 2]> = (0..pts.len())
+            .map(|_| {
+                [
+                    0.02 * (2.0 * rng.random::<f64>() - 1.0),
+                    0.02 * (2.0 * rng.random::<f64>() - 1.0),
+                ]
+            })
+            .collect();
+        tri.displace(&d, None).unwrap();
+        tri.validate()
+            .unwrap_or_else(|e| panic!("step {step}: {e}"));
+        let fresh = PeriodicTriangulation::from_parts(b, tri.to_parts()).unwrap();
+        let (kept, built) = (tri.fans(), fresh.fans());
+        steps_with_moved_rows += usize::from(kept.corners.len() > built.corners.len());
+        for i in 0..pts.len() {
+            assert_eq!(
+                &kept.corners[kept.row(i)],
+                &built.corners[built.row(i)],
+                "step {step}: fan of cell {i}"
+            );
+            for slot in kept.row(i) {
+                let (t, k) = PeriodicTriangulation::unpack_corner(kept.corners[slot]);
+                assert_eq!(kept.slot_of_corner[t][k] as usize, slot);
+            }
+        }
+    }
+    assert!(
+        steps_with_moved_rows > 20,
+        "rows had moved in only {steps_with_moved_rows} of 120 steps"
+    );
+}
+
+#[test]
 fn bad_displacements_are_refused_without_moving_anything() {
     // 9000 points, so the parallel candidate pass (on a pool of two or more
     // threads) checks the moves too.
