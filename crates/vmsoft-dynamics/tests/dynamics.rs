@@ -502,6 +502,10 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     // (session 7), which sums each polygon's area and perimeter in a fixed
     // tree order; its AVX2 and portable builds give these same bits
     // (scripts/test.sh also runs this test with `VMSOFT_SIMD=baseline`).
+    // It changed again in session 9 (0xaee6_ec2b_05ea_0466 before), when
+    // full builds began numbering triangles by their highest cell along a
+    // Hilbert curve: flips are then made in another order and fans start at
+    // other corners, so polygons are summed from another vertex.
     use vmsoft_dynamics::rng::{normal_pair, Stream};
     let normals =
         (0..200_000u64).flat_map(|k| normal_pair(42, Stream::Translation, k / 8, (k % 8) as u32));
@@ -532,7 +536,7 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     );
     println!("normals {normal_hash:#018x}, active run {active_hash:#018x}");
     assert_eq!(normal_hash, 0xf1d9_53cd_ee08_0728);
-    assert_eq!(active_hash, 0xaee6_ec2b_05ea_0466);
+    assert_eq!(active_hash, 0xafd7_af5d_a7be_a0e6);
 }
 
 #[test]

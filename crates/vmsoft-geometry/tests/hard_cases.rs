@@ -2,7 +2,9 @@
 //! break other periodic triangulators.
 
 use rand::{Rng, SeedableRng};
-use vmsoft_geometry::{GeometryError, PeriodicBox, PeriodicTriangulation, Tessellation};
+use vmsoft_geometry::{
+    hilbert_order, GeometryError, PeriodicBox, PeriodicTriangulation, Tessellation,
+};
 
 fn check_invariants(points: &[[f64; 2]], b: PeriodicBox) -> Tessellation {
     let t = Tessellation::new(points, b).unwrap_or_else(|e| panic!("build failed: {e}"));
@@ -401,4 +403,32 @@ fn bad_displacements_are_refused_without_moving_anything() {
         tri.displace(&vec![[0.01, -0.01]; n], None).unwrap();
         tri.validate().unwrap();
     }
+}
+
+#[test]
+fn a_build_numbers_triangles_by_their_highest_cell_along_the_curve() {
+    // So that passes over cells and triangles in index order read nearby
+    // memory: with cells along the curve (as simulations keep them), both
+    // arrays then follow the same path through space. (Snapping to the grid
+    // may move a point across a cell of the curve's grid, so a few places
+    // are allowed to differ; numbered as built, 46% do.)
+    let b = PeriodicBox::new(60.0, 45.0).unwrap();
+    let random = random_points(2700, &b, 25);
+    let pts: Vec<[f64; 2]> = hilbert_order(&random)
+        .iter()
+        .map(|&i| random[i as usize])
+        .collect();
+    let tri = PeriodicTriangulation::new(&pts, b).unwrap();
+    let highest: Vec<u32> = tri
+        .triangles()
+        .iter()
+        .map(|v| *v.iter().max().unwrap())
+        .collect();
+    let descents = highest.windows(2).filter(|w| w[0] > w[1]).count();
+    assert!(
+        descents * 100 < highest.len(),
+        "{descents} of {} triangles come before one of a lower highest cell",
+        highest.len()
+    );
+    tri.validate().unwrap();
 }
