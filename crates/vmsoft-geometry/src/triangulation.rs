@@ -795,7 +795,8 @@ impl PeriodicTriangulation {
 
     /// Walk cell `i`'s fan, which outgrew its row, into a new row of
     /// [`FAN_HEADROOM`] spare slots at the end of the fans; its old slots
-    /// become unused. Sets its length; returns where the row starts.
+    /// become unused. Sets its length and its corners' slots; returns where
+    /// the row starts.
     fn move_fan_row(&mut self, i: usize) -> Result<usize, GeometryError> {
         let fans = &mut self.fans;
         let old = fans.start[i] as usize..(fans.start[i] + fans.capacity[i]) as usize;
@@ -829,7 +830,9 @@ impl PeriodicTriangulation {
                 begin + capacity
             )));
         }
-        fans.corners.truncate(begin + capacity);
+        // The walk's scratch may be shorter than the row (a fan of 7 in
+        // a scratch of 8 takes 9 slots) or longer.
+        fans.corners.resize(begin + capacity, CellFans::UNUSED);
         fans.corners[begin + found..].fill(CellFans::UNUSED);
         fans.cell_of_slot.resize(begin + capacity, i as u32);
         fans.corners[old.clone()].fill(CellFans::UNUSED);
@@ -837,6 +840,10 @@ impl PeriodicTriangulation {
         fans.start[i] = begin as u32;
         fans.capacity[i] = capacity as u32;
         fans.len[i] = found as u32;
+        for slot in begin..begin + found {
+            let (t, k) = unpack(fans.corners[slot]);
+            fans.slot_of_corner[t as usize][k] = slot as u32;
+        }
         Ok(begin)
     }
 
@@ -2072,6 +2079,33 @@ mod tests {
         let filtered = lifted.contains_far_apex(coords, 0, 0, 1, 0);
         let [r, p, q, s] = quad_points(coords, 0, 0, 1, 0);
         filtered == in_circle_perturbed(r, p, q, s)
+    }
+
+    #[test]
+    fn a_moved_fan_row_gets_its_headroom_whatever_the_walk_scratch() {
+        // Rows of every length move, including those whose new row is longer
+        // than the scratch the walk used (7 corners: 9 slots, scratch 8).
+        let b = PeriodicBox::new(20.0, 15.0).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+        let pts: Vec<[f64; 2]> = (0..300)
+            .map(|_| [rng.random::<f64>() * 20.0, rng.random::<f64>() * 15.0])
+            .collect();
+        let mut tri = PeriodicTriangulation::new(&pts, b).unwrap();
+        let lengths: std::collections::BTreeSet<u32> = tri.fans.len.iter().copied().collect();
+        assert!(lengths.contains(&7), "no cell of 7 neighbours: {lengths:?}");
+        for i in 0..pts.len() {
+            // As if the row had been laid out for a single corner.
+            tri.fans.capacity[i] = 1;
+            tri.move_fan_row(i).unwrap();
+            let capacity = tri.fans.capacity[i];
+            assert_eq!(capacity, tri.fans.len[i] + FAN_HEADROOM, "cell {i}");
+        }
+        tri.validate().unwrap();
+        let fresh = PeriodicTriangulation::from_parts(b, tri.to_parts()).unwrap();
+        for i in 0..pts.len() {
+            let (kept, built) = (&tri.fans, &fresh.fans);
+            assert_eq!(kept.corners[kept.row(i)], built.corners[built.row(i)]);
+        }
     }
 
     #[test]
