@@ -708,7 +708,7 @@ impl PeriodicTriangulation {
         let walk = |i: usize| -> Result<(), GeometryError> {
             let begin = start[i] as usize;
             let end = begin + capacity[i] as usize;
-            // SAFETY: rows `start[i]..start[i + 1]` of different cells are disjoint.
+            // SAFETY: the rows just laid out, one per cell, are disjoint.
             let (row, owner) = unsafe { (corners.range(begin, end), cells.range(begin, end)) };
             owner.fill(i as u32);
             match walk_fan(vertex_corner[i], adjacency, row) {
