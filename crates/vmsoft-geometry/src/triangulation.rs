@@ -767,23 +767,17 @@ impl PeriodicTriangulation {
         for m in 0..self.marked.len() {
             let i = self.marked[m] as usize;
             let fans = &mut self.fans;
-            let mut begin = fans.start[i] as usize;
+            let begin = fans.start[i] as usize;
             let end = begin + fans.capacity[i] as usize;
             let row = &mut fans.corners[begin..end];
-            let found = match walk_fan(self.vertex_corner[i], &self.adjacency, row) {
-                Some(found) => found,
-                None => {
-                    let moved = self.move_fan_row(i)?;
-                    if self.fans.dead_slots * FAN_DEAD_FRACTION > self.fans.corners.len() {
-                        return self.rebuild_fans();
-                    }
-                    begin = moved;
-                    self.fans.len[i] as usize
+            let Some(found) = walk_fan(self.vertex_corner[i], &self.adjacency, row) else {
+                self.move_fan_row(i)?;
+                if self.fans.dead_slots * FAN_DEAD_FRACTION > self.fans.corners.len() {
+                    return self.rebuild_fans();
                 }
+                continue;
             };
-            let fans = &mut self.fans;
-            let end = begin + fans.capacity[i] as usize;
-            fans.corners[begin + found..end].fill(CellFans::UNUSED);
+            row[found..].fill(CellFans::UNUSED);
             fans.len[i] = found as u32;
             for (slot, &packed) in fans.corners[begin..begin + found].iter().enumerate() {
                 let (t, k) = unpack(packed);

@@ -304,28 +304,43 @@ fn fans_kept_up_by_flips_match_fans_built_from_scratch() {
     let mut flips = 0;
     for step in 0..150 {
         let amplitude = if step % 10 == 0 { 0.4 } else { 0.08 };
-        let d: Vec<[f64; 2]> = (0..pts.len())
-            .map(|_| {
-                [
-                    amplitude * (2.0 * rng.random::<f64>() - 1.0),
-                    amplitude * (2.0 * rng.random::<f64>() - 1.0),
-                ]
-            })
-            .collect();
+        let d = uniform_moves(pts.len(), amplitude, &mut rng);
         flips += tri.displace(&d, None).unwrap().flips;
-        tri.validate()
-            .unwrap_or_else(|e| panic!("step {step}: {e}"));
-        let fresh = PeriodicTriangulation::from_parts(b, tri.to_parts()).unwrap();
-        let (kept, built) = (tri.fans(), fresh.fans());
-        for i in 0..pts.len() {
-            assert_eq!(
-                &kept.corners[kept.row(i)],
-                &built.corners[built.row(i)],
-                "step {step}: fan of cell {i}"
-            );
-        }
+        assert_fans_as_built(&tri, step);
     }
     assert!(flips > 1000, "only {flips} flips");
+}
+
+/// Moves uniform in `[-amplitude, amplitude)` per coordinate.
+fn uniform_moves(n: usize, amplitude: f64, rng: &mut impl Rng) -> Vec<[f64; 2]> {
+    (0..n)
+        .map(|_| {
+            [
+                amplitude * (2.0 * rng.random::<f64>() - 1.0),
+                amplitude * (2.0 * rng.random::<f64>() - 1.0),
+            ]
+        })
+        .collect()
+}
+
+/// `tri` is valid, and its fans, kept up by flips, hold the corners that
+/// fans built from scratch hold, each with its slot recorded.
+fn assert_fans_as_built(tri: &PeriodicTriangulation, step: usize) {
+    tri.validate()
+        .unwrap_or_else(|e| panic!("step {step}: {e}"));
+    let fresh = PeriodicTriangulation::from_parts(*tri.periodic_box(), tri.to_parts()).unwrap();
+    let (kept, built) = (tri.fans(), fresh.fans());
+    for i in 0..tri.n_cells() {
+        assert_eq!(
+            &kept.corners[kept.row(i)],
+            &built.corners[built.row(i)],
+            "step {step}: fan of cell {i}"
+        );
+        for slot in kept.row(i) {
+            let (t, k) = PeriodicTriangulation::unpack_corner(kept.corners[slot]);
+            assert_eq!(kept.slot_of_corner[t][k] as usize, slot);
+        }
+    }
 }
 
 #[test]
@@ -339,31 +354,11 @@ fn fan_rows_that_outgrow_their_capacity_move_and_stay_exact() {
     let mut rng = rand::rngs::StdRng::seed_from_u64(24);
     let mut steps_with_moved_rows = 0;
     for step in 0..120 {
-        let d: Vec<[f64; 2]> = (0..pts.len())
-            .map(|_| {
-                [
-                    0.02 * (2.0 * rng.random::<f64>() - 1.0),
-                    0.02 * (2.0 * rng.random::<f64>() - 1.0),
-                ]
-            })
-            .collect();
+        let d = uniform_moves(pts.len(), 0.02, &mut rng);
         tri.displace(&d, None).unwrap();
-        tri.validate()
-            .unwrap_or_else(|e| panic!("step {step}: {e}"));
         let fresh = PeriodicTriangulation::from_parts(b, tri.to_parts()).unwrap();
-        let (kept, built) = (tri.fans(), fresh.fans());
-        steps_with_moved_rows += usize::from(kept.corners.len() > built.corners.len());
-        for i in 0..pts.len() {
-            assert_eq!(
-                &kept.corners[kept.row(i)],
-                &built.corners[built.row(i)],
-                "step {step}: fan of cell {i}"
-            );
-            for slot in kept.row(i) {
-                let (t, k) = PeriodicTriangulation::unpack_corner(kept.corners[slot]);
-                assert_eq!(kept.slot_of_corner[t][k] as usize, slot);
-            }
-        }
+        steps_with_moved_rows += usize::from(tri.fans().corners.len() > fresh.fans().corners.len());
+        assert_fans_as_built(&tri, step);
     }
     assert!(
         steps_with_moved_rows > 20,
