@@ -789,9 +789,8 @@ impl PeriodicTriangulation {
 
     /// Walk cell `i`'s fan, which outgrew its row, into a new row of
     /// [`FAN_HEADROOM`] spare slots at the end of the fans; its old slots
-    /// become unused. Sets its length and its corners' slots; returns where
-    /// the row starts.
-    fn move_fan_row(&mut self, i: usize) -> Result<usize, GeometryError> {
+    /// become unused. Sets its length and its corners' slots.
+    fn move_fan_row(&mut self, i: usize) -> Result<(), GeometryError> {
         let fans = &mut self.fans;
         let old = fans.start[i] as usize..(fans.start[i] + fans.capacity[i]) as usize;
         // A fan cannot hold more corners than there are.
@@ -838,7 +837,7 @@ impl PeriodicTriangulation {
             let (t, k) = unpack(fans.corners[slot]);
             fans.slot_of_corner[t as usize][k] = slot as u32;
         }
-        Ok(begin)
+        Ok(())
     }
 
     /// Move every point by `displacements` and restore the Delaunay property.
@@ -1986,13 +1985,14 @@ pub(crate) fn circumcircle(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> ([f64; 2], 
 
 /// Triangles (with their offsets and known adjacency) renumbered in order
 /// of their highest cell along the Hilbert curve of [`hilbert_order`]
-/// through `positions`, ties in their old order. Cells numbered along the curve, as
-/// `Simulation` keeps them, then have their triangles numbered in step with
-/// them (about two per cell), and passes that go through both in index
-/// order read nearby memory in both: at N = 65536-262144 a time step's
-/// update took 0.75-0.85x the time. Cells in any other order still get
-/// triangles numbered along the curve, local in space. A counting sort, so
-/// a build costs little more (it is linear in the triangles).
+/// through `positions`, ties in their old order. Cells numbered along the
+/// curve, as `Simulation` keeps them, then have their triangles numbered in
+/// step with them (about two per cell), and passes that go through both in
+/// index order read nearby memory in both: update + forces at N = 65536
+/// and 262144 took 0.85-0.90x the time (docs/benchmarks.md, session 9).
+/// Cells in any other order still get triangles numbered along the curve,
+/// local in space. A counting sort, linear in the triangles, so a build
+/// costs little more.
 fn by_highest_cell(
     (triangles, offsets, known): BuiltTriangles,
     positions: &[[f64; 2]],
