@@ -324,8 +324,9 @@ fn uniform_moves(n: usize, amplitude: f64, rng: &mut impl Rng) -> Vec<[f64; 2]> 
 }
 
 /// `tri` is valid, and its fans, kept up by flips, hold the corners that
-/// fans built from scratch hold, each with its slot recorded.
-fn assert_fans_as_built(tri: &PeriodicTriangulation, step: usize) {
+/// fans built from scratch hold, each with its slot recorded. Returns the
+/// triangulation with the fans built from scratch.
+fn assert_fans_as_built(tri: &PeriodicTriangulation, step: usize) -> PeriodicTriangulation {
     tri.validate()
         .unwrap_or_else(|e| panic!("step {step}: {e}"));
     let fresh = PeriodicTriangulation::from_parts(*tri.periodic_box(), tri.to_parts()).unwrap();
@@ -341,6 +342,7 @@ fn assert_fans_as_built(tri: &PeriodicTriangulation, step: usize) {
             assert_eq!(kept.slot_of_corner[t][k] as usize, slot);
         }
     }
+    fresh
 }
 
 #[test]
@@ -356,9 +358,8 @@ fn fan_rows_that_outgrow_their_capacity_move_and_stay_exact() {
     for step in 0..120 {
         let d = uniform_moves(pts.len(), 0.02, &mut rng);
         tri.displace(&d, None).unwrap();
-        let fresh = PeriodicTriangulation::from_parts(b, tri.to_parts()).unwrap();
+        let fresh = assert_fans_as_built(&tri, step);
         steps_with_moved_rows += usize::from(tri.fans().corners.len() > fresh.fans().corners.len());
-        assert_fans_as_built(&tri, step);
     }
     assert!(
         steps_with_moved_rows > 20,
