@@ -369,10 +369,13 @@ impl PolygonPass<'_> {
             let (t, k) = PeriodicTriangulation::unpack_corner(corners[s]);
             frames[t].vertex_from[k]
         };
+        // The wide kernels store whole groups of eight slots, so they get
+        // every slot the row owns ([`CellFans::MIN_CAPACITY`] or more).
+        let owned = begin + fans.capacity[i] as usize;
         // SAFETY: cells own disjoint slot ranges and one entry each.
-        let (g, area, perimeter) = unsafe {
+        let (row_slots, area, perimeter) = unsafe {
             (
-                self.gradient.range(begin, end),
+                self.gradient.range(begin, owned.max(end)),
                 &mut self.areas.range(i, i + 1)[0],
                 &mut self.perimeters.range(i, i + 1)[0],
             )
@@ -391,17 +394,22 @@ impl PolygonPass<'_> {
                 // SAFETY: only `cells_avx512` runs with width 8.
                 8 => {
                     return unsafe {
-                        wide::polygon_gradient_avx512(corners, frames, cell, g, area, perimeter)
+                        wide::polygon_gradient_avx512(
+                            corners, frames, cell, row_slots, area, perimeter,
+                        )
                     }
                 }
                 // SAFETY: only `cells_avx2` runs with width 4.
                 4 => {
                     return unsafe {
-                        wide::polygon_gradient(corners, frames, cell, g, area, perimeter)
+                        wide::polygon_gradient(corners, frames, cell, row_slots, area, perimeter)
                     }
                 }
                 _ => {}
             }
+        }
+        let g = &mut row_slots[..m];
+        if m <= LANES {
             polygon_gradient_lanes(m, vertex, cell, g, area, perimeter)
         } else if m <= LOCAL_POLYGON {
             // Gathered once into a closed loop (`w[m] = w[0]`) on the stack:
@@ -636,20 +644,26 @@ mod wide {
     }
 
     /// The polygon's vertices, vertex `s` (corner `corners[s]`'s entry of
-    /// `frames`) as register `s`; the registers past the polygon are zero.
+    /// `frames`) as register `s`; registers past the polygon repeat its
+    /// last vertex. All eight are loaded whatever `m`: a loop that stopped
+    /// at `m` would mispredict its exit for most cells (their vertex counts
+    /// vary at random), stalling the next cell's loads behind this one.
     #[inline]
     #[target_feature(enable = "avx2")]
     fn vertex_pairs(corners: &[u32], frames: &[CircumcentreFrame]) -> [__m128d; LANES] {
-        let mut pairs = [_mm_setzero_pd(); LANES];
-        for (slot, &packed) in pairs.iter_mut().zip(corners) {
-            let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-            *slot = pair(&frames[t].vertex_from[k]);
-        }
-        pairs
+        let last = corners.len() - 1;
+        std::array::from_fn(|s| {
+            let (t, k) = PeriodicTriangulation::unpack_corner(corners[s.min(last)]);
+            pair(&frames[t].vertex_from[k])
+        })
     }
 
     /// [`super::polygon_gradient_lanes`] for the polygon whose vertex `s` is
-    /// corner `corners[s]`'s entry of `frames`.
+    /// corner `corners[s]`'s entry of `frames`, its `dE/dh` stored in the
+    /// first `m` slots of `g`. When `g` has at least eight slots (a fan row
+    /// always does, [`vmsoft_geometry::CellFans::MIN_CAPACITY`]), all eight
+    /// are stored, the last `8 - m` with padding values, by plain stores;
+    /// otherwise only `m`, by masked stores, which are slow on AMD CPUs.
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) fn polygon_gradient(
@@ -661,7 +675,8 @@ mod wide {
         perimeter: &mut f64,
     ) -> f64 {
         let m = corners.len();
-        assert!((1..=LANES).contains(&m) && g.len() == m);
+        assert!((1..=LANES).contains(&m) && g.len() >= m);
+        let whole_groups = g.len() >= LANES;
         let pairs = vertex_pairs(corners, frames);
         let ring = &RING[m - 1];
         let (x0, y0) = ring_group(&pairs, ring, 0);
@@ -723,8 +738,10 @@ mod wide {
                 _mm256_mul_pd(cp, _mm256_sub_pd(unit[h].1, leaving[h].1)),
             );
             let (even, odd) = (_mm256_unpacklo_pd(gx, gy), _mm256_unpackhi_pd(gx, gy));
-            // Slots 4h, 4h + 1, then 4h + 2, 4h + 3; those from m on are
-            // another cell's and are masked out of the stores.
+            // Slots 4h, 4h + 1, then 4h + 2, 4h + 3. Every store issues,
+            // so that no branch depends on m (the vertex counts of
+            // successive cells vary at random, and mispredicted branches
+            // held back the next cell's loads).
             for (pair, value) in [
                 _mm256_permute2f128_pd::<0x20>(even, odd),
                 _mm256_permute2f128_pd::<0x31>(even, odd),
@@ -733,7 +750,11 @@ mod wide {
             .enumerate()
             {
                 let first = 4 * h + 2 * pair;
-                if first < m {
+                let at = slots.wrapping_add(2 * first);
+                if whole_groups {
+                    // SAFETY: slots `first` and `first + 1` are below 8, in `g`.
+                    unsafe { _mm256_storeu_pd(at, value) };
+                } else {
                     let slot = _mm256_set_epi64x(
                         first as i64 + 1,
                         first as i64 + 1,
@@ -743,7 +764,7 @@ mod wide {
                     let mask = _mm256_cmpgt_epi64(vertices, slot);
                     // SAFETY: the unmasked lanes are slots below m, in `g`;
                     // masked lanes are neither read nor written.
-                    unsafe { _mm256_maskstore_pd(slots.wrapping_add(2 * first), mask, value) };
+                    unsafe { _mm256_maskstore_pd(at, mask, value) };
                 }
             }
         }
@@ -779,7 +800,8 @@ mod wide {
     }
 
     /// [`polygon_gradient`] with eight lanes per register: the whole polygon
-    /// in one, so one square root and one division per cell.
+    /// in one, so one square root and one division per cell; it stores only
+    /// the first `m` slots of `g`.
     #[inline]
     #[target_feature(enable = "avx512f,avx2")]
     pub(super) fn polygon_gradient_avx512(
@@ -791,7 +813,7 @@ mod wide {
         perimeter: &mut f64,
     ) -> f64 {
         let m = corners.len();
-        assert!((1..=LANES).contains(&m) && g.len() == m);
+        assert!((1..=LANES).contains(&m) && g.len() >= m);
         let pairs = vertex_pairs(corners, frames);
         let (x, y) = avx512::lanes_of(pairs);
         // SAFETY: each row of the table is eight contiguous i64.
@@ -838,8 +860,8 @@ mod wide {
             _mm512_mul_pd(ca, _mm512_sub_pd(xb, xa)),
             _mm512_mul_pd(cp, _mm512_sub_pd(uy, ly)),
         );
-        // Slots 0..4 and 4..8 as [gx gy] pairs; those from m on are another
-        // cell's and are masked out of the stores.
+        // Slots 0..4 and 4..8 as [gx gy] pairs; those from m on are masked
+        // out of the stores (cheap with AVX-512's mask registers).
         let first = _mm512_permutex2var_pd(gx, _mm512_set_epi64(11, 3, 10, 2, 9, 1, 8, 0), gy);
         let second = _mm512_permutex2var_pd(gx, _mm512_set_epi64(15, 7, 14, 6, 13, 5, 12, 4), gy);
         let slots = g.as_mut_ptr().cast::<f64>();
@@ -1097,10 +1119,16 @@ mod tests {
     }
 
     /// Bit-for-bit comparison of `kernel` (which the CPU must support) with
-    /// [`polygon_gradient_lanes`], and a check that it writes only its slots.
+    /// [`polygon_gradient_lanes`], and a check that it writes only the slots
+    /// it is given, whether just the polygon's `m` or a fan row's eight or
+    /// more.
     #[cfg(target_arch = "x86_64")]
     fn wide_polygons_match_the_portable_kernel(kernel: WideKernel) {
-        for (w, cell) in polygons() {
+        let cases = polygons().into_iter().flat_map(|(w, cell)| {
+            let m = w.len();
+            [(w.clone(), cell, m), (w, cell, m.max(LANES))]
+        });
+        for (w, cell, given) in cases {
             let m = w.len();
             // Vertex s is corner s % 3 of triangle s / 3.
             let mut frames = vec![CircumcentreFrame::default(); m.div_ceil(3)];
@@ -1112,17 +1140,20 @@ mod tests {
                 .collect();
             // The slots after the polygon's belong to other cells: untouched.
             let sentinel = [f64::from_bits(0x7ff8_dead_beef_0000); 2];
-            let mut padded = vec![sentinel; m + LANES];
+            let mut padded = vec![sentinel; given + LANES];
             let (mut area, mut perimeter) = (0.0, 0.0);
             // SAFETY: the caller checked that the CPU runs `kernel`.
             let e = unsafe {
-                let g = &mut padded[..m];
+                let g = &mut padded[..given];
                 kernel(&corners, &frames, cell, g, &mut area, &mut perimeter)
             };
             let bits = |v: f64| v.to_bits();
-            assert!(padded[m..]
-                .iter()
-                .all(|v| v.map(bits) == sentinel.map(bits)));
+            assert!(
+                padded[given..]
+                    .iter()
+                    .all(|v| v.map(bits) == sentinel.map(bits)),
+                "a slot past the {given} given was written, m = {m}"
+            );
             let g = &padded[..m];
             let (g_lanes, area_lanes, perimeter_lanes, e_lanes) = lanes_kernel(&w, cell);
             assert_eq!(bits(area), bits(area_lanes), "area, m = {m}");
