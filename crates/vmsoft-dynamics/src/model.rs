@@ -401,9 +401,11 @@ impl PolygonPass<'_> {
                 }
                 // SAFETY: only `cells_avx2` runs with width 4.
                 4 => {
+                    let owned = begin..begin + row_slots.len();
+                    let (xs, ys) = (&fans.vertex_x[owned.clone()], &fans.vertex_y[owned]);
                     return unsafe {
-                        wide::polygon_gradient(corners, frames, cell, row_slots, area, perimeter)
-                    }
+                        wide::polygon_gradient(m, xs, ys, cell, row_slots, area, perimeter)
+                    };
                 }
                 _ => {}
             }
@@ -610,7 +612,7 @@ mod wide {
     use vmsoft_geometry::lanes::avx2::{lanes_of, pair, store_records};
     use vmsoft_geometry::lanes::avx512;
 
-    use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, PullbackPass, LANES, RING};
+    use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, PullbackPass, LANES};
 
     /// `[a1, a2, a3, b0]`: the lanes one entry further along the ring.
     #[inline]
@@ -635,19 +637,33 @@ mod wide {
         _mm_cvtsd_f64(_mm_add_sd(t, _mm_unpackhi_pd(t, t)))
     }
 
-    /// Ring entries `e..e + 4` of `ring` over the vertex `pairs`, as x and y
-    /// registers.
+    /// `[p3, a0, a1, a2]`: the lanes one entry back along the ring, `p`
+    /// being the register before `a`.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn ring_group(pairs: &[__m128d; LANES], ring: &[u8], e: usize) -> (__m256d, __m256d) {
-        lanes_of([0, 1, 2, 3].map(|k| pairs[ring[e + k] as usize % LANES]))
+    fn one_back(p: __m256d, a: __m256d) -> __m256d {
+        _mm256_shuffle_pd::<0b0101>(_mm256_permute2f128_pd::<0x21>(p, a), a)
     }
 
-    /// The polygon's vertices, vertex `s` (corner `corners[s]`'s entry of
-    /// `frames`) as register `s`; registers past the polygon repeat its
-    /// last vertex. All eight are loaded whatever `m`: a loop that stopped
-    /// at `m` would mispredict its exit for most cells (their vertex counts
-    /// vary at random), stalling the next cell's loads behind this one.
+    /// The polygon's vertices, vertex `s` being fan slot `s` of the row.
+    /// The registers past the polygon's `m` vertices are stale (and the
+    /// padding lanes are filled in by [`polygon_gradient`]).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn row_lanes(v: &[f64; LANES]) -> [__m256d; 2] {
+        // SAFETY: eight contiguous f64.
+        unsafe {
+            [
+                _mm256_loadu_pd(v.as_ptr()),
+                _mm256_loadu_pd(v.as_ptr().add(4)),
+            ]
+        }
+    }
+
+    /// The polygon's vertices for the AVX-512 build, gathered through its
+    /// corners: vertex `s` (corner `corners[s]`'s entry of `frames`) as
+    /// register `s`; registers past the polygon repeat its last vertex. All
+    /// eight are loaded whatever `m`, so no branch depends on it.
     #[inline]
     #[target_feature(enable = "avx2")]
     fn vertex_pairs(corners: &[u32], frames: &[CircumcentreFrame]) -> [__m128d; LANES] {
@@ -658,41 +674,70 @@ mod wide {
         })
     }
 
-    /// [`super::polygon_gradient_lanes`] for the polygon whose vertex `s` is
-    /// corner `corners[s]`'s entry of `frames`, its `dE/dh` stored in the
-    /// first `m` slots of `g`. When `g` has at least eight slots (a fan row
-    /// always does, [`vmsoft_geometry::CellFans::MIN_CAPACITY`]), all eight
-    /// are stored, the last `8 - m` with padding values, by plain stores;
-    /// otherwise only `m`, by masked stores, which are slow on AMD CPUs.
+    /// Per vertex count `m` (row `m - 1`), all ones in the lanes from `m` on:
+    /// those lanes of the `here` registers take vertex 0, so that lane `m`
+    /// is the closing edge `m - 1 -> 0` again, as in the portable kernel.
+    const PAST_THE_POLYGON: [[i64; LANES]; LANES] = {
+        let mut table = [[0i64; LANES]; LANES];
+        let mut m = 1;
+        while m <= LANES {
+            let mut s = m;
+            while s < LANES {
+                table[m - 1][s] = -1;
+                s += 1;
+            }
+            m += 1;
+        }
+        table
+    };
+
+    /// [`super::polygon_gradient_lanes`] for a polygon of `m` vertices whose
+    /// vertex `s` is `(xs[s], ys[s])`: a fan row's slots
+    /// ([`vmsoft_geometry::CellFans::vertex_x`]), read with contiguous loads.
+    /// The row has at least eight slots
+    /// ([`vmsoft_geometry::CellFans::MIN_CAPACITY`]), and all eight of `g`
+    /// are stored, the last `8 - m` with padding values, by plain stores:
+    /// masked stores are slow on AMD CPUs, and no branch depends on `m`
+    /// (the vertex counts of successive cells vary at random, and
+    /// mispredicted branches held back the next cell's loads).
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) fn polygon_gradient(
-        corners: &[u32],
-        frames: &[CircumcentreFrame],
+        m: usize,
+        xs: &[f64],
+        ys: &[f64],
         cell: CellTargets,
         g: &mut [[f64; 2]],
         area: &mut f64,
         perimeter: &mut f64,
     ) -> f64 {
-        let m = corners.len();
-        assert!((1..=LANES).contains(&m) && g.len() >= m);
-        let whole_groups = g.len() >= LANES;
-        let pairs = vertex_pairs(corners, frames);
-        let ring = &RING[m - 1];
-        let (x0, y0) = ring_group(&pairs, ring, 0);
-        let (x1, y1) = ring_group(&pairs, ring, 4);
-        let (x2, y2) = ring_group(&pairs, ring, 8);
-        // Lane s of each half: ring entries s (vertex s - 1), s + 1 (vertex
-        // s) and s + 2 (vertex s + 1).
-        let before = [(x0, y0), (x1, y1)];
-        let here = [
-            (one_on(x0, x1), one_on(y0, y1)),
-            (one_on(x1, x2), one_on(y1, y2)),
-        ];
-        let after = [
-            (two_on(x0, x1), two_on(y0, y1)),
-            (two_on(x1, x2), two_on(y1, y2)),
-        ];
+        assert!((1..=LANES).contains(&m) && g.len() >= LANES);
+        let (xs, ys): (&[f64; LANES], &[f64; LANES]) = (
+            xs[..LANES].try_into().unwrap(),
+            ys[..LANES].try_into().unwrap(),
+        );
+        let past = PAST_THE_POLYGON[m - 1];
+        // SAFETY: eight contiguous i64.
+        let past = unsafe {
+            [0, 4].map(|h| _mm256_castsi256_pd(_mm256_loadu_si256(past.as_ptr().add(h).cast())))
+        };
+        // Lane s of each half: vertex s - 1, s and s + 1 around the polygon.
+        let around = |v: &[f64; LANES]| {
+            let [lo, hi] = row_lanes(v);
+            let (first, last) = (_mm256_set1_pd(v[0]), _mm256_set1_pd(v[m - 1]));
+            let here = [
+                _mm256_blendv_pd(lo, first, past[0]),
+                _mm256_blendv_pd(hi, first, past[1]),
+            ];
+            let before = [one_back(last, here[0]), one_back(here[0], here[1])];
+            let after = [one_on(here[0], here[1]), one_on(here[1], first)];
+            (before, here, after)
+        };
+        let (xb, xh, xa) = around(xs);
+        let (yb, yh, ya) = around(ys);
+        let before = [(xb[0], yb[0]), (xb[1], yb[1])];
+        let here = [(xh[0], yh[0]), (xh[1], yh[1])];
+        let after = [(xa[0], ya[0]), (xa[1], ya[1])];
         let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
         let lanes = [
             _mm256_set_pd(3.0, 2.0, 1.0, 0.0),
@@ -725,7 +770,6 @@ mod wide {
             (one_on(unit[0].0, unit[1].0), one_on(unit[0].1, unit[1].1)),
             (one_on(unit[1].0, unit[0].0), one_on(unit[1].1, unit[0].1)),
         ];
-        let vertices = _mm256_set1_epi64x(m as i64);
         let slots = g.as_mut_ptr().cast::<f64>();
         for h in 0..2 {
             let ((xb, yb), (xa, ya)) = (before[h], after[h]);
@@ -738,34 +782,14 @@ mod wide {
                 _mm256_mul_pd(cp, _mm256_sub_pd(unit[h].1, leaving[h].1)),
             );
             let (even, odd) = (_mm256_unpacklo_pd(gx, gy), _mm256_unpackhi_pd(gx, gy));
-            // Slots 4h, 4h + 1, then 4h + 2, 4h + 3. Every store issues,
-            // so that no branch depends on m (the vertex counts of
-            // successive cells vary at random, and mispredicted branches
-            // held back the next cell's loads).
-            for (pair, value) in [
+            // Slots 4h, 4h + 1, then 4h + 2, 4h + 3.
+            let pairs = [
                 _mm256_permute2f128_pd::<0x20>(even, odd),
                 _mm256_permute2f128_pd::<0x31>(even, odd),
-            ]
-            .into_iter()
-            .enumerate()
-            {
-                let first = 4 * h + 2 * pair;
-                let at = slots.wrapping_add(2 * first);
-                if whole_groups {
-                    // SAFETY: slots `first` and `first + 1` are below 8, in `g`.
-                    unsafe { _mm256_storeu_pd(at, value) };
-                } else {
-                    let slot = _mm256_set_epi64x(
-                        first as i64 + 1,
-                        first as i64 + 1,
-                        first as i64,
-                        first as i64,
-                    );
-                    let mask = _mm256_cmpgt_epi64(vertices, slot);
-                    // SAFETY: the unmasked lanes are slots below m, in `g`;
-                    // masked lanes are neither read nor written.
-                    unsafe { _mm256_maskstore_pd(at, mask, value) };
-                }
+            ];
+            for (pair, value) in pairs.into_iter().enumerate() {
+                // SAFETY: slots 4h + 2 pair and the next are below 8, in `g`.
+                unsafe { _mm256_storeu_pd(slots.add(2 * (4 * h + 2 * pair)), value) };
             }
         }
         0.5 * (cell.ka * da * da + cell.kp * dp * dp)
@@ -1087,16 +1111,11 @@ mod tests {
         }
     }
 
-    /// The signature of the wide polygon kernels.
+    /// A wide polygon kernel as the tests call it: the polygon `w`, its
+    /// targets, the slots given for its gradient, then area and perimeter.
     #[cfg(target_arch = "x86_64")]
-    type WideKernel = unsafe fn(
-        &[u32],
-        &[CircumcentreFrame],
-        CellTargets,
-        &mut [[f64; 2]],
-        &mut f64,
-        &mut f64,
-    ) -> f64;
+    type WideKernel<'a> =
+        &'a dyn Fn(&[[f64; 2]], CellTargets, &mut [[f64; 2]], &mut f64, &mut f64) -> f64;
 
     #[cfg(target_arch = "x86_64")]
     #[test]
@@ -1105,7 +1124,18 @@ mod tests {
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
         }
-        wide_polygons_match_the_portable_kernel(wide::polygon_gradient);
+        // Vertex s in slot s of a row of eight, the slots past the polygon
+        // holding stale values (here NaN) as unused slots of a fan row do.
+        let kernel = |w: &[[f64; 2]], cell, g: &mut [[f64; 2]], area: &mut _, perimeter: &mut _| {
+            let (mut xs, mut ys) = ([f64::NAN; LANES], [f64::NAN; LANES]);
+            for (s, v) in w.iter().enumerate() {
+                [xs[s], ys[s]] = *v;
+            }
+            // SAFETY: the CPU has AVX2 (checked above).
+            unsafe { wide::polygon_gradient(w.len(), &xs, &ys, cell, g, area, perimeter) }
+        };
+        // The AVX2 build always stores a whole row of eight.
+        wide_polygons_match_the_portable_kernel(&kernel, |_| vec![LANES]);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -1115,22 +1145,9 @@ mod tests {
             eprintln!("no AVX-512 on this CPU: nothing to compare");
             return;
         }
-        wide_polygons_match_the_portable_kernel(wide::polygon_gradient_avx512);
-    }
-
-    /// Bit-for-bit comparison of `kernel` (which the CPU must support) with
-    /// [`polygon_gradient_lanes`], and a check that it writes only the slots
-    /// it is given, whether just the polygon's `m` or a fan row's eight or
-    /// more.
-    #[cfg(target_arch = "x86_64")]
-    fn wide_polygons_match_the_portable_kernel(kernel: WideKernel) {
-        let cases = polygons().into_iter().flat_map(|(w, cell)| {
+        // Vertex s is corner s % 3 of triangle s / 3.
+        let kernel = |w: &[[f64; 2]], cell, g: &mut [[f64; 2]], area: &mut _, perimeter: &mut _| {
             let m = w.len();
-            [(w.clone(), cell, m), (w, cell, m.max(LANES))]
-        });
-        for (w, cell, given) in cases {
-            let m = w.len();
-            // Vertex s is corner s % 3 of triangle s / 3.
             let mut frames = vec![CircumcentreFrame::default(); m.div_ceil(3)];
             let corners: Vec<u32> = (0..m)
                 .map(|s| {
@@ -1138,15 +1155,33 @@ mod tests {
                     (((s / 3) << 2) | (s % 3)) as u32
                 })
                 .collect();
-            // The slots after the polygon's belong to other cells: untouched.
+            // SAFETY: the CPU has AVX-512F (checked above).
+            unsafe { wide::polygon_gradient_avx512(&corners, &frames, cell, g, area, perimeter) }
+        };
+        wide_polygons_match_the_portable_kernel(&kernel, |m| vec![m, m.max(LANES)]);
+    }
+
+    /// Bit-for-bit comparison of `kernel` (which the CPU must support) with
+    /// [`polygon_gradient_lanes`], for each number of gradient slots that
+    /// `givens(m)` lists, and a check that it writes no slot past those.
+    #[cfg(target_arch = "x86_64")]
+    fn wide_polygons_match_the_portable_kernel(
+        kernel: WideKernel<'_>,
+        givens: impl Fn(usize) -> Vec<usize>,
+    ) {
+        let cases = polygons().into_iter().flat_map(|(w, cell)| {
+            let m = w.len();
+            givens(m)
+                .into_iter()
+                .map(move |given| (w.clone(), cell, given))
+        });
+        for (w, cell, given) in cases {
+            let m = w.len();
+            // The slots after those given belong to other cells: untouched.
             let sentinel = [f64::from_bits(0x7ff8_dead_beef_0000); 2];
             let mut padded = vec![sentinel; given + LANES];
             let (mut area, mut perimeter) = (0.0, 0.0);
-            // SAFETY: the caller checked that the CPU runs `kernel`.
-            let e = unsafe {
-                let g = &mut padded[..given];
-                kernel(&corners, &frames, cell, g, &mut area, &mut perimeter)
-            };
+            let e = kernel(&w, cell, &mut padded[..given], &mut area, &mut perimeter);
             let bits = |v: f64| v.to_bits();
             assert!(
                 padded[given..]

@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use crate::lanes::wide_lanes;
 use crate::planar::{hilbert_order, PlanarDelaunay, NONE};
 use crate::predicates::{in_circle_perturbed, orient2d};
-use crate::voronoi::{parallel, prefetch, prefetch_pays, PARALLEL_GRAIN};
+use crate::voronoi::{parallel, prefetch, prefetch_pays, DisjointSlices, PARALLEL_GRAIN};
 use crate::{GeometryError, PeriodicBox};
 
 /// How far ahead (in triangles) the Delaunay sweep prefetches the
@@ -94,6 +94,15 @@ pub struct CellFans {
     pub slot_of_corner: Vec<[u32; 3]>,
     /// For each slot, the cell whose fan holds it.
     pub cell_of_slot: Vec<u32>,
+    /// For each slot in use, the x coordinate of its Voronoi vertex (the
+    /// circumcentre of its triangle) relative to the row's cell: the same
+    /// bits as the corner's [`CircumcentreFrame::vertex_from`]. Stored per
+    /// slot, struct of arrays, so that a cell's polygon is read with
+    /// contiguous loads instead of a gather through its corners. Unused
+    /// slots hold stale values.
+    pub vertex_x: Vec<f64>,
+    /// The y coordinates, as [`Self::vertex_x`].
+    pub vertex_y: Vec<f64>,
     /// Slots left behind by moved rows since the last full rebuild.
     dead_slots: usize,
 }
@@ -106,6 +115,15 @@ const FAN_HEADROOM: u32 = 2;
 /// The slots a row of `len` corners gets when it is laid out.
 fn row_capacity(len: u32) -> u32 {
     (len + FAN_HEADROOM).max(CellFans::MIN_CAPACITY)
+}
+
+/// Each slot's Voronoi vertex ([`CellFans::vertex_x`]) for the corners
+/// `row` of one fan row, from their triangles' `frames`.
+fn copy_row_vertices(row: &[u32], frames: &[CircumcentreFrame], x: &mut [f64], y: &mut [f64]) {
+    for ((&packed, x), y) in row.iter().zip(x).zip(y) {
+        let (t, k) = unpack(packed);
+        [*x, *y] = frames[t as usize].vertex_from[k];
+    }
 }
 
 /// A full rebuild of the fans lays the rows out afresh once more than one
@@ -711,20 +729,35 @@ impl PeriodicTriangulation {
         fans.slot_of_corner.resize(nt, [0; 3]);
         fans.cell_of_slot.clear();
         fans.cell_of_slot.resize(slots, 0);
+        fans.vertex_x.resize(slots, 0.0);
+        fans.vertex_y.resize(slots, 0.0);
         // Walk every cell's fan into its own row (rows are disjoint, so cells
         // run on all threads), then index the corners.
         let (start, capacity, len) = (&fans.start, &fans.capacity, &fans.len);
         let (vertex_corner, adjacency) = (&self.vertex_corner, &self.adjacency);
-        let corners = crate::voronoi::DisjointSlices::new(&mut fans.corners);
-        let cells = crate::voronoi::DisjointSlices::new(&mut fans.cell_of_slot);
+        let corners = DisjointSlices::new(&mut fans.corners);
+        let cells = DisjointSlices::new(&mut fans.cell_of_slot);
+        let xs = DisjointSlices::new(&mut fans.vertex_x);
+        let ys = DisjointSlices::new(&mut fans.vertex_y);
+        let frames = &self.frames;
         let walk = |i: usize| -> Result<(), GeometryError> {
             let begin = start[i] as usize;
             let end = begin + capacity[i] as usize;
             // SAFETY: the rows just laid out, one per cell, are disjoint.
-            let (row, owner) = unsafe { (corners.range(begin, end), cells.range(begin, end)) };
+            let (row, owner, x, y) = unsafe {
+                (
+                    corners.range(begin, end),
+                    cells.range(begin, end),
+                    xs.range(begin, end),
+                    ys.range(begin, end),
+                )
+            };
             owner.fill(i as u32);
             match walk_fan(vertex_corner[i], adjacency, row) {
-                Some(found) if found == len[i] as usize => Ok(()),
+                Some(found) if found == len[i] as usize => {
+                    copy_row_vertices(&row[..found], frames, x, y);
+                    Ok(())
+                }
                 Some(_) => Err(GeometryError::Internal(format!(
                     "the corner fan of cell {i} closes early"
                 ))),
@@ -795,6 +828,13 @@ impl PeriodicTriangulation {
                 let (t, k) = unpack(packed);
                 fans.slot_of_corner[t as usize][k] = (begin + slot) as u32;
             }
+            let used = begin..begin + found;
+            copy_row_vertices(
+                &fans.corners[used.clone()],
+                &self.frames,
+                &mut fans.vertex_x[used.clone()],
+                &mut fans.vertex_y[used],
+            );
         }
         Ok(())
     }
@@ -840,6 +880,15 @@ impl PeriodicTriangulation {
         fans.corners.resize(begin + capacity, CellFans::UNUSED);
         fans.corners[begin + found..].fill(CellFans::UNUSED);
         fans.cell_of_slot.resize(begin + capacity, i as u32);
+        fans.vertex_x.resize(begin + capacity, 0.0);
+        fans.vertex_y.resize(begin + capacity, 0.0);
+        let used = begin..begin + found;
+        copy_row_vertices(
+            &fans.corners[used.clone()],
+            &self.frames,
+            &mut fans.vertex_x[used.clone()],
+            &mut fans.vertex_y[used],
+        );
         fans.corners[old.clone()].fill(CellFans::UNUSED);
         fans.dead_slots += old.len();
         fans.start[i] = begin as u32;
@@ -1276,6 +1325,9 @@ impl PeriodicTriangulation {
                 coords: &self.coords,
                 adjacency: &self.adjacency,
                 prefetching: prefetch_pays(self.positions.len()),
+                slot_of_corner: &self.fans.slot_of_corner,
+                vertex_x: DisjointSlices::new(&mut self.fans.vertex_x),
+                vertex_y: DisjointSlices::new(&mut self.fans.vertex_y),
             };
             let wide = wide_lanes();
             let flags = &mut self.edge_flags;
@@ -1472,6 +1524,19 @@ impl PeriodicTriangulation {
         {
             return Err("fans do not cover every corner".into());
         }
+        if f.vertex_x.len() != f.corners.len() || f.vertex_y.len() != f.corners.len() {
+            return Err("fan vertex arrays do not match the slots".into());
+        }
+        for (slot, &packed) in f.corners.iter().enumerate() {
+            if packed != CellFans::UNUSED {
+                let (t, k) = unpack(packed);
+                let stored = [f.vertex_x[slot], f.vertex_y[slot]].map(f64::to_bits);
+                let frame = self.frames.get(t as usize);
+                if frame.map(|v| v.vertex_from[k].map(f64::to_bits)) != Some(stored) {
+                    return Err(format!("fan slot {slot}: stale Voronoi vertex"));
+                }
+            }
+        }
         for t in 0..nt {
             for k in 0..3 {
                 let slot = f.slot_of_corner[t][k] as usize;
@@ -1598,6 +1663,14 @@ struct SweepPass<'a> {
     coords: &'a [[[f64; 2]; 3]],
     adjacency: &'a [[u32; 3]],
     prefetching: bool,
+    /// Where each corner's vertex goes in the fans' per-slot arrays
+    /// ([`CellFans::vertex_x`]). After flips earlier in the same update
+    /// this map is stale for the flipped triangles, but still one to one,
+    /// and it points into rows of the flips' cells, which
+    /// [`PeriodicTriangulation::refresh_fans_after_flips`] refills.
+    slot_of_corner: &'a [[u32; 3]],
+    vertex_x: DisjointSlices<'a, f64>,
+    vertex_y: DisjointSlices<'a, f64>,
 }
 
 impl SweepPass<'_> {
@@ -1617,7 +1690,9 @@ impl SweepPass<'_> {
             return unsafe { self.triangles_avx2(start, flags, frames) };
         }
         let _ = wide;
-        one_by_one(start, frames, flags, |t| self.triangle(t))
+        let any = one_by_one(start, frames, flags, |t| self.triangle(t));
+        self.scatter_vertices(start, frames);
+        any
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -1628,13 +1703,39 @@ impl SweepPass<'_> {
         flags: &mut [u8],
         frames: &mut [CircumcentreFrame],
     ) -> bool {
+        // Each group's vertices go to the fans while its frames are in L1.
         let four = |t, frames: &mut [_], flags: &mut [u8]| {
             for j in 0..4 {
                 self.prefetch_ahead(t + j);
             }
-            wide::sweep_four(self, t, flags, frames)
+            let any = wide::sweep_four(self, t, flags, frames);
+            self.scatter_vertices(t, frames);
+            any
         };
-        by_fours(start, frames, flags, four, |t| self.triangle(t))
+        let any = by_fours(start, frames, flags, four, |t| self.triangle(t));
+        let rest = frames.len() / 4 * 4;
+        self.scatter_vertices(start + rest, &frames[rest..]);
+        any
+    }
+
+    /// Copy the vertices of `frames` (triangles `start..`) into their fan
+    /// slots ([`CellFans::vertex_x`], [`CellFans::vertex_y`]).
+    #[inline(always)]
+    fn scatter_vertices(&self, start: usize, frames: &[CircumcentreFrame]) {
+        for (slots, frame) in self.slot_of_corner[start..start + frames.len()]
+            .iter()
+            .zip(frames)
+        {
+            for (&slot, vertex) in slots.iter().zip(&frame.vertex_from) {
+                let slot = slot as usize;
+                // SAFETY: `slot_of_corner` is one to one, so each slot is
+                // written by one corner only.
+                unsafe {
+                    self.vertex_x.range(slot, slot + 1)[0] = vertex[0];
+                    self.vertex_y.range(slot, slot + 1)[0] = vertex[1];
+                }
+            }
+        }
     }
 
     /// On large systems, start loading the coordinates of the neighbours that
@@ -2218,28 +2319,41 @@ mod tests {
                 ];
             }
             tri.refresh_coordinates();
-            let pass = SweepPass {
-                coords: &tri.coords,
-                adjacency: &tri.adjacency,
-                prefetching: true,
-            };
             let nt = tri.coords.len();
+            let slots = tri.fans.corners.len();
             let run = |wide: bool| {
                 let mut flags = vec![0u8; nt];
                 let mut frames = vec![CircumcentreFrame::default(); nt];
+                let (mut xs, mut ys) = (vec![f64::NAN; slots], vec![f64::NAN; slots]);
+                let pass = SweepPass {
+                    coords: &tri.coords,
+                    adjacency: &tri.adjacency,
+                    prefetching: true,
+                    slot_of_corner: &tri.fans.slot_of_corner,
+                    vertex_x: DisjointSlices::new(&mut xs),
+                    vertex_y: DisjointSlices::new(&mut ys),
+                };
                 // Chunks of 12, then a remainder of 2 or 1 (nt is 512 or 2002).
                 let chunks = flags.chunks_mut(12).zip(frames.chunks_mut(12)).enumerate();
                 for (c, (f, fr)) in chunks {
                     pass.run(12 * c, f, fr, wide);
                 }
-                (flags, frames)
+                (flags, frames, xs, ys)
             };
-            let (flags, frames) = run(false);
-            let (wide_flags, wide_frames) = run(true);
+            let (flags, frames, xs, ys) = run(false);
+            let (wide_flags, wide_frames, wide_xs, wide_ys) = run(true);
             assert_eq!(flags, wide_flags);
             let bits = |f: &CircumcentreFrame| f.vertex_from.map(|v| v.map(f64::to_bits));
             for (t, (a, b)) in frames.iter().zip(&wide_frames).enumerate() {
                 assert_eq!(bits(a), bits(b), "triangle {t}");
+                // Both builds put every corner's vertex into its fan slot.
+                for (k, &slot) in tri.fans.slot_of_corner[t].iter().enumerate() {
+                    let slot = slot as usize;
+                    let vertex = a.vertex_from[k].map(f64::to_bits);
+                    assert_eq!([xs[slot], ys[slot]].map(f64::to_bits), vertex, "{t} {k}");
+                    let wide = [wide_xs[slot], wide_ys[slot]].map(f64::to_bits);
+                    assert_eq!(wide, vertex, "triangle {t} corner {k}");
+                }
             }
             illegal[case] = flags.iter().filter(|&&f| f != 0).count();
         }
