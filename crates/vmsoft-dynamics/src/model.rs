@@ -401,10 +401,9 @@ impl PolygonPass<'_> {
                 }
                 // SAFETY: only `cells_avx2` runs with width 4.
                 4 => {
-                    let owned = begin..begin + row_slots.len();
-                    let (xs, ys) = (&fans.vertex_x[owned.clone()], &fans.vertex_y[owned]);
+                    let vertices = &fans.vertices[begin..begin + row_slots.len()];
                     return unsafe {
-                        wide::polygon_gradient(m, xs, ys, cell, row_slots, area, perimeter)
+                        wide::polygon_gradient(m, vertices, cell, row_slots, area, perimeter)
                     };
                 }
                 _ => {}
@@ -645,19 +644,27 @@ mod wide {
         _mm256_shuffle_pd::<0b0101>(_mm256_permute2f128_pd::<0x21>(p, a), a)
     }
 
-    /// The polygon's vertices, vertex `s` being fan slot `s` of the row.
-    /// The registers past the polygon's `m` vertices are stale (and the
+    /// The x and y registers of a row's eight slots (vertex `s` in slot
+    /// `s`); the lanes past the polygon's `m` vertices are stale (the
     /// padding lanes are filled in by [`polygon_gradient`]).
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn row_lanes(v: &[f64; LANES]) -> [__m256d; 2] {
-        // SAFETY: eight contiguous f64.
-        unsafe {
+    fn row_lanes(v: &[[f64; 2]; LANES]) -> ([__m256d; 2], [__m256d; 2]) {
+        let flat = v.as_flattened().as_ptr();
+        // SAFETY: sixteen contiguous f64.
+        let [a, b, c, d] = [0, 4, 8, 12].map(|k| unsafe { _mm256_loadu_pd(flat.add(k)) });
+        // [x0 y0 x1 y1], [x2 y2 x3 y3] -> [x0 x2 x1 x3] -> [x0 x1 x2 x3]
+        let order = |v: __m256d| _mm256_permute4x64_pd::<0b11_01_10_00>(v);
+        (
             [
-                _mm256_loadu_pd(v.as_ptr()),
-                _mm256_loadu_pd(v.as_ptr().add(4)),
-            ]
-        }
+                order(_mm256_unpacklo_pd(a, b)),
+                order(_mm256_unpacklo_pd(c, d)),
+            ],
+            [
+                order(_mm256_unpackhi_pd(a, b)),
+                order(_mm256_unpackhi_pd(c, d)),
+            ],
+        )
     }
 
     /// The polygon's vertices for the AVX-512 build, gathered through its
@@ -692,8 +699,8 @@ mod wide {
     };
 
     /// [`super::polygon_gradient_lanes`] for a polygon of `m` vertices whose
-    /// vertex `s` is `(xs[s], ys[s])`: a fan row's slots
-    /// ([`vmsoft_geometry::CellFans::vertex_x`]), read with contiguous loads.
+    /// vertex `s` is `vertices[s]`: a fan row's slots
+    /// ([`vmsoft_geometry::CellFans::vertices`]), read with contiguous loads.
     /// The row has at least eight slots
     /// ([`vmsoft_geometry::CellFans::MIN_CAPACITY`]), and all eight of `g`
     /// are stored, the last `8 - m` with padding values, by plain stores:
@@ -704,27 +711,24 @@ mod wide {
     #[target_feature(enable = "avx2")]
     pub(super) fn polygon_gradient(
         m: usize,
-        xs: &[f64],
-        ys: &[f64],
+        vertices: &[[f64; 2]],
         cell: CellTargets,
         g: &mut [[f64; 2]],
         area: &mut f64,
         perimeter: &mut f64,
     ) -> f64 {
         assert!((1..=LANES).contains(&m) && g.len() >= LANES);
-        let (xs, ys): (&[f64; LANES], &[f64; LANES]) = (
-            xs[..LANES].try_into().unwrap(),
-            ys[..LANES].try_into().unwrap(),
-        );
+        let vertices: &[[f64; 2]; LANES] = vertices[..LANES].try_into().unwrap();
         let past = PAST_THE_POLYGON[m - 1];
         // SAFETY: eight contiguous i64.
         let past = unsafe {
             [0, 4].map(|h| _mm256_castsi256_pd(_mm256_loadu_si256(past.as_ptr().add(h).cast())))
         };
         // Lane s of each half: vertex s - 1, s and s + 1 around the polygon.
-        let around = |v: &[f64; LANES]| {
-            let [lo, hi] = row_lanes(v);
-            let (first, last) = (_mm256_set1_pd(v[0]), _mm256_set1_pd(v[m - 1]));
+        let (x, y) = row_lanes(vertices);
+        let around = |[lo, hi]: [__m256d; 2], coordinate: usize| {
+            let first = _mm256_set1_pd(vertices[0][coordinate]);
+            let last = _mm256_set1_pd(vertices[m - 1][coordinate]);
             let here = [
                 _mm256_blendv_pd(lo, first, past[0]),
                 _mm256_blendv_pd(hi, first, past[1]),
@@ -733,8 +737,8 @@ mod wide {
             let after = [one_on(here[0], here[1]), one_on(here[1], first)];
             (before, here, after)
         };
-        let (xb, xh, xa) = around(xs);
-        let (yb, yh, ya) = around(ys);
+        let (xb, xh, xa) = around(x, 0);
+        let (yb, yh, ya) = around(y, 1);
         let before = [(xb[0], yb[0]), (xb[1], yb[1])];
         let here = [(xh[0], yh[0]), (xh[1], yh[1])];
         let after = [(xa[0], ya[0]), (xa[1], ya[1])];
@@ -1127,12 +1131,10 @@ mod tests {
         // Vertex s in slot s of a row of eight, the slots past the polygon
         // holding stale values (here NaN) as unused slots of a fan row do.
         let kernel = |w: &[[f64; 2]], cell, g: &mut [[f64; 2]], area: &mut _, perimeter: &mut _| {
-            let (mut xs, mut ys) = ([f64::NAN; LANES], [f64::NAN; LANES]);
-            for (s, v) in w.iter().enumerate() {
-                [xs[s], ys[s]] = *v;
-            }
+            let mut row = [[f64::NAN; 2]; LANES];
+            row[..w.len()].copy_from_slice(w);
             // SAFETY: the CPU has AVX2 (checked above).
-            unsafe { wide::polygon_gradient(w.len(), &xs, &ys, cell, g, area, perimeter) }
+            unsafe { wide::polygon_gradient(w.len(), &row, cell, g, area, perimeter) }
         };
         // The AVX2 build always stores a whole row of eight.
         wide_polygons_match_the_portable_kernel(&kernel, |_| vec![LANES]);

@@ -94,15 +94,14 @@ pub struct CellFans {
     pub slot_of_corner: Vec<[u32; 3]>,
     /// For each slot, the cell whose fan holds it.
     pub cell_of_slot: Vec<u32>,
-    /// For each slot in use, the x coordinate of its Voronoi vertex (the
-    /// circumcentre of its triangle) relative to the row's cell: the same
-    /// bits as the corner's [`CircumcentreFrame::vertex_from`]. Stored per
-    /// slot, struct of arrays, so that a cell's polygon is read with
-    /// contiguous loads instead of a gather through its corners. Unused
-    /// slots hold stale values.
-    pub vertex_x: Vec<f64>,
-    /// The y coordinates, as [`Self::vertex_x`].
-    pub vertex_y: Vec<f64>,
+    /// For each slot in use, its Voronoi vertex (the circumcentre of its
+    /// triangle) relative to the row's cell: the same bits as the corner's
+    /// [`CircumcentreFrame::vertex_from`]. Stored per slot so that a cell's
+    /// polygon is read with contiguous loads instead of a gather through
+    /// its corners; `[x, y]` pairs rather than separate arrays, so that the
+    /// sweep that fills them writes one cache line per corner. Unused slots
+    /// hold stale values.
+    pub vertices: Vec<[f64; 2]>,
     /// Slots left behind by moved rows since the last full rebuild.
     dead_slots: usize,
 }
@@ -117,12 +116,12 @@ fn row_capacity(len: u32) -> u32 {
     (len + FAN_HEADROOM).max(CellFans::MIN_CAPACITY)
 }
 
-/// Each slot's Voronoi vertex ([`CellFans::vertex_x`]) for the corners
+/// Each slot's Voronoi vertex ([`CellFans::vertices`]) for the corners
 /// `row` of one fan row, from their triangles' `frames`.
-fn copy_row_vertices(row: &[u32], frames: &[CircumcentreFrame], x: &mut [f64], y: &mut [f64]) {
-    for ((&packed, x), y) in row.iter().zip(x).zip(y) {
+fn copy_row_vertices(row: &[u32], frames: &[CircumcentreFrame], vertices: &mut [[f64; 2]]) {
+    for (&packed, vertex) in row.iter().zip(vertices) {
         let (t, k) = unpack(packed);
-        [*x, *y] = frames[t as usize].vertex_from[k];
+        *vertex = frames[t as usize].vertex_from[k];
     }
 }
 
@@ -729,33 +728,30 @@ impl PeriodicTriangulation {
         fans.slot_of_corner.resize(nt, [0; 3]);
         fans.cell_of_slot.clear();
         fans.cell_of_slot.resize(slots, 0);
-        fans.vertex_x.resize(slots, 0.0);
-        fans.vertex_y.resize(slots, 0.0);
+        fans.vertices.resize(slots, [0.0; 2]);
         // Walk every cell's fan into its own row (rows are disjoint, so cells
         // run on all threads), then index the corners.
         let (start, capacity, len) = (&fans.start, &fans.capacity, &fans.len);
         let (vertex_corner, adjacency) = (&self.vertex_corner, &self.adjacency);
         let corners = DisjointSlices::new(&mut fans.corners);
         let cells = DisjointSlices::new(&mut fans.cell_of_slot);
-        let xs = DisjointSlices::new(&mut fans.vertex_x);
-        let ys = DisjointSlices::new(&mut fans.vertex_y);
+        let vertices = DisjointSlices::new(&mut fans.vertices);
         let frames = &self.frames;
         let walk = |i: usize| -> Result<(), GeometryError> {
             let begin = start[i] as usize;
             let end = begin + capacity[i] as usize;
             // SAFETY: the rows just laid out, one per cell, are disjoint.
-            let (row, owner, x, y) = unsafe {
+            let (row, owner, vertices) = unsafe {
                 (
                     corners.range(begin, end),
                     cells.range(begin, end),
-                    xs.range(begin, end),
-                    ys.range(begin, end),
+                    vertices.range(begin, end),
                 )
             };
             owner.fill(i as u32);
             match walk_fan(vertex_corner[i], adjacency, row) {
                 Some(found) if found == len[i] as usize => {
-                    copy_row_vertices(&row[..found], frames, x, y);
+                    copy_row_vertices(&row[..found], frames, vertices);
                     Ok(())
                 }
                 Some(_) => Err(GeometryError::Internal(format!(
@@ -832,8 +828,7 @@ impl PeriodicTriangulation {
             copy_row_vertices(
                 &fans.corners[used.clone()],
                 &self.frames,
-                &mut fans.vertex_x[used.clone()],
-                &mut fans.vertex_y[used],
+                &mut fans.vertices[used],
             );
         }
         Ok(())
@@ -880,14 +875,12 @@ impl PeriodicTriangulation {
         fans.corners.resize(begin + capacity, CellFans::UNUSED);
         fans.corners[begin + found..].fill(CellFans::UNUSED);
         fans.cell_of_slot.resize(begin + capacity, i as u32);
-        fans.vertex_x.resize(begin + capacity, 0.0);
-        fans.vertex_y.resize(begin + capacity, 0.0);
+        fans.vertices.resize(begin + capacity, [0.0; 2]);
         let used = begin..begin + found;
         copy_row_vertices(
             &fans.corners[used.clone()],
             &self.frames,
-            &mut fans.vertex_x[used.clone()],
-            &mut fans.vertex_y[used],
+            &mut fans.vertices[used],
         );
         fans.corners[old.clone()].fill(CellFans::UNUSED);
         fans.dead_slots += old.len();
@@ -1326,8 +1319,7 @@ impl PeriodicTriangulation {
                 adjacency: &self.adjacency,
                 prefetching: prefetch_pays(self.positions.len()),
                 slot_of_corner: &self.fans.slot_of_corner,
-                vertex_x: DisjointSlices::new(&mut self.fans.vertex_x),
-                vertex_y: DisjointSlices::new(&mut self.fans.vertex_y),
+                vertices: DisjointSlices::new(&mut self.fans.vertices),
             };
             let wide = wide_lanes();
             let flags = &mut self.edge_flags;
@@ -1524,13 +1516,13 @@ impl PeriodicTriangulation {
         {
             return Err("fans do not cover every corner".into());
         }
-        if f.vertex_x.len() != f.corners.len() || f.vertex_y.len() != f.corners.len() {
+        if f.vertices.len() != f.corners.len() {
             return Err("fan vertex arrays do not match the slots".into());
         }
         for (slot, &packed) in f.corners.iter().enumerate() {
             if packed != CellFans::UNUSED {
                 let (t, k) = unpack(packed);
-                let stored = [f.vertex_x[slot], f.vertex_y[slot]].map(f64::to_bits);
+                let stored = f.vertices[slot].map(f64::to_bits);
                 let frame = self.frames.get(t as usize);
                 if frame.map(|v| v.vertex_from[k].map(f64::to_bits)) != Some(stored) {
                     return Err(format!("fan slot {slot}: stale Voronoi vertex"));
@@ -1664,13 +1656,12 @@ struct SweepPass<'a> {
     adjacency: &'a [[u32; 3]],
     prefetching: bool,
     /// Where each corner's vertex goes in the fans' per-slot arrays
-    /// ([`CellFans::vertex_x`]). After flips earlier in the same update
+    /// ([`CellFans::vertices`]). After flips earlier in the same update
     /// this map is stale for the flipped triangles, but still one to one,
     /// and it points into rows of the flips' cells, which
     /// [`PeriodicTriangulation::refresh_fans_after_flips`] refills.
     slot_of_corner: &'a [[u32; 3]],
-    vertex_x: DisjointSlices<'a, f64>,
-    vertex_y: DisjointSlices<'a, f64>,
+    vertices: DisjointSlices<'a, [f64; 2]>,
 }
 
 impl SweepPass<'_> {
@@ -1719,7 +1710,7 @@ impl SweepPass<'_> {
     }
 
     /// Copy the vertices of `frames` (triangles `start..`) into their fan
-    /// slots ([`CellFans::vertex_x`], [`CellFans::vertex_y`]).
+    /// slots ([`CellFans::vertices`]).
     #[inline(always)]
     fn scatter_vertices(&self, start: usize, frames: &[CircumcentreFrame]) {
         for (slots, frame) in self.slot_of_corner[start..start + frames.len()]
@@ -1730,10 +1721,7 @@ impl SweepPass<'_> {
                 let slot = slot as usize;
                 // SAFETY: `slot_of_corner` is one to one, so each slot is
                 // written by one corner only.
-                unsafe {
-                    self.vertex_x.range(slot, slot + 1)[0] = vertex[0];
-                    self.vertex_y.range(slot, slot + 1)[0] = vertex[1];
-                }
+                unsafe { self.vertices.range(slot, slot + 1)[0] = *vertex };
             }
         }
     }
@@ -1749,6 +1737,10 @@ impl SweepPass<'_> {
         {
             for &twin in ahead {
                 prefetch(self.coords.as_ptr().wrapping_add(unpack(twin).0 as usize));
+            }
+            // And the fan slots its vertices will be written to.
+            for &slot in &self.slot_of_corner[t + PREFETCH_TRIANGLES] {
+                prefetch(self.vertices.address_of(slot as usize));
             }
         }
     }
@@ -2324,24 +2316,23 @@ mod tests {
             let run = |wide: bool| {
                 let mut flags = vec![0u8; nt];
                 let mut frames = vec![CircumcentreFrame::default(); nt];
-                let (mut xs, mut ys) = (vec![f64::NAN; slots], vec![f64::NAN; slots]);
+                let mut vertices = vec![[f64::NAN; 2]; slots];
                 let pass = SweepPass {
                     coords: &tri.coords,
                     adjacency: &tri.adjacency,
                     prefetching: true,
                     slot_of_corner: &tri.fans.slot_of_corner,
-                    vertex_x: DisjointSlices::new(&mut xs),
-                    vertex_y: DisjointSlices::new(&mut ys),
+                    vertices: DisjointSlices::new(&mut vertices),
                 };
                 // Chunks of 12, then a remainder of 2 or 1 (nt is 512 or 2002).
                 let chunks = flags.chunks_mut(12).zip(frames.chunks_mut(12)).enumerate();
                 for (c, (f, fr)) in chunks {
                     pass.run(12 * c, f, fr, wide);
                 }
-                (flags, frames, xs, ys)
+                (flags, frames, vertices)
             };
-            let (flags, frames, xs, ys) = run(false);
-            let (wide_flags, wide_frames, wide_xs, wide_ys) = run(true);
+            let (flags, frames, vertices) = run(false);
+            let (wide_flags, wide_frames, wide_vertices) = run(true);
             assert_eq!(flags, wide_flags);
             let bits = |f: &CircumcentreFrame| f.vertex_from.map(|v| v.map(f64::to_bits));
             for (t, (a, b)) in frames.iter().zip(&wide_frames).enumerate() {
@@ -2350,8 +2341,8 @@ mod tests {
                 for (k, &slot) in tri.fans.slot_of_corner[t].iter().enumerate() {
                     let slot = slot as usize;
                     let vertex = a.vertex_from[k].map(f64::to_bits);
-                    assert_eq!([xs[slot], ys[slot]].map(f64::to_bits), vertex, "{t} {k}");
-                    let wide = [wide_xs[slot], wide_ys[slot]].map(f64::to_bits);
+                    assert_eq!(vertices[slot].map(f64::to_bits), vertex, "{t} {k}");
+                    let wide = wide_vertices[slot].map(f64::to_bits);
                     assert_eq!(wide, vertex, "triangle {t} corner {k}");
                 }
             }

@@ -165,6 +165,12 @@ impl<'a, T> DisjointSlices<'a, T> {
         }
     }
 
+    /// Where item `i` is (or would be), for [`prefetch`]: never
+    /// dereferenced here.
+    pub fn address_of(&self, i: usize) -> *const T {
+        self.ptr.wrapping_add(i)
+    }
+
     /// The sub-slice `begin..end`.
     ///
     /// # Safety
