@@ -110,8 +110,9 @@ pub struct ForceWorkspace {
     areas: Vec<f64>,
     perimeters: Vec<f64>,
     cell_energy: Vec<f64>,
+    /// Per fan slot: `dE/dh` at its vertex from the cell's polygon, then,
+    /// after the pull-back, the force contribution of its corner.
     vertex_gradient: Vec<[f64; 2]>,
-    corner_gradient: Vec<[[f64; 2]; 3]>,
 }
 
 impl ForceWorkspace {
@@ -171,7 +172,6 @@ impl VoronoiModel {
         ws.perimeters.resize(n, 0.0);
         ws.cell_energy.resize(n, 0.0);
         ws.vertex_gradient.resize(slots, [0.0; 2]);
-        ws.corner_gradient.resize(nt, [[0.0; 2]; 3]);
         // All passes decide by the cell count: one thread or all for the
         // whole evaluation, never arrays handed between cores pass by pass.
         let threads = parallel(n);
@@ -202,42 +202,36 @@ impl VoronoiModel {
         // Summed in cell order: the same total whatever the thread count.
         let energy: f64 = ws.cell_energy.iter().sum();
 
-        // Through the circumcentre Jacobians onto the three corners of each triangle.
+        // Through the circumcentre Jacobians onto the three corners of each
+        // triangle, in place: each corner's result replaces its slot's dE/dh.
         {
             let pass = PullbackPass {
                 slot_of_corner: &fans.slot_of_corner,
-                vertex_gradient: &ws.vertex_gradient,
+                slot_values: DisjointSlices::new(&mut ws.vertex_gradient),
                 frames: tri.circumcentre_frames(),
                 prefetching,
             };
             let wide = wide_lanes();
-            for_each_chunk(
-                &mut ws.corner_gradient,
-                threads,
-                PULLBACK_CHUNK,
-                |start, chunk| pass.run(start, chunk, wide),
-            );
+            let chunk = |c: usize| {
+                let start = c * PULLBACK_CHUNK;
+                pass.run(start, (start + PULLBACK_CHUNK).min(nt), wide);
+            };
+            let chunks = nt.div_ceil(PULLBACK_CHUNK);
+            if threads {
+                (0..chunks).into_par_iter().for_each(chunk);
+            } else {
+                pass.run(0, nt, wide);
+            }
         }
 
-        // Gather per cell in fan order: the same sums whatever the thread count.
+        // Gather per cell in fan order, its row's slots being contiguous: the
+        // same sums whatever the thread count.
         let beyond = AtomicBool::new(false);
         {
-            let corner_gradient = &ws.corner_gradient;
-            let corners_flat = corner_gradient.as_flattened();
+            let corner_forces = &ws.vertex_gradient;
             let kernel = |(i, f): (usize, &mut [f64; 2])| {
-                if prefetching && i + PREFETCH_CELLS < n {
-                    for &packed in &fans.corners[fans.row(i + PREFETCH_CELLS)] {
-                        let (t, _) = PeriodicTriangulation::unpack_corner(packed);
-                        prefetch(corner_gradient.as_ptr().wrapping_add(t));
-                    }
-                }
-                let row = fans.row(i);
-                let (begin, end) = (row.start, row.end);
                 let mut sum = [0.0, 0.0];
-                for &packed in &fans.corners[begin..end] {
-                    let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-                    // One bounds check for both indices (a corner is below 3).
-                    let g = corners_flat[3 * t + k];
+                for g in &corner_forces[fans.row(i)] {
                     sum[0] -= g[0];
                     sum[1] -= g[1];
                 }
@@ -433,42 +427,66 @@ const PULLBACK_CHUNK: usize = 512;
 
 /// The second force pass: per triangle, `dE/dh` summed over its three cells'
 /// polygons and pulled back through the circumcentre Jacobians onto its
-/// corners ([`circumcentre_pullback`]).
+/// corners ([`circumcentre_pullback`]), each corner's result written over
+/// its fan slot's `dE/dh`.
 struct PullbackPass<'a> {
     slot_of_corner: &'a [[u32; 3]],
-    vertex_gradient: &'a [[f64; 2]],
+    /// Read and written only at the slots of each triangle's own corners:
+    /// `slot_of_corner` is one to one, so no two triangles touch a slot.
+    slot_values: DisjointSlices<'a, [f64; 2]>,
     frames: &'a [CircumcentreFrame],
     prefetching: bool,
 }
 
 impl PullbackPass<'_> {
-    /// Triangles `start..start + out.len()`; with `wide`, four at a time in
-    /// AVX2 (the same operations, so the same bits).
-    fn run(&self, start: usize, out: &mut [[[f64; 2]; 3]], wide: bool) {
+    /// Triangles `start..end`; with `wide`, four at a time in AVX2 (the
+    /// same operations, so the same bits).
+    fn run(&self, start: usize, end: usize, wide: bool) {
         #[cfg(target_arch = "x86_64")]
         if wide {
             // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
-            unsafe { self.triangles_avx2(start, out) };
+            unsafe { self.triangles_avx2(start, end) };
             return;
         }
         let _ = wide;
-        for (j, record) in out.iter_mut().enumerate() {
-            *record = self.triangle(start + j);
+        for t in start..end {
+            self.store(t, self.triangle(t));
         }
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn triangles_avx2(&self, start: usize, out: &mut [[[f64; 2]; 3]]) {
-        let mut fours = out.chunks_exact_mut(4);
+    fn triangles_avx2(&self, start: usize, end: usize) {
         let mut t = start;
-        for four in &mut fours {
+        while t + 4 <= end {
             self.prefetch_ahead(t, 4);
-            wide::pullback_four(self, t, four);
+            wide::pullback_four(self, t);
             t += 4;
         }
-        for (j, record) in fours.into_remainder().iter_mut().enumerate() {
-            *record = self.triangle(t + j);
+        for t in t..end {
+            self.store(t, self.triangle(t));
+        }
+    }
+
+    /// The value of fan slot `slot`.
+    ///
+    /// # Safety
+    /// Only for a slot of a corner of the triangle being computed, which
+    /// no other task touches.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn slot(&self, slot: u32) -> &mut [f64; 2] {
+        let slot = slot as usize;
+        // SAFETY: the caller's contract.
+        unsafe { &mut self.slot_values.range(slot, slot + 1)[0] }
+    }
+
+    /// Write triangle `t`'s corner gradients over its slots' `dE/dh`.
+    #[inline(always)]
+    fn store(&self, t: usize, corners: [[f64; 2]; 3]) {
+        for (&slot, value) in self.slot_of_corner[t].iter().zip(corners) {
+            // SAFETY: `t`'s own slots.
+            unsafe { *self.slot(slot) = value };
         }
     }
 
@@ -483,20 +501,19 @@ impl PullbackPass<'_> {
         let end = (ahead + count).min(self.slot_of_corner.len());
         for slots in self.slot_of_corner.get(ahead..end).unwrap_or(&[]) {
             for &slot in slots {
-                prefetch(self.vertex_gradient.as_ptr().wrapping_add(slot as usize));
+                prefetch(self.slot_values.address_of(slot as usize));
             }
         }
     }
 
     /// The corner gradients `[I - du/db - du/dc, du/db, du/dc]^T g` of
-    /// triangle `t`, `g` being the sum of its vertex's three `dE/dh`.
+    /// triangle `t`, `g` being the sum of its vertex's three `dE/dh` (read
+    /// from its slots, so before [`Self::store`] overwrites them).
     #[inline(always)]
     fn triangle(&self, t: usize) -> [[f64; 2]; 3] {
         self.prefetch_ahead(t, 1);
-        let slot = self.slot_of_corner[t];
-        let g0 = self.vertex_gradient[slot[0] as usize];
-        let g1 = self.vertex_gradient[slot[1] as usize];
-        let g2 = self.vertex_gradient[slot[2] as usize];
+        // SAFETY: `t`'s own slots.
+        let [g0, g1, g2] = self.slot_of_corner[t].map(|slot| unsafe { *self.slot(slot) });
         let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
         let frame = &self.frames[t];
         let [u, from_b, from_c, _] = frame.vertex_from;
@@ -910,11 +927,11 @@ mod wide {
     /// one per lane, into `out` (four entries).
     #[inline]
     #[target_feature(enable = "avx2")]
-    pub(super) fn pullback_four(pass: &PullbackPass<'_>, t: usize, out: &mut [[[f64; 2]; 3]]) {
-        assert!(out.len() == 4);
-        let (gradient, frames) = (pass.vertex_gradient, &pass.frames[t..t + 4]);
+    pub(super) fn pullback_four(pass: &PullbackPass<'_>, t: usize) {
+        let frames = &pass.frames[t..t + 4];
         let slots: [[u32; 3]; 4] = pass.slot_of_corner[t..t + 4].try_into().unwrap();
-        let corner = |k: usize| lanes_of(slots.map(|s| pair(&gradient[s[k] as usize])));
+        // SAFETY: the four triangles' own slots.
+        let corner = |k: usize| lanes_of(slots.map(|s| pair(unsafe { pass.slot(s[k]) })));
         let ((g0x, g0y), (g1x, g1y), (g2x, g2y)) = (corner(0), corner(1), corner(2));
         let gx = _mm256_add_pd(_mm256_add_pd(g0x, g1x), g2x);
         let gy = _mm256_add_pd(_mm256_add_pd(g0y, g1y), g2y);
@@ -943,7 +960,11 @@ mod wide {
         let gcy = add(mul(minus_two, add(mul(cy, qb), mul(gu, bx))), mul(gsx, bb));
         let g0x = sub(sub(gx, gbx), gcx);
         let g0y = sub(sub(gy, gby), gcy);
-        store_records(out, [g0x, g0y, gbx, gby, gcx, gcy]);
+        let mut out = [[[0.0; 2]; 3]; 4];
+        store_records(&mut out, [g0x, g0y, gbx, gby, gcx, gcy]);
+        for (j, record) in out.into_iter().enumerate() {
+            pass.store(t + j, record);
+        }
     }
 }
 
@@ -1050,6 +1071,7 @@ pub fn circumcentre_pullback(
 
 #[cfg(test)]
 mod tests {
+    use rand::seq::SliceRandom;
     use rand::{Rng, SeedableRng};
 
     use super::*;
@@ -1208,8 +1230,6 @@ mod tests {
         // Divided by 3 for full mantissas: sums of the raw draws (multiples
         // of 2^-51) would be exact in any order.
         let mut value = || (4.0 * rng.random::<f64>() - 2.0) / 3.0;
-        let slots = 3000;
-        let vertex_gradient: Vec<[f64; 2]> = (0..slots).map(|_| [value(), value()]).collect();
         // 4003 triangles: groups of four and a remainder of three.
         let frames: Vec<CircumcentreFrame> = (0..4003)
             .map(|_| CircumcentreFrame {
@@ -1221,31 +1241,65 @@ mod tests {
                 ],
             })
             .collect();
-        let mut index = rand::rngs::StdRng::seed_from_u64(13);
-        let slot_of_corner: Vec<[u32; 3]> = (0..frames.len())
-            .map(|_| [0; 3].map(|_| index.random_range(0..slots as u32)))
+        // Corners in shuffled slots, one each, with unused slots between.
+        let slots = 3 * frames.len() + 500;
+        let vertex_gradient: Vec<[f64; 2]> = (0..slots).map(|_| [value(), value()]).collect();
+        let mut order: Vec<u32> = (0..slots as u32).collect();
+        order.shuffle(&mut rand::rngs::StdRng::seed_from_u64(13));
+        let slot_of_corner: Vec<[u32; 3]> = order
+            .chunks_exact(3)
+            .take(frames.len())
+            .map(|c| [c[0], c[1], c[2]])
             .collect();
-        let pass = PullbackPass {
-            slot_of_corner: &slot_of_corner,
-            vertex_gradient: &vertex_gradient,
-            frames: &frames,
-            prefetching: true,
+        // Each triangle's corner gradients from the untouched dE/dh.
+        let expected: Vec<[[f64; 2]; 3]> = {
+            let mut scratch = vertex_gradient.clone();
+            let pass = PullbackPass {
+                slot_of_corner: &slot_of_corner,
+                slot_values: DisjointSlices::new(&mut scratch),
+                frames: &frames,
+                prefetching: true,
+            };
+            (0..frames.len()).map(|t| pass.triangle(t)).collect()
         };
         let run = |wide: bool| {
-            let mut out = vec![[[0.0; 2]; 3]; frames.len()];
-            for (c, chunk) in out.chunks_mut(PULLBACK_CHUNK).enumerate() {
-                pass.run(c * PULLBACK_CHUNK, chunk, wide);
+            let mut values = vertex_gradient.clone();
+            let pass = PullbackPass {
+                slot_of_corner: &slot_of_corner,
+                slot_values: DisjointSlices::new(&mut values),
+                frames: &frames,
+                prefetching: true,
+            };
+            for start in (0..frames.len()).step_by(PULLBACK_CHUNK) {
+                pass.run(start, (start + PULLBACK_CHUNK).min(frames.len()), wide);
             }
-            out
+            values
         };
+        let bits = |v: &[f64; 2]| v.map(f64::to_bits);
         let portable = run(false);
-        for (t, record) in portable.iter().enumerate() {
-            assert_eq!(*record, pass.triangle(t), "triangle {t}");
+        for (t, record) in expected.iter().enumerate() {
+            for (k, value) in record.iter().enumerate() {
+                let slot = slot_of_corner[t][k] as usize;
+                assert_eq!(
+                    bits(&portable[slot]),
+                    bits(value),
+                    "triangle {t} corner {k}"
+                );
+            }
+        }
+        // Slots of no corner are left alone.
+        let used: std::collections::BTreeSet<u32> =
+            slot_of_corner.iter().flatten().copied().collect();
+        for slot in (0..slots).filter(|&s| !used.contains(&(s as u32))) {
+            assert_eq!(
+                bits(&portable[slot]),
+                bits(&vertex_gradient[slot]),
+                "slot {slot}"
+            );
         }
         if wide_lanes() {
-            let bits = |r: &[[f64; 2]; 3]| r.map(|v| v.map(f64::to_bits));
-            for (t, (a, b)) in run(true).iter().zip(&portable).enumerate() {
-                assert_eq!(bits(a), bits(b), "triangle {t}");
+            for (slot, (a, b)) in run(true).iter().zip(&portable).enumerate() {
+                assert_eq!(bits(a), bits(b), "slot {slot}");
             }
         } else {
             eprintln!("AVX2 build not in use on this CPU: nothing to compare");
