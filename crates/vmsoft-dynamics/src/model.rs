@@ -350,7 +350,9 @@ impl PolygonPass<'_> {
     fn cell<const WIDTH: usize>(&self, i: usize) -> f64 {
         let (fans, frames) = (self.fans, self.frames);
         let n = fans.len.len();
-        if self.prefetching && i + PREFETCH_CELLS < n {
+        // The four-lane build reads the fans' own vertex copies, row after
+        // row, which the hardware prefetches; the others gather frames.
+        if self.prefetching && WIDTH != 4 && i + PREFETCH_CELLS < n {
             for &packed in &fans.corners[fans.row(i + PREFETCH_CELLS)] {
                 let (t, _) = PeriodicTriangulation::unpack_corner(packed);
                 prefetch(frames.as_ptr().wrapping_add(t));
