@@ -185,12 +185,156 @@ pub fn normal_pairs(
     cells: [u32; 4],
     wide: bool,
 ) -> [[f64; 2]; 4] {
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
+        return unsafe { normal_pairs_avx2(seed, stream, step, [cells]) }[0];
+    }
     let blocks = philox_four(seed, stream, step, cells, wide);
     let mut normals = [[0.0; 2]; 4];
     for j in 0..4 {
         normals[j] = normals_of_block(blocks[j], seed, stream, step, cells[j]);
     }
     normals
+}
+
+/// [`normal_pairs`] for eight cells, `cells[j]` in entry `j`, bit for bit;
+/// with `wide`, the two groups of four share one pass of Philox rounds.
+#[inline]
+pub fn normal_pairs8(
+    seed: u64,
+    stream: Stream,
+    step: u64,
+    cells: [u32; 8],
+    wide: bool,
+) -> [[f64; 2]; 8] {
+    let halves = [
+        [cells[0], cells[1], cells[2], cells[3]],
+        [cells[4], cells[5], cells[6], cells[7]],
+    ];
+    #[cfg(target_arch = "x86_64")]
+    if wide {
+        // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
+        let [a, b] = unsafe { normal_pairs_avx2(seed, stream, step, halves) };
+        return std::array::from_fn(|j| if j < 4 { a[j] } else { b[j - 4] });
+    }
+    let [a, b] = halves.map(|cells| normal_pairs(seed, stream, step, cells, wide));
+    std::array::from_fn(|j| if j < 4 { a[j] } else { b[j - 4] })
+}
+
+/// [`normal_pairs`] in AVX2: the Philox blocks, their 64-bit words and the
+/// ziggurat's first comparison four lanes at a time, with the same integer
+/// and IEEE-754 operations as [`ziggurat_normal`], so the same bits. A cell
+/// with a draw that the first comparison rejects (about 2% of cells) is
+/// redone from its block by [`normals_of_block`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn normal_pairs_avx2<const R: usize>(
+    seed: u64,
+    stream: Stream,
+    step: u64,
+    cells: [[u32; 4]; R],
+) -> [[[f64; 2]; 4]; R] {
+    let words = philox_lanes_avx2(seed, stream, step, cells);
+    let mut normals = [[[0.0; 2]; 4]; R];
+    for ((normals, words), cells) in normals.iter_mut().zip(words).zip(cells) {
+        *normals = normals_of_lanes(words, seed, stream, step, cells);
+    }
+    normals
+}
+
+/// The normal pairs of four cells from their Philox words
+/// ([`philox_lanes_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+fn normals_of_lanes(
+    [c0, c1, c2, c3]: [std::arch::x86_64::__m256i; 4],
+    seed: u64,
+    stream: Stream,
+    step: u64,
+    cells: [u32; 4],
+) -> [[f64; 2]; 4] {
+    use std::arch::x86_64::*;
+    // The low halves of the lanes hold the block's words (see
+    // `philox_lanes_avx2`): words 0 and 1 make the first draw's 64 bits,
+    // words 2 and 3 the second's.
+    let low = _mm256_set1_epi64x(0xffff_ffff);
+    let first = _mm256_or_si256(_mm256_slli_epi64::<32>(c0), _mm256_and_si256(c1, low));
+    let second = _mm256_or_si256(_mm256_slli_epi64::<32>(c2), _mm256_and_si256(c3, low));
+    let z = ziggurat();
+    let (x, x_accepted) = ziggurat_first_try_avx2(z, first);
+    let (y, y_accepted) = ziggurat_first_try_avx2(z, second);
+    let (mut xs, mut ys) = ([0.0; 4], [0.0; 4]);
+    // SAFETY: four f64 each.
+    unsafe {
+        _mm256_storeu_pd(xs.as_mut_ptr(), x);
+        _mm256_storeu_pd(ys.as_mut_ptr(), y);
+    }
+    let mut normals = [0, 1, 2, 3].map(|j| [xs[j], ys[j]]);
+    let mut redo = !(x_accepted & y_accepted) & 0b1111;
+    if redo != 0 {
+        let blocks = lanes_to_blocks([c0, c1, c2, c3]);
+        while redo != 0 {
+            let j = redo.trailing_zeros() as usize;
+            redo &= redo - 1;
+            normals[j] = normals_of_block(blocks[j], seed, stream, step, cells[j]);
+        }
+    }
+    normals
+}
+
+/// The first comparison of [`ziggurat_normal`] on four draws of 64 bits:
+/// the variates `u * x_layer` and a mask of the lanes where `|u|` fell
+/// below the layer's ratio (the others need [`ziggurat_slow`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn ziggurat_first_try_avx2(
+    z: &Ziggurat,
+    bits: std::arch::x86_64::__m256i,
+) -> (std::arch::x86_64::__m256d, i32) {
+    use std::arch::x86_64::*;
+    let layer = _mm256_and_si256(bits, _mm256_set1_epi64x(LAYERS as i64 - 1));
+    // (bits >> 11) as f64, exactly: its high 21 and low 32 bits are placed
+    // in the mantissas of 2^84 and 2^52, which are then taken away (exact),
+    // and the two summed (exact, as the sum is below 2^53).
+    let top = _mm256_srli_epi64::<11>(bits);
+    let high = _mm256_or_si256(
+        _mm256_srli_epi64::<32>(top),
+        _mm256_set1_epi64x(0x4530_0000_0000_0000),
+    );
+    let low = _mm256_or_si256(
+        _mm256_and_si256(top, _mm256_set1_epi64x(0xffff_ffff)),
+        _mm256_set1_epi64x(0x4330_0000_0000_0000),
+    );
+    let (two_84, two_52) = (
+        f64::from_bits(0x4530_0000_0000_0000),
+        f64::from_bits(0x4330_0000_0000_0000),
+    );
+    let high = _mm256_sub_pd(_mm256_castsi256_pd(high), _mm256_set1_pd(two_84));
+    let low = _mm256_sub_pd(_mm256_castsi256_pd(low), _mm256_set1_pd(two_52));
+    let whole = _mm256_add_pd(high, low);
+    // As `symmetric_unit`.
+    let u = _mm256_sub_pd(
+        _mm256_mul_pd(
+            _mm256_add_pd(whole, _mm256_set1_pd(0.5)),
+            _mm256_set1_pd(1.0 / (1u64 << 52) as f64),
+        ),
+        _mm256_set1_pd(1.0),
+    );
+    // Four loads each rather than gathers, which are slow on AMD CPUs.
+    let mut layers = [0u64; 4];
+    // SAFETY: four u64.
+    unsafe { _mm256_storeu_si256(layers.as_mut_ptr().cast(), layer) };
+    let layers = layers.map(|l| l as usize % LAYERS);
+    let table = |values: &[f64]| {
+        let [a, b, c, d] = layers.map(|l| values[l]);
+        _mm256_set_pd(d, c, b, a)
+    };
+    let (ratio, edge) = (table(&z.ratio), table(&z.edge[..LAYERS]));
+    let magnitude = _mm256_andnot_pd(_mm256_set1_pd(-0.0), u);
+    let accepted = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(magnitude, ratio));
+    (_mm256_mul_pd(u, edge), accepted)
 }
 
 /// [`philox`] for four cells: entry `j` is the block of `cells[j]`.
@@ -218,38 +362,64 @@ pub fn philox_four(
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn philox_four_avx2(seed: u64, stream: Stream, step: u64, cells: [u32; 4]) -> [[u32; 4]; 4] {
+    let [words] = philox_lanes_avx2(seed, stream, step, [cells]);
+    lanes_to_blocks(words)
+}
+
+/// The four output words of [`philox_four_avx2`]'s blocks as registers:
+/// register `w` holds word `w` of block `j` in the low half of lane `j`.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+fn philox_lanes_avx2<const R: usize>(
+    seed: u64,
+    stream: Stream,
+    step: u64,
+    cells: [[u32; 4]; R],
+) -> [[std::arch::x86_64::__m256i; 4]; R] {
     use std::arch::x86_64::*;
     let word = |w: u32| _mm256_set1_epi64x(i64::from(w));
-    let mut c0 = _mm256_setr_epi64x(
-        i64::from(cells[0]),
-        i64::from(cells[1]),
-        i64::from(cells[2]),
-        i64::from(cells[3]),
-    );
-    let (mut c1, mut c2, mut c3) = (
-        word(step as u32),
-        word((step >> 32) as u32),
-        word(stream as u32),
-    );
+    // R groups of four counters, their rounds interleaved: each round waits
+    // on the last one's products, so one group alone leaves the multiplier
+    // idle most of the time.
+    let mut c = cells.map(|cells| {
+        [
+            _mm256_setr_epi64x(
+                i64::from(cells[0]),
+                i64::from(cells[1]),
+                i64::from(cells[2]),
+                i64::from(cells[3]),
+            ),
+            word(step as u32),
+            word((step >> 32) as u32),
+            word(stream as u32),
+        ]
+    });
     let (m0, m1) = (word(M0 as u32), word(M1 as u32));
     let mut k = [seed as u32, (seed >> 32) as u32];
     for _ in 0..10 {
-        let p0 = _mm256_mul_epu32(m0, c0);
-        let p1 = _mm256_mul_epu32(m1, c2);
-        c0 = _mm256_xor_si256(
-            _mm256_xor_si256(_mm256_srli_epi64::<32>(p1), c1),
-            word(k[0]),
-        );
-        c1 = p1;
-        c2 = _mm256_xor_si256(
-            _mm256_xor_si256(_mm256_srli_epi64::<32>(p0), c3),
-            word(k[1]),
-        );
-        c3 = p0;
+        let (k0, k1) = (word(k[0]), word(k[1]));
+        for [c0, c1, c2, c3] in &mut c {
+            let p0 = _mm256_mul_epu32(m0, *c0);
+            let p1 = _mm256_mul_epu32(m1, *c2);
+            *c0 = _mm256_xor_si256(_mm256_xor_si256(_mm256_srli_epi64::<32>(p1), *c1), k0);
+            *c1 = p1;
+            *c2 = _mm256_xor_si256(_mm256_xor_si256(_mm256_srli_epi64::<32>(p0), *c3), k1);
+            *c3 = p0;
+        }
         k = [k[0].wrapping_add(W0), k[1].wrapping_add(W1)];
     }
+    c
+}
+
+/// Blocks `j = 0..4` from the word registers of [`philox_lanes_avx2`].
+#[cfg(target_arch = "x86_64")]
+#[inline]
+#[target_feature(enable = "avx2")]
+fn lanes_to_blocks(words: [std::arch::x86_64::__m256i; 4]) -> [[u32; 4]; 4] {
+    use std::arch::x86_64::*;
     let mut lanes = [[0u64; 4]; 4];
-    for (lane, c) in lanes.iter_mut().zip([c0, c1, c2, c3]) {
+    for (lane, c) in lanes.iter_mut().zip(words) {
         // SAFETY: four u64, in bounds.
         unsafe { _mm256_storeu_si256(lane.as_mut_ptr().cast(), c) };
     }
@@ -491,26 +661,51 @@ mod tests {
     }
 
     #[test]
-    fn four_lane_normals_are_the_single_ones() {
+    fn four_and_eight_lane_normals_are_the_single_ones() {
         let wide = vmsoft_geometry::wide_lanes();
+        // Enough cells that every lane meets the ziggurat's slow path.
+        let mut slow = [0usize; 4];
         for (seed, step) in [
             (0u64, 0u64),
             (7, 1),
             (u64::MAX, u64::MAX - 3),
             (0x1234_5678_9abc, 1 << 40),
         ] {
-            for first in [0u32, 1, 1000, u32::MAX - 3] {
+            for first in (0..2000u32).chain([u32::MAX - 3]) {
                 let cells = [first, first + 1, first.wrapping_mul(7) / 3, first ^ 0x5555];
                 for stream in [Stream::Translation, Stream::Rotation] {
                     let blocks = philox_four(seed, stream, step, cells, wide);
                     let pairs = normal_pairs(seed, stream, step, cells, wide);
+                    let eight = [3, 2, 1, 0, 0, 1, 2, 3].map(|j| cells[j]);
+                    let pairs8 = normal_pairs8(seed, stream, step, eight, wide);
+                    for (j, pair) in pairs8.iter().enumerate() {
+                        let single = normal_pair(seed, stream, step, eight[j]);
+                        assert_eq!(pair.map(f64::to_bits), single.map(f64::to_bits));
+                    }
                     for j in 0..4 {
                         assert_eq!(blocks[j], philox(seed, stream, step, cells[j]));
                         let single = normal_pair(seed, stream, step, cells[j]);
                         assert_eq!(pairs[j].map(f64::to_bits), single.map(f64::to_bits));
+                        let b = blocks[j];
+                        let words = [
+                            ((b[0] as u64) << 32) | b[1] as u64,
+                            ((b[2] as u64) << 32) | b[3] as u64,
+                        ];
+                        let z = ziggurat();
+                        slow[j] += words
+                            .iter()
+                            .filter(|&&w| {
+                                let layer = (w & (LAYERS as u64 - 1)) as usize;
+                                symmetric_unit(w).abs() >= z.ratio[layer]
+                            })
+                            .count();
                     }
                 }
             }
         }
+        assert!(
+            slow.iter().all(|&count| count > 50),
+            "slow draws per lane: {slow:?}"
+        );
     }
 }

@@ -21,7 +21,7 @@ use vmsoft_geometry::{
     TriangulationParts, NO_CELL, PARALLEL_GRAIN,
 };
 
-use crate::rng::{coarse_normal_pair, normal_pairs, uniform_pair, Stream};
+use crate::rng::{coarse_normal_pair, normal_pairs8, uniform_pair, Stream};
 use crate::{DynamicsError, ForceWorkspace, VoronoiModel};
 
 /// Stochastic integrator for thermal motion.
@@ -427,14 +427,14 @@ impl Simulation {
                 too_far.store(true, Ordering::Relaxed);
             }
         };
-        // The normal pairs of cells `i..i + count` (count <= 4) for one
-        // stream and step, four Philox blocks at a time when it can.
+        // The normal pairs of cells `i..i + count` (count <= GROUP) for one
+        // stream and step, eight Philox blocks at a time when it can.
         let noise = |stream: Stream, step: u64, i: usize, count: usize| {
-            if count == 4 && refinement == 1 {
-                let cells = [order[i], order[i + 1], order[i + 2], order[i + 3]];
-                return normal_pairs(seed, stream, step, cells, wide);
+            if count == GROUP && refinement == 1 {
+                let cells = std::array::from_fn(|j| order[i + j]);
+                return normal_pairs8(seed, stream, step, cells, wide);
             }
-            let mut xi = [[0.0; 2]; 4];
+            let mut xi = [[0.0; 2]; GROUP];
             for (j, pair) in xi.iter_mut().enumerate().take(count) {
                 *pair = coarse_normal_pair(seed, stream, step, order[i + j], refinement);
             }
@@ -451,7 +451,7 @@ impl Simulation {
                     self.next_noise.resize(self.displacement.len(), [0.0; 2]);
                     let kernel = |i: usize, d: &mut [[f64; 2]], pending: &mut [[f64; 2]]| {
                         let now = if cached {
-                            let mut now = [[0.0; 2]; 4];
+                            let mut now = [[0.0; 2]; GROUP];
                             now[..pending.len()].copy_from_slice(pending);
                             now
                         } else {
@@ -498,7 +498,7 @@ impl Simulation {
                     let xi = if temperature > 0.0 {
                         noise(Stream::Translation, step, i, d.len())
                     } else {
-                        [[0.0; 2]; 4]
+                        [[0.0; 2]; GROUP]
                     };
                     let turn = noise(Stream::Rotation, step, i, d.len());
                     for j in 0..d.len() {
@@ -903,19 +903,22 @@ fn first_position<T: Sync, P: Fn(&T) -> bool + Sync + Send>(
     }
 }
 
+/// Cells per group of the integrators, which draw the noise of a group at
+/// once ([`crate::rng::normal_pairs8`]).
+const GROUP: usize = 8;
+
 /// Run `kernel(i, &mut a[i..i + k], &mut b[i..i + k])` over groups of
-/// `k = 4` cells (fewer at the end), on rayon's pool when it pays: the
-/// integrators draw the noise of four cells at once
-/// ([`crate::rng::normal_pairs`]). Each cell's result depends only on its
-/// own index, so any grouping and thread count give the same bits.
+/// `k = GROUP` cells (fewer at the end), on rayon's pool when it pays. Each
+/// cell's result depends only on its own index, so any grouping and thread
+/// count give the same bits.
 fn for_each_group<A: Send, B: Send, F: Fn(usize, &mut [A], &mut [B]) + Sync + Send>(
     a: &mut [A],
     b: &mut [B],
     kernel: F,
 ) {
     let groups = |start: usize, a: &mut [A], b: &mut [B]| {
-        for (g, (a, b)) in a.chunks_mut(4).zip(b.chunks_mut(4)).enumerate() {
-            kernel(start + 4 * g, a, b);
+        for (g, (a, b)) in a.chunks_mut(GROUP).zip(b.chunks_mut(GROUP)).enumerate() {
+            kernel(start + GROUP * g, a, b);
         }
     };
     if parallel(a.len()) {
