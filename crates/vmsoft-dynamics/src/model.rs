@@ -341,8 +341,83 @@ impl PolygonPass<'_> {
 
     #[inline(always)]
     fn cells<const WIDTH: usize>(&self, start: usize, energies: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if WIDTH == 4 {
+            // SAFETY: only `cells_avx2` runs with width 4.
+            return unsafe { self.cells_in_pairs(start, energies) };
+        }
         for (j, energy) in energies.iter_mut().enumerate() {
             *energy = self.cell::<WIDTH>(start + j);
+        }
+    }
+
+    /// The four-lane build, two cells at a time ([`wide::polygon_gradients`]).
+    #[cfg(target_arch = "x86_64")]
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn cells_in_pairs(&self, start: usize, energies: &mut [f64]) {
+        let mut pairs = energies.chunks_exact_mut(2);
+        let mut i = start;
+        for pair in &mut pairs {
+            // The polygons' borrows of their slots end with this block, before
+            // `cell` borrows them again.
+            let together = match [self.wide_polygon(i), self.wide_polygon(i + 1)] {
+                [Some(a), Some(b)] => Some(wide::polygon_gradients([a, b])),
+                _ => None,
+            };
+            if let Some(energy) = together {
+                pair.copy_from_slice(&energy);
+            } else {
+                pair[0] = self.cell::<4>(i);
+                pair[1] = self.cell::<4>(i + 1);
+            }
+            i += 2;
+        }
+        for energy in pairs.into_remainder() {
+            *energy = self.cell::<4>(i);
+        }
+    }
+
+    /// Cell `i`'s polygon for the four-lane kernel, unless it has more than
+    /// eight vertices (or, against the fans' invariant, a row of fewer
+    /// than eight slots).
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    fn wide_polygon(&self, i: usize) -> Option<wide::Polygon<'_>> {
+        let fans = self.fans;
+        let row = fans.row(i);
+        let (begin, m) = (row.start, row.len());
+        if m > LANES || (fans.capacity[i] as usize) < LANES {
+            return None;
+        }
+        // SAFETY: cells own disjoint slot ranges, of `capacity` slots, and
+        // one entry each.
+        let (g, area, perimeter) = unsafe {
+            (
+                self.gradient.range(begin, begin + LANES),
+                &mut self.areas.range(i, i + 1)[0],
+                &mut self.perimeters.range(i, i + 1)[0],
+            )
+        };
+        Some(wide::Polygon {
+            m,
+            vertices: fans.vertices[begin..begin + LANES].try_into().unwrap(),
+            cell: self.targets(i),
+            g: g.try_into().unwrap(),
+            area,
+            perimeter,
+        })
+    }
+
+    /// Cell `i`'s energy parameters.
+    #[inline(always)]
+    fn targets(&self, i: usize) -> CellTargets {
+        let model = self.model;
+        CellTargets {
+            a0: model.a0[i],
+            p0: model.p0[i],
+            ka: model.ka,
+            kp: model.kp,
         }
     }
 
@@ -376,13 +451,7 @@ impl PolygonPass<'_> {
                 &mut self.perimeters.range(i, i + 1)[0],
             )
         };
-        let model = self.model;
-        let cell = CellTargets {
-            a0: model.a0[i],
-            p0: model.p0[i],
-            ka: model.ka,
-            kp: model.kp,
-        };
+        let cell = self.targets(i);
         let m = corners.len();
         if m <= LANES {
             #[cfg(target_arch = "x86_64")]
@@ -717,15 +786,20 @@ mod wide {
         table
     };
 
-    /// [`super::polygon_gradient_lanes`] for a polygon of `m` vertices whose
-    /// vertex `s` is `vertices[s]`: a fan row's slots
-    /// ([`vmsoft_geometry::CellFans::vertices`]), read with contiguous loads.
-    /// The row has at least eight slots
-    /// ([`vmsoft_geometry::CellFans::MIN_CAPACITY`]), and all eight of `g`
-    /// are stored, the last `8 - m` with padding values, by plain stores:
-    /// masked stores are slow on AMD CPUs, and no branch depends on `m`
-    /// (the vertex counts of successive cells vary at random, and
-    /// mispredicted branches held back the next cell's loads).
+    /// One cell's polygon for [`polygon_gradients`]: `m` vertices, vertex
+    /// `s` being `vertices[s]`, its gradient to go to the first `m` of the
+    /// eight slots `g`.
+    pub(super) struct Polygon<'a> {
+        pub(super) m: usize,
+        pub(super) vertices: &'a [[f64; 2]; LANES],
+        pub(super) cell: CellTargets,
+        pub(super) g: &'a mut [[f64; 2]; LANES],
+        pub(super) area: &'a mut f64,
+        pub(super) perimeter: &'a mut f64,
+    }
+
+    /// [`polygon_gradients`] for one polygon given as slices (`vertices`
+    /// and `g` of eight or more slots); its energy.
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) fn polygon_gradient(
@@ -736,86 +810,137 @@ mod wide {
         area: &mut f64,
         perimeter: &mut f64,
     ) -> f64 {
-        assert!((1..=LANES).contains(&m) && g.len() >= LANES);
-        let vertices: &[[f64; 2]; LANES] = vertices[..LANES].try_into().unwrap();
-        let past = PAST_THE_POLYGON[m - 1];
-        // SAFETY: eight contiguous i64.
-        let past = unsafe {
-            [0, 4].map(|h| _mm256_castsi256_pd(_mm256_loadu_si256(past.as_ptr().add(h).cast())))
+        let polygon = Polygon {
+            m,
+            vertices: vertices[..LANES].try_into().unwrap(),
+            cell,
+            g: (&mut g[..LANES]).try_into().unwrap(),
+            area,
+            perimeter,
         };
+        polygon_gradients([polygon])[0]
+    }
+
+    /// [`super::polygon_gradient_lanes`] for `C` polygons at once, each read
+    /// from a fan row's slots ([`vmsoft_geometry::CellFans::vertices`]) with
+    /// contiguous loads; their energies. Each step is taken for all `C`
+    /// before the next, so that the polygons' chains of dependent
+    /// operations (through a square root and a division) overlap: one at a
+    /// time, each cell waited on its own.
+    ///
+    /// All eight slots of each `g` are stored, the last `8 - m` with padding
+    /// values, by plain stores (a fan row has at least eight,
+    /// [`vmsoft_geometry::CellFans::MIN_CAPACITY`]): masked stores are slow
+    /// on AMD CPUs, and no branch depends on `m` (the vertex counts of
+    /// successive cells vary at random, and mispredicted branches held back
+    /// the next cell's loads).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub(super) fn polygon_gradients<const C: usize>(polygons: [Polygon<'_>; C]) -> [f64; C] {
+        let m = polygons.each_ref().map(|p| {
+            assert!((1..=LANES).contains(&p.m));
+            p.m
+        });
+        let past = m.map(|m| {
+            let past = &PAST_THE_POLYGON[m - 1];
+            // SAFETY: eight contiguous i64.
+            unsafe {
+                [0, 4].map(|h| _mm256_castsi256_pd(_mm256_loadu_si256(past.as_ptr().add(h).cast())))
+            }
+        });
         // Lane s of each half: vertex s - 1, s and s + 1 around the polygon.
-        let (x, y) = row_lanes(vertices);
-        let around = |[lo, hi]: [__m256d; 2], coordinate: usize| {
+        let around = |c: usize, [lo, hi]: [__m256d; 2], coordinate: usize| {
+            let vertices = polygons[c].vertices;
             let first = _mm256_set1_pd(vertices[0][coordinate]);
-            let last = _mm256_set1_pd(vertices[m - 1][coordinate]);
+            let last = _mm256_set1_pd(vertices[m[c] - 1][coordinate]);
             let here = [
-                _mm256_blendv_pd(lo, first, past[0]),
-                _mm256_blendv_pd(hi, first, past[1]),
+                _mm256_blendv_pd(lo, first, past[c][0]),
+                _mm256_blendv_pd(hi, first, past[c][1]),
             ];
             let before = [one_back(last, here[0]), one_back(here[0], here[1])];
             let after = [one_on(here[0], here[1]), one_on(here[1], first)];
             (before, here, after)
         };
-        let (xb, xh, xa) = around(x, 0);
-        let (yb, yh, ya) = around(y, 1);
-        let before = [(xb[0], yb[0]), (xb[1], yb[1])];
-        let here = [(xh[0], yh[0]), (xh[1], yh[1])];
-        let after = [(xa[0], ya[0]), (xa[1], ya[1])];
+        let rows: [_; C] = std::array::from_fn(|c| row_lanes(polygons[c].vertices));
+        let xs: [_; C] = std::array::from_fn(|c| around(c, rows[c].0, 0));
+        let ys: [_; C] = std::array::from_fn(|c| around(c, rows[c].1, 1));
+        let pick = |c: usize, which: usize, h: usize| {
+            let of = |v: &([__m256d; 2], [__m256d; 2], [__m256d; 2])| match which {
+                0 => v.0[h],
+                1 => v.1[h],
+                _ => v.2[h],
+            };
+            (of(&xs[c]), of(&ys[c]))
+        };
         let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
         let lanes = [
             _mm256_set_pd(3.0, 2.0, 1.0, 0.0),
             _mm256_set_pd(7.0, 6.0, 5.0, 4.0),
         ];
-        let vertices = _mm256_set1_pd(m as f64);
-        let mut cross = [zero; 2];
-        let mut length = [zero; 2];
-        let mut unit = [(zero, zero); 2];
+        let mut cross = [[zero; 2]; C];
+        let mut length = [[zero; 2]; C];
+        let mut unit = [[(zero, zero); 2]; C];
         for h in 0..2 {
-            let ((x0, y0), (x1, y1)) = (before[h], here[h]);
-            let (dx, dy) = (_mm256_sub_pd(x1, x0), _mm256_sub_pd(y1, y0));
-            let l = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)));
-            let positive = _mm256_cmp_pd::<_CMP_GT_OQ>(l, zero);
-            let inv = _mm256_and_pd(positive, _mm256_div_pd(one, l));
-            let live = _mm256_cmp_pd::<_CMP_LT_OQ>(lanes[h], vertices);
-            let c = _mm256_sub_pd(_mm256_mul_pd(x0, y1), _mm256_mul_pd(y0, x1));
-            cross[h] = _mm256_and_pd(live, c);
-            length[h] = _mm256_and_pd(live, l);
-            unit[h] = (_mm256_mul_pd(dx, inv), _mm256_mul_pd(dy, inv));
-        }
-        *area = 0.5 * lane_sum(cross[0], cross[1]);
-        *perimeter = lane_sum(length[0], length[1]);
-        let da = *area - cell.a0;
-        let dp = *perimeter - cell.p0;
-        let (ca, cp) = (0.5 * cell.ka * da, cell.kp * dp);
-        let (ca, cp) = (_mm256_set1_pd(ca), _mm256_set1_pd(cp));
-        // The edge leaving vertex s: lane s + 1, wrapping from 7 to 0.
-        let leaving = [
-            (one_on(unit[0].0, unit[1].0), one_on(unit[0].1, unit[1].1)),
-            (one_on(unit[1].0, unit[0].0), one_on(unit[1].1, unit[0].1)),
-        ];
-        let slots = g.as_mut_ptr().cast::<f64>();
-        for h in 0..2 {
-            let ((xb, yb), (xa, ya)) = (before[h], after[h]);
-            let gx = _mm256_add_pd(
-                _mm256_mul_pd(ca, _mm256_sub_pd(ya, yb)),
-                _mm256_mul_pd(cp, _mm256_sub_pd(unit[h].0, leaving[h].0)),
-            );
-            let gy = _mm256_add_pd(
-                _mm256_mul_pd(ca, _mm256_sub_pd(xb, xa)),
-                _mm256_mul_pd(cp, _mm256_sub_pd(unit[h].1, leaving[h].1)),
-            );
-            let (even, odd) = (_mm256_unpacklo_pd(gx, gy), _mm256_unpackhi_pd(gx, gy));
-            // Slots 4h, 4h + 1, then 4h + 2, 4h + 3.
-            let pairs = [
-                _mm256_permute2f128_pd::<0x20>(even, odd),
-                _mm256_permute2f128_pd::<0x31>(even, odd),
-            ];
-            for (pair, value) in pairs.into_iter().enumerate() {
-                // SAFETY: slots 4h + 2 pair and the next are below 8, in `g`.
-                unsafe { _mm256_storeu_pd(slots.add(2 * (4 * h + 2 * pair)), value) };
+            for c in 0..C {
+                let ((x0, y0), (x1, y1)) = (pick(c, 0, h), pick(c, 1, h));
+                let (dx, dy) = (_mm256_sub_pd(x1, x0), _mm256_sub_pd(y1, y0));
+                let l = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)));
+                let positive = _mm256_cmp_pd::<_CMP_GT_OQ>(l, zero);
+                let inv = _mm256_and_pd(positive, _mm256_div_pd(one, l));
+                let live = _mm256_cmp_pd::<_CMP_LT_OQ>(lanes[h], _mm256_set1_pd(m[c] as f64));
+                let cr = _mm256_sub_pd(_mm256_mul_pd(x0, y1), _mm256_mul_pd(y0, x1));
+                cross[c][h] = _mm256_and_pd(live, cr);
+                length[c][h] = _mm256_and_pd(live, l);
+                unit[c][h] = (_mm256_mul_pd(dx, inv), _mm256_mul_pd(dy, inv));
             }
         }
-        0.5 * (cell.ka * da * da + cell.kp * dp * dp)
+        let mut energies = [0.0; C];
+        let mut coefficients = [(zero, zero); C];
+        for c in 0..C {
+            let area = 0.5 * lane_sum(cross[c][0], cross[c][1]);
+            let perimeter = lane_sum(length[c][0], length[c][1]);
+            let cell = polygons[c].cell;
+            let da = area - cell.a0;
+            let dp = perimeter - cell.p0;
+            let (ca, cp) = (0.5 * cell.ka * da, cell.kp * dp);
+            coefficients[c] = (_mm256_set1_pd(ca), _mm256_set1_pd(cp));
+            energies[c] = 0.5 * (cell.ka * da * da + cell.kp * dp * dp);
+            (cross[c][0], length[c][0]) = (_mm256_set1_pd(area), _mm256_set1_pd(perimeter));
+        }
+        for (c, polygon) in polygons.into_iter().enumerate() {
+            *polygon.area = _mm256_cvtsd_f64(cross[c][0]);
+            *polygon.perimeter = _mm256_cvtsd_f64(length[c][0]);
+            let (ca, cp) = coefficients[c];
+            let unit = unit[c];
+            // The edge leaving vertex s: lane s + 1, wrapping from 7 to 0.
+            let leaving = [
+                (one_on(unit[0].0, unit[1].0), one_on(unit[0].1, unit[1].1)),
+                (one_on(unit[1].0, unit[0].0), one_on(unit[1].1, unit[0].1)),
+            ];
+            let slots = polygon.g.as_flattened_mut().as_mut_ptr();
+            for h in 0..2 {
+                let ((xb, yb), (xa, ya)) = (pick(c, 0, h), pick(c, 2, h));
+                let gx = _mm256_add_pd(
+                    _mm256_mul_pd(ca, _mm256_sub_pd(ya, yb)),
+                    _mm256_mul_pd(cp, _mm256_sub_pd(unit[h].0, leaving[h].0)),
+                );
+                let gy = _mm256_add_pd(
+                    _mm256_mul_pd(ca, _mm256_sub_pd(xb, xa)),
+                    _mm256_mul_pd(cp, _mm256_sub_pd(unit[h].1, leaving[h].1)),
+                );
+                let (even, odd) = (_mm256_unpacklo_pd(gx, gy), _mm256_unpackhi_pd(gx, gy));
+                // Slots 4h, 4h + 1, then 4h + 2, 4h + 3.
+                let pairs = [
+                    _mm256_permute2f128_pd::<0x20>(even, odd),
+                    _mm256_permute2f128_pd::<0x31>(even, odd),
+                ];
+                for (pair, value) in pairs.into_iter().enumerate() {
+                    // SAFETY: slots 4h + 2 pair and the next are below 8, in `g`.
+                    unsafe { _mm256_storeu_pd(slots.add(2 * (4 * h + 2 * pair)), value) };
+                }
+            }
+        }
+        energies
     }
 
     /// Per vertex count `m` (row `m - 1`), the lane indices of each lane's
@@ -1162,6 +1287,99 @@ mod tests {
         };
         // The AVX2 build always stores a whole row of eight.
         wide_polygons_match_the_portable_kernel(&kernel, |_| vec![LANES]);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_polygons_in_pairs_match_single_ones() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        let padded = |w: &[[f64; 2]]| {
+            let mut row = [[f64::NAN; 2]; LANES];
+            row[..w.len()].copy_from_slice(w);
+            row
+        };
+        let bits = |v: &[[f64; 2]; LANES], m: usize| {
+            v[..m]
+                .iter()
+                .map(|p| p.map(f64::to_bits))
+                .collect::<Vec<_>>()
+        };
+        let cases = polygons();
+        // Neighbours in the list differ in vertex count: every pairing of counts.
+        for pair in cases.windows(2) {
+            let [(w0, cell0), (w1, cell1)] = pair else {
+                unreachable!()
+            };
+            let rows = [padded(w0), padded(w1)];
+            let mut single = [[[0.0; 2]; LANES]; 2];
+            let mut together = [[[0.0; 2]; LANES]; 2];
+            let (mut a, mut p) = ([0.0; 2], [0.0; 2]);
+            let (mut a2, mut p2) = ([0.0; 2], [0.0; 2]);
+            let cells = [*cell0, *cell1];
+            let ms = [w0.len(), w1.len()];
+            let mut e = [0.0; 2];
+            for c in 0..2 {
+                // SAFETY: the CPU has AVX2 (checked above).
+                e[c] = unsafe {
+                    wide::polygon_gradient(
+                        ms[c],
+                        &rows[c],
+                        cells[c],
+                        &mut single[c],
+                        &mut a[c],
+                        &mut p[c],
+                    )
+                };
+            }
+            let [g0, g1] = &mut together;
+            let [area0, area1] = &mut a2;
+            let [perimeter0, perimeter1] = &mut p2;
+            let polygons = [
+                wide::Polygon {
+                    m: ms[0],
+                    vertices: &rows[0],
+                    cell: cells[0],
+                    g: g0,
+                    area: area0,
+                    perimeter: perimeter0,
+                },
+                wide::Polygon {
+                    m: ms[1],
+                    vertices: &rows[1],
+                    cell: cells[1],
+                    g: g1,
+                    area: area1,
+                    perimeter: perimeter1,
+                },
+            ];
+            // SAFETY: the CPU has AVX2 (checked above).
+            let e2 = unsafe { wide::polygon_gradients(polygons) };
+            assert_eq!(
+                e.map(f64::to_bits),
+                e2.map(f64::to_bits),
+                "energies, m = {ms:?}"
+            );
+            assert_eq!(
+                a.map(f64::to_bits),
+                a2.map(f64::to_bits),
+                "areas, m = {ms:?}"
+            );
+            assert_eq!(
+                p.map(f64::to_bits),
+                p2.map(f64::to_bits),
+                "perimeters, m = {ms:?}"
+            );
+            for c in 0..2 {
+                assert_eq!(
+                    bits(&single[c], ms[c]),
+                    bits(&together[c], ms[c]),
+                    "m = {ms:?}"
+                );
+            }
+        }
     }
 
     #[cfg(target_arch = "x86_64")]
