@@ -1694,14 +1694,12 @@ impl SweepPass<'_> {
         flags: &mut [u8],
         frames: &mut [CircumcentreFrame],
     ) -> bool {
-        // Each group's vertices go to the fans while its frames are in L1.
+        // Each group's vertices go to the fans from its registers.
         let four = |t, frames: &mut [_], flags: &mut [u8]| {
             for j in 0..4 {
                 self.prefetch_ahead(t + j);
             }
-            let any = wide::sweep_four(self, t, flags, frames);
-            self.scatter_vertices(t, frames);
-            any
+            wide::sweep_four(self, t, flags, frames)
         };
         let any = by_fours(start, frames, flags, four, |t| self.triangle(t));
         let rest = frames.len() / 4 * 4;
@@ -1718,10 +1716,9 @@ impl SweepPass<'_> {
             .zip(frames)
         {
             for (&slot, vertex) in slots.iter().zip(&frame.vertex_from) {
-                let slot = slot as usize;
                 // SAFETY: `slot_of_corner` is one to one, so each slot is
                 // written by one corner only.
-                unsafe { self.vertices.range(slot, slot + 1)[0] = *vertex };
+                unsafe { *self.vertices.item(slot as usize) = *vertex };
             }
         }
     }
@@ -1779,7 +1776,9 @@ mod wide {
     /// Triangles `t..t + 4` (`flags` and `frames` have four entries): as
     /// [`CircumcentreFrame::of`] and [`super::LiftedTriangle::contains_far_apex`],
     /// operation for operation; the few edges whose filter cannot decide go
-    /// to the exact predicate one by one. Returns the union of the flags.
+    /// to the exact predicate one by one. The circumcentres also go to the
+    /// fans' slots ([`SweepPass::scatter_vertices`]). Returns the union of
+    /// the flags.
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) fn sweep_four(
@@ -1808,12 +1807,24 @@ mod wide {
         let (ux, uy) = (mul(nx, inv_d), mul(ny, inv_d));
         let heads = transpose([ux, uy, sub(ux, bx), sub(uy, by)]);
         let tails = transpose([sub(ux, ex), sub(uy, ey), inv_d, _mm256_setzero_pd()]);
-        for ((frame, head), tail) in frames.iter_mut().zip(heads).zip(tails) {
+        let slots: &[[u32; 3]; 4] = pass.slot_of_corner[t..t + 4].try_into().unwrap();
+        for (((frame, head), tail), slots) in frames.iter_mut().zip(heads).zip(tails).zip(slots) {
             let record = frame.vertex_from.as_mut_ptr().cast::<f64>();
             // SAFETY: a frame is eight contiguous f64.
             unsafe {
                 _mm256_storeu_pd(record, head);
                 _mm256_storeu_pd(record.add(4), tail);
+            }
+            // The three vertices into their fan slots, from the registers.
+            let vertices = [
+                _mm256_castpd256_pd128(head),
+                _mm256_extractf128_pd::<1>(head),
+                _mm256_castpd256_pd128(tail),
+            ];
+            for (&slot, vertex) in slots.iter().zip(vertices) {
+                // SAFETY: `slot_of_corner` is one to one, so each slot is
+                // written by one corner only; the slot holds two f64.
+                unsafe { _mm_storeu_pd(pass.vertices.item(slot as usize).as_mut_ptr(), vertex) };
             }
         }
         let scale_x = add(mul(abs(ey), bb), mul(abs(by), ee));

@@ -171,6 +171,18 @@ impl<'a, T> DisjointSlices<'a, T> {
         self.ptr.wrapping_add(i)
     }
 
+    /// Item `i`.
+    ///
+    /// # Safety
+    /// No other live reference may point to it.
+    #[inline]
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn item(&self, i: usize) -> &mut T {
+        assert!(i < self.len, "index out of bounds");
+        // SAFETY: in bounds (checked) and unaliased (the caller's contract).
+        unsafe { &mut *self.ptr.add(i) }
+    }
+
     /// The sub-slice `begin..end`.
     ///
     /// # Safety
