@@ -13,8 +13,6 @@
 //! internal cell order. Cells are stored internally in Hilbert-curve order for
 //! memory locality; every input and output uses the caller's order.
 
-use std::sync::atomic::{AtomicBool, Ordering};
-
 use rayon::prelude::*;
 use vmsoft_geometry::{
     hilbert_order, on_pool_worker, parallel, wide_lanes, PeriodicBox, PeriodicTriangulation,
@@ -418,15 +416,11 @@ impl Simulation {
         let order = &self.order;
         let forces = &self.forces;
         let wide = wide_lanes();
-        // Set by the integrators when a cell would move by more than
-        // `apply_displacement` allows: only then is the move scanned.
-        let too_far = AtomicBool::new(false);
-        let limit = self.max_displacement;
-        let check = |d: &[f64; 2]| {
-            if !(d[0].abs() <= limit && d[1].abs() <= limit) {
-                too_far.store(true, Ordering::Relaxed);
-            }
-        };
+        // The integrators run inside the update's candidate pass
+        // (`PeriodicTriangulation::displace_with`), which refuses a move of
+        // `max_displacement` or more before any cell moves.
+        let (tri, displacement) = (&mut self.tri, &mut self.displacement);
+        let (limit, images) = (self.max_displacement, &mut self.images[..]);
         // The normal pairs of cells `i..i + count` (count <= GROUP) for one
         // stream and step, eight Philox blocks at a time when it can.
         let noise = |stream: Stream, step: u64, i: usize, count: usize| {
@@ -440,7 +434,7 @@ impl Simulation {
             }
             xi
         };
-        match motion {
+        let moved = match motion {
             Motion::Thermal {
                 temperature,
                 integrator,
@@ -448,7 +442,7 @@ impl Simulation {
                 let amplitude = (2.0 * mu * temperature * dt).sqrt();
                 if integrator == Integrator::LeimkuhlerMatthews {
                     let cached = self.next_noise_step == Some(step);
-                    self.next_noise.resize(self.displacement.len(), [0.0; 2]);
+                    self.next_noise.resize(displacement.len(), [0.0; 2]);
                     let kernel = |i: usize, d: &mut [[f64; 2]], pending: &mut [[f64; 2]]| {
                         let now = if cached {
                             let mut now = [[0.0; 2]; GROUP];
@@ -465,11 +459,17 @@ impl Simulation {
                                 mu * f[0] * dt + amplitude * 0.5 * (now[j][0] + next[j][0]),
                                 mu * f[1] * dt + amplitude * 0.5 * (now[j][1] + next[j][1]),
                             ];
-                            check(&d[j]);
                         }
                     };
-                    for_each_group(&mut self.displacement, &mut self.next_noise, kernel);
                     self.next_noise_step = Some(step + 1);
+                    in_groups(
+                        tri,
+                        displacement,
+                        &mut self.next_noise,
+                        limit,
+                        images,
+                        kernel,
+                    )
                 } else {
                     let kernel = |i: usize, d: &mut [[f64; 2]], _: &mut [()]| {
                         let xi = noise(Stream::Translation, step, i, d.len());
@@ -479,12 +479,11 @@ impl Simulation {
                                 mu * f[0] * dt + amplitude * xi[j][0],
                                 mu * f[1] * dt + amplitude * xi[j][1],
                             ];
-                            check(&d[j]);
                         }
                     };
                     // No second array: a slice of `()` costs no memory.
-                    let mut nothing = vec![(); self.displacement.len()];
-                    for_each_group(&mut self.displacement, &mut nothing, kernel);
+                    let mut nothing = vec![(); displacement.len()];
+                    in_groups(tri, displacement, &mut nothing, limit, images, kernel)
                 }
             }
             Motion::Active {
@@ -511,14 +510,29 @@ impl Simulation {
                             step_vec[1] += amplitude * xi[j][1];
                         }
                         d[j] = step_vec;
-                        check(&d[j]);
                         theta[j] += rotation * turn[j][0];
                     }
                 };
-                for_each_group(&mut self.displacement, &mut self.angles, kernel);
+                in_groups(tri, displacement, &mut self.angles, limit, images, kernel)
             }
+        };
+        match moved {
+            Err(vmsoft_geometry::GeometryError::BadDisplacement { index, dx, dy }) => {
+                Err(self.too_far(index, [dx, dy]))
+            }
+            Err(e) => Err(remap_error(e, &self.order)),
+            Ok(_) => self.after_move(),
         }
-        self.move_cells(too_far.into_inner())
+    }
+
+    /// The error for cell (internal index) `i` moving by `d`, more than
+    /// `max_displacement`.
+    fn too_far(&self, i: usize, d: [f64; 2]) -> DynamicsError {
+        DynamicsError::BlowUp(format!(
+            "step {}: cell {} would move by ({:.3e}, {:.3e}), more than a quarter box; \
+             the time step or the temperature is far too large",
+            self.step, self.order[i], d[0], d[1]
+        ))
     }
 
     /// Refuse a step whose deterministic drift `mu F dt` exceeds one cell
@@ -558,15 +572,16 @@ impl Simulation {
             None
         };
         if let Some(i) = first {
-            let d = self.displacement[i];
-            return Err(DynamicsError::BlowUp(format!(
-                "step {}: cell {} would move by ({:.3e}, {:.3e}), more than a quarter box; \
-                 the time step or the temperature is far too large",
-                self.step, self.order[i], d[0], d[1]
-            )));
+            return Err(self.too_far(i, self.displacement[i]));
         }
         self.tri
             .displace(&self.displacement, Some(&mut self.images))?;
+        self.after_move()
+    }
+
+    /// Log the update's flips as T1 events, advance the step counter and
+    /// compute the new forces.
+    fn after_move(&mut self) -> Result<(), DynamicsError> {
         if self.log_t1 {
             let order = &self.order;
             let user = |c: u32| {
@@ -907,28 +922,26 @@ fn first_position<T: Sync, P: Fn(&T) -> bool + Sync + Send>(
 /// once ([`crate::rng::normal_pairs8`]).
 const GROUP: usize = 8;
 
-/// Run `kernel(i, &mut a[i..i + k], &mut b[i..i + k])` over groups of
-/// `k = GROUP` cells (fewer at the end), on rayon's pool when it pays. Each
-/// cell's result depends only on its own index, so any grouping and thread
-/// count give the same bits.
-fn for_each_group<A: Send, B: Send, F: Fn(usize, &mut [A], &mut [B]) + Sync + Send>(
-    a: &mut [A],
-    b: &mut [B],
+/// Move the cells by the integrator `kernel`, run inside the update's
+/// candidate pass ([`PeriodicTriangulation::displace_with`]):
+/// `kernel(i, &mut d[i..i + k], &mut b[i..i + k])` writes the moves of
+/// groups of `k = GROUP` cells (fewer at the end) and updates their entries
+/// of `companion`. Each cell's result depends only on its own index, so any
+/// grouping and thread count give the same bits.
+fn in_groups<B: Send, F: Fn(usize, &mut [[f64; 2]], &mut [B]) + Sync>(
+    tri: &mut PeriodicTriangulation,
+    displacement: &mut [[f64; 2]],
+    companion: &mut [B],
+    limit: f64,
+    images: &mut [[i32; 2]],
     kernel: F,
-) {
-    let groups = |start: usize, a: &mut [A], b: &mut [B]| {
+) -> Result<vmsoft_geometry::UpdateReport, vmsoft_geometry::GeometryError> {
+    let groups = |start: usize, a: &mut [[f64; 2]], b: &mut [B]| {
         for (g, (a, b)) in a.chunks_mut(GROUP).zip(b.chunks_mut(GROUP)).enumerate() {
             kernel(start + GROUP * g, a, b);
         }
     };
-    if parallel(a.len()) {
-        a.par_chunks_mut(PARALLEL_GRAIN)
-            .zip(b.par_chunks_mut(PARALLEL_GRAIN))
-            .enumerate()
-            .for_each(|(c, (a, b))| groups(c * PARALLEL_GRAIN, a, b));
-    } else {
-        groups(0, a, b);
-    }
+    tri.displace_with(displacement, companion, limit, groups, Some(images))
 }
 
 /// Translate internal cell indices in a geometry error back to the caller's.

@@ -908,30 +908,112 @@ impl PeriodicTriangulation {
     pub fn displace(
         &mut self,
         displacements: &[[f64; 2]],
+        image_shifts: Option<&mut [[i32; 2]]>,
+    ) -> Result<UpdateReport, GeometryError> {
+        self.check_lengths(displacements.len(), image_shifts.as_deref())?;
+        let max_step = self.max_step();
+        // The first round reads the caller's moves directly; `remaining` holds
+        // what is left of them from the first commit (or inversion) on.
+        let fine = self.fill_candidate(Some(displacements), Some(max_step));
+        self.settle(displacements, fine, max_step, image_shifts)
+    }
+
+    /// [`Self::displace`], the moves being written by `moves` as the
+    /// candidate positions are formed: `moves(start, chunk, state)` fills
+    /// `chunk`, the moves of points `start..start + chunk.len()`, of
+    /// `displacements`, and may update their entries `state` of
+    /// `companion` (per-point state of the caller's, such as orientations).
+    /// It runs on rayon's pool, in chunks whose starts are multiples of 8,
+    /// when the system is large enough. One pass over the points instead
+    /// of two, each chunk read back while it is in cache.
+    ///
+    /// A move of `max_move` or more in a coordinate (or not finite) is
+    /// refused as [`GeometryError::BadDisplacement`] before any point
+    /// moves; `max_move` is capped at half the shorter box side.
+    pub fn displace_with<B: Send, M: Fn(usize, &mut [[f64; 2]], &mut [B]) + Sync>(
+        &mut self,
+        displacements: &mut [[f64; 2]],
+        companion: &mut [B],
+        max_move: f64,
+        moves: M,
+        image_shifts: Option<&mut [[i32; 2]]>,
+    ) -> Result<UpdateReport, GeometryError> {
+        self.check_lengths(displacements.len(), image_shifts.as_deref())?;
+        self.check_lengths(companion.len(), None)?;
+        let limit = self.max_step().min(max_move);
+        let b = self.periodic_box;
+        let n = self.positions.len();
+        self.candidate.resize(n, [0.0; 2]);
+        let positions = &self.positions;
+        let fill =
+            |start: usize, (moved, state): (&mut [[f64; 2]], &mut [B]), candidate: &mut [_]| {
+                moves(start, moved, state);
+                let end = start + candidate.len();
+                let mut fine = true;
+                for ((c, p), d) in candidate
+                    .iter_mut()
+                    .zip(&positions[start..end])
+                    .zip(&*moved)
+                {
+                    fine &= d[0].abs() < limit && d[1].abs() < limit;
+                    *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
+                }
+                fine
+            };
+        let fine = if parallel(n) {
+            displacements
+                .par_chunks_mut(PARALLEL_GRAIN)
+                .zip(companion.par_chunks_mut(PARALLEL_GRAIN))
+                .zip(self.candidate.par_chunks_mut(PARALLEL_GRAIN))
+                .enumerate()
+                .map(|(k, (moved, candidate))| fill(k * PARALLEL_GRAIN, moved, candidate))
+                .reduce(|| true, |a, b| a & b)
+        } else {
+            fill(0, (&mut *displacements, companion), &mut self.candidate)
+        };
+        self.settle(displacements, fine, limit, image_shifts)
+    }
+
+    /// An error unless there are `moves` displacements and, if given, as
+    /// many image shifts as points.
+    fn check_lengths(
+        &self,
+        moves: usize,
+        image_shifts: Option<&[[i32; 2]]>,
+    ) -> Result<(), GeometryError> {
+        let n = self.positions.len();
+        for got in [Some(moves), image_shifts.map(<[_]>::len)]
+            .into_iter()
+            .flatten()
+        {
+            if got != n {
+                return Err(GeometryError::LengthMismatch { expected: n, got });
+            }
+        }
+        Ok(())
+    }
+
+    /// The largest move a point may make in one update, in each
+    /// coordinate (exclusive): half the shorter box side.
+    fn max_step(&self) -> f64 {
+        0.5 * self.periodic_box.lx().min(self.periodic_box.ly())
+    }
+
+    /// The rest of an update whose candidate positions are filled: `fine`
+    /// says whether every move passed the check against `limit` (else the
+    /// first that did not is named in the error, and nothing moves).
+    fn settle(
+        &mut self,
+        displacements: &[[f64; 2]],
+        fine: bool,
+        limit: f64,
         mut image_shifts: Option<&mut [[i32; 2]]>,
     ) -> Result<UpdateReport, GeometryError> {
         let n = self.positions.len();
-        if displacements.len() != n {
-            return Err(GeometryError::LengthMismatch {
-                expected: n,
-                got: displacements.len(),
-            });
-        }
-        if let Some(shifts) = image_shifts.as_deref() {
-            if shifts.len() != n {
-                return Err(GeometryError::LengthMismatch {
-                    expected: n,
-                    got: shifts.len(),
-                });
-            }
-        }
-        let max_step = 0.5 * self.periodic_box.lx().min(self.periodic_box.ly());
-        // The first round reads the caller's moves directly; `remaining` holds
-        // what is left of them from the first commit (or inversion) on.
-        if !self.fill_candidate(Some(displacements), Some(max_step)) {
+        if !fine {
             let Some(index) = displacements
                 .iter()
-                .position(|d| !(d[0].abs() < max_step && d[1].abs() < max_step))
+                .position(|d| !(d[0].abs() < limit && d[1].abs() < limit))
             else {
                 return Err(GeometryError::Internal(
                     "the candidate pass refused a move that the scan finds valid".into(),

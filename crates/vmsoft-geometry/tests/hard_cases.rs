@@ -428,3 +428,79 @@ fn a_build_numbers_triangles_by_their_highest_cell_along_the_curve() {
     );
     tri.validate().unwrap();
 }
+
+#[test]
+fn moves_written_in_the_candidate_pass_equal_moves_given() {
+    // 9000 points so that the parallel pass, in chunks, runs too.
+    for n in [300, 9000] {
+        let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+        let p = random_points(n, &b, 31);
+        let (mut given, mut written) = (
+            PeriodicTriangulation::new(&p, b).unwrap(),
+            PeriodicTriangulation::new(&p, b).unwrap(),
+        );
+        let mut rng = rand::rngs::StdRng::seed_from_u64(32);
+        let (mut images_given, mut images_written) = (vec![[0; 2]; n], vec![[0; 2]; n]);
+        for step in 0..40 {
+            let d: Vec<[f64; 2]> = (0..n)
+                .map(|_| {
+                    [
+                        0.3 * (rng.random::<f64>() - 0.5),
+                        0.3 * (rng.random::<f64>() - 0.5),
+                    ]
+                })
+                .collect();
+            let report = given.displace(&d, Some(&mut images_given)).unwrap();
+            let (mut moves, mut calls) = (vec![[f64::NAN; 2]; n], vec![0u32; n]);
+            let write = |start: usize, chunk: &mut [[f64; 2]], seen: &mut [u32]| {
+                assert_eq!(start % 8, 0, "a chunk starts at {start}");
+                chunk.copy_from_slice(&d[start..start + chunk.len()]);
+                seen.iter_mut().for_each(|c| *c += 1);
+            };
+            let limit = f64::INFINITY;
+            let again = written
+                .displace_with(
+                    &mut moves,
+                    &mut calls,
+                    limit,
+                    write,
+                    Some(&mut images_written),
+                )
+                .unwrap();
+            assert!(
+                calls.iter().all(|&c| c == 1),
+                "a point's move was written twice"
+            );
+            assert_eq!(moves, d);
+            assert_eq!((report.flips, report.rebuilt), (again.flips, again.rebuilt));
+            assert_eq!(
+                given.positions(),
+                written.positions(),
+                "n = {n}, step {step}"
+            );
+            assert_eq!(images_given, images_written);
+            assert_eq!(given.triangles(), written.triangles());
+            written.validate().unwrap();
+        }
+        // A move at the caller's limit is refused before anything moves.
+        let before = written.positions().to_vec();
+        let mut moves = vec![[0.0; 2]; n];
+        let write = |start: usize, chunk: &mut [[f64; 2]], _: &mut [()]| {
+            for (k, m) in chunk.iter_mut().enumerate() {
+                *m = if start + k == n / 2 {
+                    [0.0, -0.25]
+                } else {
+                    [0.01, 0.0]
+                };
+            }
+        };
+        match written.displace_with(&mut moves, &mut vec![(); n], 0.25, write, None) {
+            Err(GeometryError::BadDisplacement { index, dx, dy }) => {
+                assert_eq!((index, dx, dy), (n / 2, 0.0, -0.25));
+            }
+            other => panic!("expected a refusal, got {other:?}"),
+        }
+        assert_eq!(written.positions(), &before[..]);
+        written.validate().unwrap();
+    }
+}
