@@ -132,10 +132,12 @@ impl VoronoiModel {
     /// `forces` must have one entry per cell. Returns the energy.
     ///
     /// Three passes over the circumcentres that the triangulation keeps
-    /// ([`PeriodicTriangulation::circumcentre_frames`]), each a map (so the
-    /// result is the same for any thread count): per cell, its polygon's area,
-    /// perimeter, energy and `dE/dh` at each vertex; per triangle, the
-    /// Jacobian pull-back onto its corners; then a gather per cell.
+    /// ([`PeriodicTriangulation::circumcentre_frames`], and per fan slot
+    /// [`CellFans::vertices`]), each a map (so the result is the same for
+    /// any thread count): per cell, its polygon's area, perimeter, energy
+    /// and `dE/dh` at each vertex, into its fan slots; per triangle, the
+    /// Jacobian pull-back onto its corners, written over their slots; then
+    /// per cell the sum of its row of slots.
     pub fn compute(
         &self,
         tri: &PeriodicTriangulation,
