@@ -213,11 +213,13 @@ pub fn normal_pairs8(
         [cells[4], cells[5], cells[6], cells[7]],
     ];
     #[cfg(target_arch = "x86_64")]
-    if wide {
-        // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
-        let [a, b] = unsafe { normal_pairs_avx2(seed, stream, step, halves) };
-        return std::array::from_fn(|j| if j < 4 { a[j] } else { b[j - 4] });
-    }
+    // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
+    let [a, b] = if wide {
+        unsafe { normal_pairs_avx2(seed, stream, step, halves) }
+    } else {
+        halves.map(|cells| normal_pairs(seed, stream, step, cells, wide))
+    };
+    #[cfg(not(target_arch = "x86_64"))]
     let [a, b] = halves.map(|cells| normal_pairs(seed, stream, step, cells, wide));
     std::array::from_fn(|j| if j < 4 { a[j] } else { b[j - 4] })
 }

@@ -111,6 +111,25 @@ pub struct CellFans {
 /// in all).
 const FAN_HEADROOM: u32 = 2;
 
+/// `candidate = snap(position + move)` for one chunk of points; whether
+/// every move is below `limit` in each coordinate (a non-finite one is not).
+/// A plain loop over slices, so that it inlines into each pass's chunks.
+#[inline(always)]
+fn candidates_of(
+    b: &PeriodicBox,
+    positions: &[[f64; 2]],
+    moves: &[[f64; 2]],
+    candidate: &mut [[f64; 2]],
+    limit: f64,
+) -> bool {
+    let mut fine = true;
+    for ((c, p), d) in candidate.iter_mut().zip(positions).zip(moves) {
+        fine &= d[0].abs() < limit && d[1].abs() < limit;
+        *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
+    }
+    fine
+}
+
 /// The slots a row of `len` corners gets when it is laid out.
 fn row_capacity(len: u32) -> u32 {
     (len + FAN_HEADROOM).max(CellFans::MIN_CAPACITY)
@@ -949,16 +968,7 @@ impl PeriodicTriangulation {
             |start: usize, (moved, state): (&mut [[f64; 2]], &mut [B]), candidate: &mut [_]| {
                 moves(start, moved, state);
                 let end = start + candidate.len();
-                let mut fine = true;
-                for ((c, p), d) in candidate
-                    .iter_mut()
-                    .zip(&positions[start..end])
-                    .zip(&*moved)
-                {
-                    fine &= d[0].abs() < limit && d[1].abs() < limit;
-                    *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
-                }
-                fine
+                candidates_of(&b, &positions[start..end], moved, candidate, limit)
             };
         let fine = if parallel(n) {
             displacements
@@ -1143,16 +1153,8 @@ impl PeriodicTriangulation {
         // One call per chunk, so the loop inlines (a closure per cell did not).
         let fill = |start: usize, candidate: &mut [[f64; 2]]| {
             let end = start + candidate.len();
-            let mut fine = true;
-            for ((c, p), d) in candidate
-                .iter_mut()
-                .zip(&positions[start..end])
-                .zip(&moves[start..end])
-            {
-                fine &= d[0].abs() < limit && d[1].abs() < limit;
-                *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
-            }
-            fine
+            let (positions, moves) = (&positions[start..end], &moves[start..end]);
+            candidates_of(&b, positions, moves, candidate, limit)
         };
         let too_large = if parallel(n) {
             !self
