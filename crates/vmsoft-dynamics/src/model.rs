@@ -131,13 +131,13 @@ impl VoronoiModel {
     /// Energy and forces `F_i = -dE/dr_i` of the current triangulation;
     /// `forces` must have one entry per cell. Returns the energy.
     ///
-    /// Three passes over the circumcentres that the triangulation keeps
-    /// ([`PeriodicTriangulation::circumcentre_frames`], and per fan slot
-    /// [`CellFans::vertices`]), each a map (so the result is the same for
-    /// any thread count): per cell, its polygon's area, perimeter, energy
-    /// and `dE/dh` at each vertex, into its fan slots; per triangle, the
-    /// Jacobian pull-back onto its corners, written over their slots; then
-    /// per cell the sum of its row of slots.
+    /// Three passes, each a map (so the result is the same for any thread
+    /// count): per cell, from the Voronoi vertices that the triangulation
+    /// keeps per fan slot ([`CellFans::vertices`]), its polygon's area,
+    /// perimeter, energy and `dE/dh` at each vertex, into its fan slots; per
+    /// triangle, from its corner coordinates, the Jacobian pull-back onto
+    /// its corners, written over their slots; then per cell the sum of its
+    /// row of slots.
     pub fn compute(
         &self,
         tri: &PeriodicTriangulation,
@@ -186,12 +186,10 @@ impl VoronoiModel {
         {
             let pass = PolygonPass {
                 fans,
-                frames: tri.circumcentre_frames(),
                 gradient: DisjointSlices::new(&mut ws.vertex_gradient),
                 areas: DisjointSlices::new(&mut ws.areas),
                 perimeters: DisjointSlices::new(&mut ws.perimeters),
                 model: self,
-                prefetching,
             };
             let build = KernelBuild::detect();
             for_each_chunk(
@@ -210,7 +208,7 @@ impl VoronoiModel {
             let pass = PullbackPass {
                 slot_of_corner: &fans.slot_of_corner,
                 slot_values: DisjointSlices::new(&mut ws.vertex_gradient),
-                frames: tri.circumcentre_frames(),
+                coords: tri.triangle_coordinates(),
                 prefetching,
             };
             let wide = wide_lanes();
@@ -286,10 +284,6 @@ fn for_each_chunk<T: Send, F: Fn(usize, &mut [T]) + Sync + Send>(
     }
 }
 
-/// How far ahead (in cells) the per-cell passes prefetch the records they
-/// will gather.
-const PREFETCH_CELLS: usize = 8;
-
 /// How far ahead (in triangles) the per-triangle pass prefetches.
 const PREFETCH_TRIANGLES: usize = 16;
 
@@ -300,12 +294,10 @@ const POLYGON_CHUNK: usize = 128;
 /// `dE/dh` at each vertex (in its fan slots).
 struct PolygonPass<'a> {
     fans: &'a CellFans,
-    frames: &'a [CircumcentreFrame],
     gradient: DisjointSlices<'a, [f64; 2]>,
     areas: DisjointSlices<'a, f64>,
     perimeters: DisjointSlices<'a, f64>,
     model: &'a VoronoiModel,
-    prefetching: bool,
 }
 
 /// The `WIDTH` parameter of [`PolygonPass::cell`]: lanes per register of
@@ -425,23 +417,13 @@ impl PolygonPass<'_> {
 
     #[inline(always)]
     fn cell<const WIDTH: usize>(&self, i: usize) -> f64 {
-        let (fans, frames) = (self.fans, self.frames);
-        let n = fans.len.len();
-        // The four-lane build reads the fans' own vertex copies, row after
-        // row, which the hardware prefetches; the others gather frames.
-        if self.prefetching && WIDTH != 4 && i + PREFETCH_CELLS < n {
-            for &packed in &fans.corners[fans.row(i + PREFETCH_CELLS)] {
-                let (t, _) = PeriodicTriangulation::unpack_corner(packed);
-                prefetch(frames.as_ptr().wrapping_add(t));
-            }
-        }
+        // Every build reads the fans' own vertex copies, row after row,
+        // which the hardware prefetches.
+        let fans = self.fans;
         let row = fans.row(i);
         let (begin, end) = (row.start, row.end);
-        let corners = &fans.corners[begin..end];
-        let vertex = |s: usize| {
-            let (t, k) = PeriodicTriangulation::unpack_corner(corners[s]);
-            frames[t].vertex_from[k]
-        };
+        let vertices = &fans.vertices[begin..end];
+        let vertex = |s: usize| vertices[s];
         // The wide kernels store whole groups of eight slots, so they get
         // every slot the row owns ([`CellFans::MIN_CAPACITY`] or more).
         let owned = begin + fans.capacity[i] as usize;
@@ -454,16 +436,14 @@ impl PolygonPass<'_> {
             )
         };
         let cell = self.targets(i);
-        let m = corners.len();
+        let m = vertices.len();
         if m <= LANES {
             #[cfg(target_arch = "x86_64")]
             match WIDTH {
                 // SAFETY: only `cells_avx512` runs with width 8.
                 8 => {
                     return unsafe {
-                        wide::polygon_gradient_avx512(
-                            corners, frames, cell, row_slots, area, perimeter,
-                        )
+                        wide::polygon_gradient_avx512(vertices, cell, row_slots, area, perimeter)
                     }
                 }
                 // SAFETY: only `cells_avx2` runs with width 4.
@@ -507,7 +487,11 @@ struct PullbackPass<'a> {
     /// Read and written only at the slots of each triangle's own corners:
     /// `slot_of_corner` is one to one, so no two triangles touch a slot.
     slot_values: DisjointSlices<'a, [f64; 2]>,
-    frames: &'a [CircumcentreFrame],
+    /// Each triangle's corner coordinates, from which its circumcentre is
+    /// recomputed ([`CircumcentreFrame::from_corners`], the same bits as the
+    /// sweep's): cheaper than storing 64 bytes per triangle in the sweep and
+    /// reading them back here, at every size measured.
+    coords: &'a [[[f64; 2]; 3]],
     prefetching: bool,
 }
 
@@ -588,7 +572,7 @@ impl PullbackPass<'_> {
         // SAFETY: `t`'s own slots.
         let [g0, g1, g2] = self.slot_of_corner[t].map(|slot| unsafe { *self.slot(slot) });
         let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
-        let frame = &self.frames[t];
+        let frame = CircumcentreFrame::from_corners(&self.coords[t]);
         let [u, from_b, from_c, _] = frame.vertex_from;
         let b = [u[0] - from_b[0], u[1] - from_b[1]];
         let c = [u[0] - from_c[0], u[1] - from_c[1]];
@@ -698,10 +682,12 @@ fn polygon_gradient_lanes(
 mod wide {
     use std::arch::x86_64::*;
 
-    use vmsoft_geometry::lanes::avx2::{lanes_of, pair, store_records};
+    use vmsoft_geometry::lanes::avx2::{
+        circumcentres, lanes_of, pair, store_records, Circumcentres,
+    };
     use vmsoft_geometry::lanes::avx512;
 
-    use super::{CellTargets, CircumcentreFrame, PeriodicTriangulation, PullbackPass, LANES};
+    use super::{CellTargets, PullbackPass, LANES};
 
     /// `[a1, a2, a3, b0]`: the lanes one entry further along the ring.
     #[inline]
@@ -757,18 +743,14 @@ mod wide {
         )
     }
 
-    /// The polygon's vertices for the AVX-512 build, gathered through its
-    /// corners: vertex `s` (corner `corners[s]`'s entry of `frames`) as
-    /// register `s`; registers past the polygon repeat its last vertex. All
-    /// eight are loaded whatever `m`, so no branch depends on it.
+    /// The polygon's vertices for the AVX-512 build: vertex `s` as register
+    /// `s`; registers past the polygon repeat its last vertex. All eight
+    /// are loaded whatever `m`, so no branch depends on it.
     #[inline]
     #[target_feature(enable = "avx2")]
-    fn vertex_pairs(corners: &[u32], frames: &[CircumcentreFrame]) -> [__m128d; LANES] {
-        let last = corners.len() - 1;
-        std::array::from_fn(|s| {
-            let (t, k) = PeriodicTriangulation::unpack_corner(corners[s.min(last)]);
-            pair(&frames[t].vertex_from[k])
-        })
+    fn vertex_pairs(vertices: &[[f64; 2]]) -> [__m128d; LANES] {
+        let last = vertices.len() - 1;
+        std::array::from_fn(|s| pair(&vertices[s.min(last)]))
     }
 
     /// Per vertex count `m` (row `m - 1`), all ones in the lanes from `m` on:
@@ -979,16 +961,15 @@ mod wide {
     #[inline]
     #[target_feature(enable = "avx512f,avx2")]
     pub(super) fn polygon_gradient_avx512(
-        corners: &[u32],
-        frames: &[CircumcentreFrame],
+        vertices: &[[f64; 2]],
         cell: CellTargets,
         g: &mut [[f64; 2]],
         area: &mut f64,
         perimeter: &mut f64,
     ) -> f64 {
-        let m = corners.len();
+        let m = vertices.len();
         assert!((1..=LANES).contains(&m) && g.len() >= m);
-        let pairs = vertex_pairs(corners, frames);
+        let pairs = vertex_pairs(vertices);
         let (x, y) = avx512::lanes_of(pairs);
         // SAFETY: each row of the table is eight contiguous i64.
         let index = |k: usize| unsafe { _mm512_loadu_si512(AROUND[m - 1][k].as_ptr().cast()) };
@@ -1057,24 +1038,26 @@ mod wide {
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) fn pullback_four(pass: &PullbackPass<'_>, t: usize) {
-        let frames = &pass.frames[t..t + 4];
+        let coords: &[[[f64; 2]; 3]; 4] = pass.coords[t..t + 4].try_into().unwrap();
         let slots: [[u32; 3]; 4] = pass.slot_of_corner[t..t + 4].try_into().unwrap();
         // SAFETY: the four triangles' own slots.
         let corner = |k: usize| lanes_of(slots.map(|s| pair(unsafe { pass.slot(s[k]) })));
         let ((g0x, g0y), (g1x, g1y), (g2x, g2y)) = (corner(0), corner(1), corner(2));
         let gx = _mm256_add_pd(_mm256_add_pd(g0x, g1x), g2x);
         let gy = _mm256_add_pd(_mm256_add_pd(g0y, g1y), g2y);
-        let from = |k: usize| lanes_of([0, 1, 2, 3].map(|j| pair(&frames[j].vertex_from[k])));
-        let ((ux, uy), (fbx, fby), (fcx, fcy)) = (from(0), from(1), from(2));
-        let inv_d = _mm256_set_pd(
-            frames[3].inverse_denominator(),
-            frames[2].inverse_denominator(),
-            frames[1].inverse_denominator(),
-            frames[0].inverse_denominator(),
-        );
+        let Circumcentres {
+            b: (bx, by),
+            e: (ex, ey),
+            inv_d,
+            u: (ux, uy),
+            ..
+        } = circumcentres(coords);
         let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
-        let (bx, by) = (sub(ux, fbx), sub(uy, fby));
-        let (cx, cy) = (sub(ux, fcx), sub(uy, fcy));
+        // `b` and `c` as the portable kernel has them, from the frame's
+        // `u - b` and `u - c`: rounded twice, to keep the bits of every run
+        // made since the frames were stored.
+        let (bx, by) = (sub(ux, sub(ux, bx)), sub(uy, sub(uy, by)));
+        let (cx, cy) = (sub(ux, sub(ux, ex)), sub(uy, sub(uy, ey)));
         // As in `circumcentre_pullback`, operation for operation.
         let bb = add(mul(bx, bx), mul(by, by));
         let cc = add(mul(cx, cx), mul(cy, cy));
@@ -1391,18 +1374,9 @@ mod tests {
             eprintln!("no AVX-512 on this CPU: nothing to compare");
             return;
         }
-        // Vertex s is corner s % 3 of triangle s / 3.
         let kernel = |w: &[[f64; 2]], cell, g: &mut [[f64; 2]], area: &mut _, perimeter: &mut _| {
-            let m = w.len();
-            let mut frames = vec![CircumcentreFrame::default(); m.div_ceil(3)];
-            let corners: Vec<u32> = (0..m)
-                .map(|s| {
-                    frames[s / 3].vertex_from[s % 3] = w[s];
-                    (((s / 3) << 2) | (s % 3)) as u32
-                })
-                .collect();
             // SAFETY: the CPU has AVX-512F (checked above).
-            unsafe { wide::polygon_gradient_avx512(&corners, &frames, cell, g, area, perimeter) }
+            unsafe { wide::polygon_gradient_avx512(w, cell, g, area, perimeter) }
         };
         wide_polygons_match_the_portable_kernel(&kernel, |m| vec![m, m.max(LANES)]);
     }
@@ -1453,24 +1427,17 @@ mod tests {
         // of 2^-51) would be exact in any order.
         let mut value = || (4.0 * rng.random::<f64>() - 2.0) / 3.0;
         // 4003 triangles: groups of four and a remainder of three.
-        let frames: Vec<CircumcentreFrame> = (0..4003)
-            .map(|_| CircumcentreFrame {
-                vertex_from: [
-                    [value(), value()],
-                    [value(), value()],
-                    [value(), value()],
-                    [value(), 0.0],
-                ],
-            })
+        let coords: Vec<[[f64; 2]; 3]> = (0..4003)
+            .map(|_| [[value(), value()], [value(), value()], [value(), value()]])
             .collect();
         // Corners in shuffled slots, one each, with unused slots between.
-        let slots = 3 * frames.len() + 500;
+        let slots = 3 * coords.len() + 500;
         let vertex_gradient: Vec<[f64; 2]> = (0..slots).map(|_| [value(), value()]).collect();
         let mut order: Vec<u32> = (0..slots as u32).collect();
         order.shuffle(&mut rand::rngs::StdRng::seed_from_u64(13));
         let slot_of_corner: Vec<[u32; 3]> = order
             .chunks_exact(3)
-            .take(frames.len())
+            .take(coords.len())
             .map(|c| [c[0], c[1], c[2]])
             .collect();
         // Each triangle's corner gradients from the untouched dE/dh.
@@ -1479,21 +1446,21 @@ mod tests {
             let pass = PullbackPass {
                 slot_of_corner: &slot_of_corner,
                 slot_values: DisjointSlices::new(&mut scratch),
-                frames: &frames,
+                coords: &coords,
                 prefetching: true,
             };
-            (0..frames.len()).map(|t| pass.triangle(t)).collect()
+            (0..coords.len()).map(|t| pass.triangle(t)).collect()
         };
         let run = |wide: bool| {
             let mut values = vertex_gradient.clone();
             let pass = PullbackPass {
                 slot_of_corner: &slot_of_corner,
                 slot_values: DisjointSlices::new(&mut values),
-                frames: &frames,
+                coords: &coords,
                 prefetching: true,
             };
-            for start in (0..frames.len()).step_by(PULLBACK_CHUNK) {
-                pass.run(start, (start + PULLBACK_CHUNK).min(frames.len()), wide);
+            for start in (0..coords.len()).step_by(PULLBACK_CHUNK) {
+                pass.run(start, (start + PULLBACK_CHUNK).min(coords.len()), wide);
             }
             values
         };

@@ -152,6 +152,67 @@ pub mod avx2 {
         }
     }
 
+    /// Four triangles' circumcentres and the products on the way, lane `j`
+    /// for triangle `j`, as [`crate::CircumcentreFrame`] computes one,
+    /// operation for operation (so the same bits): with corner 0 at the
+    /// origin, `b` and `e` the other two corners,
+    /// `u = N / (2 Dh)`, `N = (e_y |b|^2 - b_y |e|^2, b_x |e|^2 - e_x |b|^2)`,
+    /// `Dh = b_x e_y - b_y e_x`.
+    #[derive(Clone, Copy)]
+    pub struct Circumcentres {
+        /// Corners 0, 1 and 2, `(x, y)` each.
+        pub corners: [(__m256d, __m256d); 3],
+        /// Corner 1 minus corner 0.
+        pub b: (__m256d, __m256d),
+        /// Corner 2 minus corner 0.
+        pub e: (__m256d, __m256d),
+        /// `|b|^2`.
+        pub bb: __m256d,
+        /// `|e|^2`.
+        pub ee: __m256d,
+        /// `Dh = b_x e_y - b_y e_x`.
+        pub half_det: __m256d,
+        /// `1/D = 0.5 / Dh`.
+        pub inv_d: __m256d,
+        /// `N`.
+        pub numerator: (__m256d, __m256d),
+        /// `u = N (1/D)`, relative to corner 0.
+        pub u: (__m256d, __m256d),
+    }
+
+    /// [`Circumcentres`] of the four triangles with corner coordinates
+    /// `coords`.
+    ///
+    /// # Safety
+    /// Only on a CPU with AVX2 ([`super::wide_lanes`]).
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    pub fn circumcentres(coords: &[[[f64; 2]; 3]; 4]) -> Circumcentres {
+        let [a, b, c, d] = coords;
+        let corners =
+            [0, 1, 2].map(|k| lanes_of([pair(&a[k]), pair(&b[k]), pair(&c[k]), pair(&d[k])]));
+        let [(c0x, c0y), (c1x, c1y), (c2x, c2y)] = corners;
+        let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
+        let (bx, by) = (sub(c1x, c0x), sub(c1y, c0y));
+        let (ex, ey) = (sub(c2x, c0x), sub(c2y, c0y));
+        let bb = add(mul(bx, bx), mul(by, by));
+        let ee = add(mul(ex, ex), mul(ey, ey));
+        let half_det = sub(mul(bx, ey), mul(by, ex));
+        let inv_d = _mm256_div_pd(_mm256_set1_pd(0.5), half_det);
+        let (nx, ny) = (sub(mul(ey, bb), mul(by, ee)), sub(mul(bx, ee), mul(ex, bb)));
+        Circumcentres {
+            corners,
+            b: (bx, by),
+            e: (ex, ey),
+            bb,
+            ee,
+            half_det,
+            inv_d,
+            numerator: (nx, ny),
+            u: (mul(nx, inv_d), mul(ny, inv_d)),
+        }
+    }
+
     /// `|v|` in every lane (the sign bit cleared, as `f64::abs`).
     ///
     /// # Safety

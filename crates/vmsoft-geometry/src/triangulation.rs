@@ -136,11 +136,12 @@ fn row_capacity(len: u32) -> u32 {
 }
 
 /// Each slot's Voronoi vertex ([`CellFans::vertices`]) for the corners
-/// `row` of one fan row, from their triangles' `frames`.
-fn copy_row_vertices(row: &[u32], frames: &[CircumcentreFrame], vertices: &mut [[f64; 2]]) {
+/// `row` of one fan row, from their triangles' corner coordinates `coords`
+/// (the frame of [`CircumcentreFrame::of`], the same bits as the sweep's).
+fn copy_row_vertices(row: &[u32], coords: &[[[f64; 2]; 3]], vertices: &mut [[f64; 2]]) {
     for (&packed, vertex) in row.iter().zip(vertices) {
         let (t, k) = unpack(packed);
-        *vertex = frames[t as usize].vertex_from[k];
+        *vertex = CircumcentreFrame::of(&coords[t as usize]).0.vertex_from[k];
     }
 }
 
@@ -228,10 +229,6 @@ pub struct PeriodicTriangulation {
     // refreshed with every move and flip, so predicates and circumcentres never
     // gather positions again.
     coords: Vec<[[f64; 2]; 3]>,
-    // The circumcentre of every triangle as its three corners see it, kept
-    // in step with `coords` (computed by the Delaunay sweep of each update,
-    // which needs the same products, and by every flip and rebuild).
-    frames: Vec<CircumcentreFrame>,
     adjacency: Vec<[u32; 3]>,
     vertex_corner: Vec<u32>,
     fans: CellFans,
@@ -322,7 +319,6 @@ impl PeriodicTriangulation {
             triangles: Vec::new(),
             offsets: Vec::new(),
             coords: Vec::new(),
-            frames: Vec::new(),
             adjacency: Vec::new(),
             vertex_corner: Vec::new(),
             fans: CellFans::default(),
@@ -405,11 +401,16 @@ impl PeriodicTriangulation {
         &self.coords
     }
 
-    /// The Voronoi vertex of every triangle (its circumcentre) relative to
-    /// each of its corners, for the current positions.
+    /// The Voronoi vertex of triangle `t` (its circumcentre) relative to
+    /// each of its corners, for the current positions: computed from its
+    /// corner coordinates ([`Self::triangle_coordinates`]) with the same
+    /// operations as the update's sweep, so the same bits as the fans'
+    /// vertices ([`CellFans::vertices`]). Not stored: at N = 2^20 the
+    /// 64-byte record per triangle, written by the sweep and read back by
+    /// the force pass, was about a seventh of a step's memory traffic.
     #[inline]
-    pub fn circumcentre_frames(&self) -> &[CircumcentreFrame] {
-        &self.frames
+    pub fn circumcentre_frame(&self, t: usize) -> CircumcentreFrame {
+        CircumcentreFrame::of(&self.coords[t]).0
     }
 
     /// Position of corner `k` of triangle `t` in the triangle's frame.
@@ -755,7 +756,7 @@ impl PeriodicTriangulation {
         let corners = DisjointSlices::new(&mut fans.corners);
         let cells = DisjointSlices::new(&mut fans.cell_of_slot);
         let vertices = DisjointSlices::new(&mut fans.vertices);
-        let frames = &self.frames;
+        let coords = &self.coords;
         let walk = |i: usize| -> Result<(), GeometryError> {
             let begin = start[i] as usize;
             let end = begin + capacity[i] as usize;
@@ -770,7 +771,7 @@ impl PeriodicTriangulation {
             owner.fill(i as u32);
             match walk_fan(vertex_corner[i], adjacency, row) {
                 Some(found) if found == len[i] as usize => {
-                    copy_row_vertices(&row[..found], frames, vertices);
+                    copy_row_vertices(&row[..found], coords, vertices);
                     Ok(())
                 }
                 Some(_) => Err(GeometryError::Internal(format!(
@@ -846,7 +847,7 @@ impl PeriodicTriangulation {
             let used = begin..begin + found;
             copy_row_vertices(
                 &fans.corners[used.clone()],
-                &self.frames,
+                &self.coords,
                 &mut fans.vertices[used],
             );
         }
@@ -898,7 +899,7 @@ impl PeriodicTriangulation {
         let used = begin..begin + found;
         copy_row_vertices(
             &fans.corners[used.clone()],
-            &self.frames,
+            &self.coords,
             &mut fans.vertices[used],
         );
         fans.corners[old.clone()].fill(CellFans::UNUSED);
@@ -1232,9 +1233,6 @@ impl PeriodicTriangulation {
                 b.shifted(self.positions[v[2] as usize], o[2]),
             ]);
         }
-        self.frames.clear();
-        self.frames
-            .extend(self.coords.iter().map(|c| CircumcentreFrame::of(c).0));
     }
 
     /// Adopt the candidate positions, wrap them, and fix the offsets of the
@@ -1395,7 +1393,6 @@ impl PeriodicTriangulation {
         // corner) order, re-testing, since earlier flips may have changed an
         // edge; edges they make illegal are stacked.
         self.edge_flags.resize(nt, 0);
-        self.frames.resize(nt, CircumcentreFrame::default());
         let any_illegal = AtomicBool::new(false);
         {
             let pass = SweepPass {
@@ -1407,18 +1404,16 @@ impl PeriodicTriangulation {
             };
             let wide = wide_lanes();
             let flags = &mut self.edge_flags;
-            let frames = &mut self.frames;
             if parallel(self.positions.len()) {
                 flags
                     .par_chunks_mut(TRIANGLE_CHUNK)
-                    .zip(frames.par_chunks_mut(TRIANGLE_CHUNK))
                     .enumerate()
-                    .for_each(|(c, (flags, frames))| {
-                        if pass.run(c * TRIANGLE_CHUNK, flags, frames, wide) {
+                    .for_each(|(c, flags)| {
+                        if pass.run(c * TRIANGLE_CHUNK, flags, wide) {
                             any_illegal.store(true, Ordering::Relaxed);
                         }
                     });
-            } else if pass.run(0, flags, frames, wide) {
+            } else if pass.run(0, flags, wide) {
                 any_illegal.store(true, Ordering::Relaxed);
             }
         }
@@ -1483,8 +1478,6 @@ impl PeriodicTriangulation {
         let s_offset = add_offset(self.offsets[t2][k2], frame);
         self.coords[t] = [r, p, s];
         self.coords[t2] = [r, s, q];
-        self.frames[t] = CircumcentreFrame::of(&self.coords[t]).0;
-        self.frames[t2] = CircumcentreFrame::of(&self.coords[t2]).0;
         let (cr, cp, cq) = (v[k], v[next(k)], v[prev(k)]);
         let cs = self.triangles[t2][k2];
         let (or, op, oq) = (o[k], o[next(k)], o[prev(k)]);
@@ -1548,11 +1541,6 @@ impl PeriodicTriangulation {
                     return Err(format!("triangle {t}: stored coordinates are stale"));
                 }
             }
-            // Compared bit for bit: a degenerate triangle's frame may be NaN.
-            let bits = |f: &CircumcentreFrame| f.vertex_from.map(|v| v.map(f64::to_bits));
-            if self.frames.get(t).map(bits) != Some(bits(&CircumcentreFrame::of(&stored).0)) {
-                return Err(format!("triangle {t}: stored circumcentre is stale"));
-            }
             if o <= 0.0 {
                 return Err(format!("triangle {t} is not counter-clockwise ({o})"));
             }
@@ -1606,8 +1594,12 @@ impl PeriodicTriangulation {
         for (slot, &packed) in f.corners.iter().enumerate() {
             if packed != CellFans::UNUSED {
                 let (t, k) = unpack(packed);
+                // Compared bit for bit: a degenerate triangle's vertex may be NaN.
                 let stored = f.vertices[slot].map(f64::to_bits);
-                let frame = self.frames.get(t as usize);
+                let frame = self
+                    .coords
+                    .get(t as usize)
+                    .map(|c| CircumcentreFrame::of(c).0);
                 if frame.map(|v| v.vertex_from[k].map(f64::to_bits)) != Some(stored) {
                     return Err(format!("fan slot {slot}: stale Voronoi vertex"));
                 }
@@ -1733,8 +1725,9 @@ fn by_fours<R>(
 const TRIANGLE_CHUNK: usize = 1024;
 
 /// The first, read-only sweep of [`PeriodicTriangulation::restore_delaunay`]:
-/// per triangle, its circumcentre frame and which of its edges (each tested
-/// from its lower `(triangle, corner)` side) are not locally Delaunay.
+/// per triangle, which of its edges (each tested from its lower
+/// `(triangle, corner)` side) are not locally Delaunay, and its circumcentre
+/// (which the in-circle filter computes anyway) into its corners' fan slots.
 struct SweepPass<'a> {
     coords: &'a [[[f64; 2]; 3]],
     adjacency: &'a [[u32; 3]],
@@ -1752,59 +1745,42 @@ impl SweepPass<'_> {
     /// Triangles `start..start + flags.len()`: bit `k` of a flag marks edge
     /// `k` illegal. Whether any is. With `wide`, four triangles at a time in
     /// AVX2 (the same frames to the bit, the same exact answers).
-    fn run(
-        &self,
-        start: usize,
-        flags: &mut [u8],
-        frames: &mut [CircumcentreFrame],
-        wide: bool,
-    ) -> bool {
+    fn run(&self, start: usize, flags: &mut [u8], wide: bool) -> bool {
         #[cfg(target_arch = "x86_64")]
         if wide {
             // SAFETY: `wide` comes from `wide_lanes`, which checked for AVX2.
-            return unsafe { self.triangles_avx2(start, flags, frames) };
+            return unsafe { self.triangles_avx2(start, flags) };
         }
         let _ = wide;
-        let any = one_by_one(start, frames, flags, |t| self.triangle(t));
-        self.scatter_vertices(start, frames);
-        any
+        self.one_by_one(start, flags)
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn triangles_avx2(
-        &self,
-        start: usize,
-        flags: &mut [u8],
-        frames: &mut [CircumcentreFrame],
-    ) -> bool {
-        // Each group's vertices go to the fans from its registers.
-        let four = |t, frames: &mut [_], flags: &mut [u8]| {
+    fn triangles_avx2(&self, start: usize, flags: &mut [u8]) -> bool {
+        let mut any = 0;
+        let mut fours = flags.chunks_exact_mut(4);
+        let mut t = start;
+        for flags in &mut fours {
             for j in 0..4 {
                 self.prefetch_ahead(t + j);
             }
-            wide::sweep_four(self, t, flags, frames)
-        };
-        let any = by_fours(start, frames, flags, four, |t| self.triangle(t));
-        let rest = frames.len() / 4 * 4;
-        self.scatter_vertices(start + rest, &frames[rest..]);
-        any
+            any |= wide::sweep_four(self, t, flags);
+            t += 4;
+        }
+        self.one_by_one(t, fours.into_remainder()) || any != 0
     }
 
-    /// Copy the vertices of `frames` (triangles `start..`) into their fan
-    /// slots ([`CellFans::vertices`]).
+    /// Triangles `start..start + flags.len()` one at a time; whether any
+    /// edge is illegal.
     #[inline(always)]
-    fn scatter_vertices(&self, start: usize, frames: &[CircumcentreFrame]) {
-        for (slots, frame) in self.slot_of_corner[start..start + frames.len()]
-            .iter()
-            .zip(frames)
-        {
-            for (&slot, vertex) in slots.iter().zip(&frame.vertex_from) {
-                // SAFETY: `slot_of_corner` is one to one, so each slot is
-                // written by one corner only.
-                unsafe { *self.vertices.item(slot as usize) = *vertex };
-            }
+    fn one_by_one(&self, start: usize, flags: &mut [u8]) -> bool {
+        let mut any = 0;
+        for (j, flag) in flags.iter_mut().enumerate() {
+            *flag = self.triangle(start + j);
+            any |= *flag;
         }
+        any != 0
     }
 
     /// On large systems, start loading the coordinates of the neighbours that
@@ -1826,11 +1802,16 @@ impl SweepPass<'_> {
         }
     }
 
-    /// Triangle `t`'s frame and illegal-edge bits.
+    /// Triangle `t`'s illegal-edge bits; its vertex into its fan slots.
     #[inline(always)]
-    fn triangle(&self, t: usize) -> (CircumcentreFrame, u8) {
+    fn triangle(&self, t: usize) -> u8 {
         self.prefetch_ahead(t);
         let (frame, lifted) = CircumcentreFrame::of(&self.coords[t]);
+        for (&slot, vertex) in self.slot_of_corner[t].iter().zip(&frame.vertex_from) {
+            // SAFETY: `slot_of_corner` is one to one, so each slot is
+            // written by one corner only.
+            unsafe { *self.vertices.item(slot as usize) = *vertex };
+        }
         let mut bits = 0u8;
         for k in 0..3 {
             let twin = self.adjacency[t][k];
@@ -1841,7 +1822,7 @@ impl SweepPass<'_> {
                 }
             }
         }
-        (frame, bits)
+        bits
     }
 }
 
@@ -1851,59 +1832,58 @@ mod wide {
     use std::arch::x86_64::*;
 
     use super::{
-        in_circle_perturbed, next, orient2d, pack, prev, quad_points, unpack, CircumcentreFrame,
-        OrientPass, SweepPass, LIFTED_ERRBOUND,
+        in_circle_perturbed, next, orient2d, pack, prev, quad_points, unpack, OrientPass,
+        SweepPass, LIFTED_ERRBOUND,
     };
-    use crate::lanes::avx2::{abs, lanes_of, pair, store_records, transpose};
+    use crate::lanes::avx2::{
+        abs, circumcentres, lanes_of, pair, store_records, transpose, Circumcentres,
+    };
     use crate::predicates::CCW_ERRBOUND_A;
 
-    /// Triangles `t..t + 4` (`flags` and `frames` have four entries): as
-    /// [`CircumcentreFrame::of`] and [`super::LiftedTriangle::contains_far_apex`],
-    /// operation for operation; the few edges whose filter cannot decide go
-    /// to the exact predicate one by one. The circumcentres also go to the
-    /// fans' slots ([`SweepPass::scatter_vertices`]). Returns the union of
-    /// the flags.
+    /// Triangles `t..t + 4` (`flags` has four entries): as
+    /// [`SweepPass::triangle`] ([`super::CircumcentreFrame::of`] and
+    /// [`super::LiftedTriangle::contains_far_apex`]), operation for
+    /// operation; the few edges whose filter cannot decide go to the exact
+    /// predicate one by one. The circumcentres go to the fans' slots from
+    /// the registers. Returns the union of the flags.
     #[inline]
     #[target_feature(enable = "avx2")]
-    pub(super) fn sweep_four(
-        pass: &SweepPass<'_>,
-        t: usize,
-        flags: &mut [u8],
-        frames: &mut [CircumcentreFrame],
-    ) -> u8 {
-        assert!(flags.len() == 4 && frames.len() == 4);
+    pub(super) fn sweep_four(pass: &SweepPass<'_>, t: usize, flags: &mut [u8]) -> u8 {
+        assert!(flags.len() == 4);
         let coords: &[[[f64; 2]; 3]; 4] = pass.coords[t..t + 4].try_into().unwrap();
-        let [a, b, c, d] = coords;
-        let corners = [
-            lanes_of([pair(&a[0]), pair(&b[0]), pair(&c[0]), pair(&d[0])]),
-            lanes_of([pair(&a[1]), pair(&b[1]), pair(&c[1]), pair(&d[1])]),
-            lanes_of([pair(&a[2]), pair(&b[2]), pair(&c[2]), pair(&d[2])]),
-        ];
-        let [(c0x, c0y), (c1x, c1y), (c2x, c2y)] = corners;
+        let lanes = circumcentres(coords);
+        let Circumcentres {
+            corners,
+            b: (bx, by),
+            e: (ex, ey),
+            bb,
+            ee,
+            half_det,
+            numerator: (nx, ny),
+            u: (ux, uy),
+            ..
+        } = lanes;
+        let (c0x, c0y) = corners[0];
         let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
-        let (bx, by) = (sub(c1x, c0x), sub(c1y, c0y));
-        let (ex, ey) = (sub(c2x, c0x), sub(c2y, c0y));
-        let bb = add(mul(bx, bx), mul(by, by));
-        let ee = add(mul(ex, ex), mul(ey, ey));
-        let half_det = sub(mul(bx, ey), mul(by, ex));
-        let inv_d = _mm256_div_pd(_mm256_set1_pd(0.5), half_det);
-        let (nx, ny) = (sub(mul(ey, bb), mul(by, ee)), sub(mul(bx, ee), mul(ex, bb)));
-        let (ux, uy) = (mul(nx, inv_d), mul(ny, inv_d));
+        // Per triangle: its vertex relative to corners 0 and 1, then 2.
         let heads = transpose([ux, uy, sub(ux, bx), sub(uy, by)]);
-        let tails = transpose([sub(ux, ex), sub(uy, ey), inv_d, _mm256_setzero_pd()]);
+        let (tails_x, tails_y) = (sub(ux, ex), sub(uy, ey));
+        let (even, odd) = (
+            _mm256_unpacklo_pd(tails_x, tails_y),
+            _mm256_unpackhi_pd(tails_x, tails_y),
+        );
+        let tails = [
+            _mm256_castpd256_pd128(even),
+            _mm256_castpd256_pd128(odd),
+            _mm256_extractf128_pd::<1>(even),
+            _mm256_extractf128_pd::<1>(odd),
+        ];
         let slots: &[[u32; 3]; 4] = pass.slot_of_corner[t..t + 4].try_into().unwrap();
-        for (((frame, head), tail), slots) in frames.iter_mut().zip(heads).zip(tails).zip(slots) {
-            let record = frame.vertex_from.as_mut_ptr().cast::<f64>();
-            // SAFETY: a frame is eight contiguous f64.
-            unsafe {
-                _mm256_storeu_pd(record, head);
-                _mm256_storeu_pd(record.add(4), tail);
-            }
-            // The three vertices into their fan slots, from the registers.
+        for ((head, tail), slots) in heads.into_iter().zip(tails).zip(slots) {
             let vertices = [
                 _mm256_castpd256_pd128(head),
                 _mm256_extractf128_pd::<1>(head),
-                _mm256_castpd256_pd128(tail),
+                tail,
             ];
             for (&slot, vertex) in slots.iter().zip(vertices) {
                 // SAFETY: `slot_of_corner` is one to one, so each slot is
@@ -2031,17 +2011,25 @@ mod wide {
 
 /// The Voronoi vertex of one triangle (its circumcentre `u`) relative to
 /// each corner: `vertex_from[k] = u - (corner k - corner 0)`, so entry 0 is
-/// `u` itself. Four entries, one cache line, so that a corner index (two
-/// bits) needs no bounds check; the fourth holds `(1/D, 0)`, see
+/// `u` itself. Four entries, so that a corner index (two bits) needs no
+/// bounds check; the fourth holds `(1/D, 0)`, see
 /// [`Self::inverse_denominator`].
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-#[repr(align(64))]
 pub struct CircumcentreFrame {
     /// The circumcentre relative to corners 0, 1, 2, then `(1/D, 0)`.
     pub vertex_from: [[f64; 2]; 4],
 }
 
 impl CircumcentreFrame {
+    /// The frame of the triangle with corner coordinates `corners` (in one
+    /// periodic frame, as [`PeriodicTriangulation::triangle_coordinates`]
+    /// holds them): the same operations as the update's sweep, so the same
+    /// bits as the fans' vertices.
+    #[inline]
+    pub fn from_corners(corners: &[[f64; 2]; 3]) -> Self {
+        Self::of(corners).0
+    }
+
     /// `1/D` for the circumcentre `u = N / D` of corners `(0, b, c)`,
     /// `D = 2 (b_x c_y - b_y c_x)`: computed once per triangle by the sweep,
     /// it spares the force Jacobians (physics.md sec. 2) a division.
@@ -2410,7 +2398,6 @@ mod tests {
             let slots = tri.fans.corners.len();
             let run = |wide: bool| {
                 let mut flags = vec![0u8; nt];
-                let mut frames = vec![CircumcentreFrame::default(); nt];
                 let mut vertices = vec![[f64::NAN; 2]; slots];
                 let pass = SweepPass {
                     coords: &tri.coords,
@@ -2420,22 +2407,20 @@ mod tests {
                     vertices: DisjointSlices::new(&mut vertices),
                 };
                 // Chunks of 12, then a remainder of 2 or 1 (nt is 512 or 2002).
-                let chunks = flags.chunks_mut(12).zip(frames.chunks_mut(12)).enumerate();
-                for (c, (f, fr)) in chunks {
-                    pass.run(12 * c, f, fr, wide);
+                for (c, f) in flags.chunks_mut(12).enumerate() {
+                    pass.run(12 * c, f, wide);
                 }
-                (flags, frames, vertices)
+                (flags, vertices)
             };
-            let (flags, frames, vertices) = run(false);
-            let (wide_flags, wide_frames, wide_vertices) = run(true);
+            let (flags, vertices) = run(false);
+            let (wide_flags, wide_vertices) = run(true);
             assert_eq!(flags, wide_flags);
-            let bits = |f: &CircumcentreFrame| f.vertex_from.map(|v| v.map(f64::to_bits));
-            for (t, (a, b)) in frames.iter().zip(&wide_frames).enumerate() {
-                assert_eq!(bits(a), bits(b), "triangle {t}");
+            for t in 0..nt {
+                let frame = tri.circumcentre_frame(t);
                 // Both builds put every corner's vertex into its fan slot.
                 for (k, &slot) in tri.fans.slot_of_corner[t].iter().enumerate() {
                     let slot = slot as usize;
-                    let vertex = a.vertex_from[k].map(f64::to_bits);
+                    let vertex = frame.vertex_from[k].map(f64::to_bits);
                     assert_eq!(vertices[slot].map(f64::to_bits), vertex, "{t} {k}");
                     let wide = wide_vertices[slot].map(f64::to_bits);
                     assert_eq!(wide, vertex, "triangle {t} corner {k}");

@@ -53,13 +53,12 @@ impl VoronoiGeometry {
         self.compute_cells(tri);
     }
 
-    /// The circumcentre of every triangle, relative to its corner 0: read
-    /// from the frames the triangulation keeps in step with every move
-    /// ([`PeriodicTriangulation::circumcentre_frames`]), not recomputed.
+    /// The circumcentre of every triangle, relative to its corner 0
+    /// ([`PeriodicTriangulation::circumcentre_frame`]).
     pub fn compute_circumcentres(&mut self, tri: &PeriodicTriangulation) {
         self.circumcentres.clear();
         self.circumcentres
-            .extend(tri.circumcentre_frames().iter().map(|f| f.vertex_from[0]));
+            .extend((0..tri.triangles().len()).map(|t| tri.circumcentre_frame(t).vertex_from[0]));
     }
 
     /// Polygon vertices, edge directions, areas and perimeters. Each pass is a map over slots or cells, so the result
@@ -75,14 +74,11 @@ impl VoronoiGeometry {
         self.perimeters.resize(n, 0.0);
         let go_parallel = parallel(n);
         {
-            let frames = tri.circumcentre_frames();
+            // The fans keep each slot's vertex in step with every move.
             let vertex = |(slot, w): (usize, &mut [f64; 2])| {
-                let packed = fans.corners[slot];
-                if packed == crate::CellFans::UNUSED {
-                    return;
+                if fans.corners[slot] != crate::CellFans::UNUSED {
+                    *w = fans.vertices[slot];
                 }
-                let (t, k) = PeriodicTriangulation::unpack_corner(packed);
-                *w = frames[t].vertex_from[k];
             };
             if go_parallel {
                 self.vertices
