@@ -1419,11 +1419,19 @@ impl PeriodicTriangulation {
         }
         // Most steps flag nothing: then the serial scan is skipped.
         if any_illegal.into_inner() {
-            for t in 0..nt {
-                let bits = self.edge_flags[t];
-                if bits == 0 {
-                    continue;
+            // Eight flags at a time: at N = 2^20 a few thousand of two
+            // million are set, and a byte-by-byte scan took a per cent of a
+            // step. Only the sweep writes the flags.
+            let mut t = 0;
+            while t < nt {
+                if t + 8 <= nt {
+                    let word: [u8; 8] = self.edge_flags[t..t + 8].try_into().unwrap();
+                    if u64::from_ne_bytes(word) == 0 {
+                        t += 8;
+                        continue;
+                    }
                 }
+                let bits = self.edge_flags[t];
                 for k in 0..3 {
                     if bits & (1 << k) != 0
                         && self.edge_is_illegal(t, k)
@@ -1432,6 +1440,7 @@ impl PeriodicTriangulation {
                         return FlipOutcome::NeedsRebuild;
                     }
                 }
+                t += 1;
             }
         }
         while let Some(packed) = self.stack.pop() {
