@@ -247,6 +247,12 @@ pub struct PeriodicTriangulation {
     cell_stamp: Vec<u32>,
     triangle_stamp: Vec<u32>,
     stamp: u32,
+    // The cells that still move in a later round of an update, and the
+    // triangles around them (see `settle`).
+    moving: Vec<u32>,
+    around: Vec<u32>,
+    local_rounds: bool,
+    local_rounds_taken: u64,
 }
 
 /// The complete state of a triangulation, for exact checkpoints: restoring it
@@ -336,6 +342,10 @@ impl PeriodicTriangulation {
             cell_stamp: Vec::new(),
             triangle_stamp: Vec::new(),
             stamp: 0,
+            moving: Vec::new(),
+            around: Vec::new(),
+            local_rounds: true,
+            local_rounds_taken: 0,
         }
     }
 
@@ -386,6 +396,22 @@ impl PeriodicTriangulation {
     #[inline]
     pub fn counters(&self) -> TopologyCounters {
         self.counters
+    }
+
+    /// Whether the later rounds of an update (after a move was cut short to
+    /// keep a triangle from inverting) may work on the triangles around the
+    /// cells still moving only (the default), which gives the same results
+    /// as full passes. For tests that compare the two.
+    #[doc(hidden)]
+    pub fn set_local_rounds(&mut self, local: bool) {
+        self.local_rounds = local;
+    }
+
+    /// How many later rounds of updates worked locally (see
+    /// [`Self::set_local_rounds`]). For tests.
+    #[doc(hidden)]
+    pub fn local_rounds_taken(&self) -> u64 {
+        self.local_rounds_taken
     }
 
     /// The topology changes made by the last [`Self::displace`] call.
@@ -1051,10 +1077,23 @@ impl PeriodicTriangulation {
                 report.rebuilt = true;
                 break;
             }
+            // A later round moves only the cells whose moves were cut short
+            // (and, by a grid step, a few whose rounding left a residue): then
+            // only the triangles around them are oriented, committed and
+            // swept, with the same results as full passes, since every other
+            // triangle keeps its corners.
+            let mut local = false;
             if rounds > 1 {
                 self.fill_candidate(None, None);
+                self.collect_moving();
+                local = self.local_rounds && self.moving.len() * LOCAL_ROUND_FRACTION < n;
             }
-            self.orient_all_with_candidate();
+            if local {
+                self.local_rounds_taken += 1;
+                self.orient_around_moving();
+            } else {
+                self.orient_all_with_candidate();
+            }
             // Local repair: a cell of an inverted triangle takes only half of its
             // remaining move (then a quarter, ...) until every triangle is
             // positive; only triangles around those cells are re-checked.
@@ -1118,9 +1157,15 @@ impl PeriodicTriangulation {
                 break;
             }
             let caller_moves = (!remaining_live).then_some(displacements);
-            self.commit_candidate(&mut image_shifts, caller_moves);
+            if local {
+                // The repair may have cut more moves.
+                self.collect_moving();
+                self.commit_moving(&mut image_shifts);
+            } else {
+                self.commit_candidate(&mut image_shifts, caller_moves);
+            }
             remaining_live = true;
-            match self.restore_delaunay(&mut report.flips) {
+            match self.restore_delaunay(&mut report.flips, local) {
                 FlipOutcome::Delaunay => {}
                 FlipOutcome::NeedsRebuild => {
                     self.rebuild_at_remaining(&mut image_shifts)?;
@@ -1260,11 +1305,7 @@ impl PeriodicTriangulation {
             let mut wrapped = false;
             for (k, (((position, remaining), wrap), c)) in cells.enumerate() {
                 let left = caller_moves.map_or(*remaining, |moves| moves[start + k]);
-                *remaining = [
-                    left[0] - (c[0] - position[0]),
-                    left[1] - (c[1] - position[1]),
-                ];
-                (*position, *wrap) = b.wrap_grid_point(*c);
+                *wrap = commit_cell(&b, position, remaining, *c, left);
                 wrapped |= *wrap != [0, 0];
             }
             wrapped
@@ -1296,6 +1337,95 @@ impl PeriodicTriangulation {
                 self.shift_cell_offsets(i, shift);
             }
         }
+    }
+
+    /// [`Self::commit_candidate`] for the cells `moving` only (a later round
+    /// of an update: every other cell's candidate is its position, for
+    /// which a commit changes nothing), in the same order.
+    fn commit_moving(&mut self, image_shifts: &mut Option<&mut [[i32; 2]]>) {
+        let b = self.periodic_box;
+        for m in 0..self.moving.len() {
+            let i = self.moving[m] as usize;
+            let left = self.remaining[i];
+            let shift = commit_cell(
+                &b,
+                &mut self.positions[i],
+                &mut self.remaining[i],
+                self.candidate[i],
+                left,
+            );
+            if shift != [0, 0] {
+                if let Some(shifts) = image_shifts.as_deref_mut() {
+                    shifts[i] = add_offset(shifts[i], shift);
+                }
+                self.shift_cell_offsets(i, shift);
+            }
+        }
+    }
+
+    /// The cells whose candidate position is not their position, bit for
+    /// bit, in index order, into `moving`.
+    fn collect_moving(&mut self) {
+        self.moving.clear();
+        let bits = |p: &[f64; 2]| p.map(f64::to_bits);
+        for (i, (c, p)) in self.candidate.iter().zip(&self.positions).enumerate() {
+            if bits(c) != bits(p) {
+                self.moving.push(i as u32);
+            }
+        }
+    }
+
+    /// The triangles with a corner at a cell of `moving`, each once, into
+    /// `around`; with `and_twins`, also their edge neighbours.
+    fn collect_around_moving(&mut self, and_twins: bool) {
+        self.stamp = self.stamp.wrapping_add(1);
+        let stamp = self.stamp;
+        self.around.clear();
+        for m in 0..self.moving.len() {
+            let first = self.vertex_corner[self.moving[m] as usize];
+            let mut current = first;
+            loop {
+                let (t, k) = unpack(current);
+                if self.triangle_stamp[t as usize] != stamp {
+                    self.triangle_stamp[t as usize] = stamp;
+                    self.around.push(t);
+                }
+                let (t2, k2) = unpack(self.adjacency[t as usize][next(k)]);
+                current = pack(t2, next(k2));
+                if current == first {
+                    break;
+                }
+            }
+        }
+        if and_twins {
+            for a in 0..self.around.len() {
+                for twin in self.adjacency[self.around[a] as usize] {
+                    let t2 = unpack(twin).0;
+                    if self.triangle_stamp[t2 as usize] != stamp {
+                        self.triangle_stamp[t2 as usize] = stamp;
+                        self.around.push(t2);
+                    }
+                }
+            }
+        }
+    }
+
+    /// [`Self::orient_all_with_candidate`] for the triangles around the
+    /// cells of `moving` only: the others keep their corners, and their
+    /// stored coordinates, a lattice translate at most of what a full pass
+    /// would store (when a corner was wrapped), give the same differences
+    /// bit for bit, as all grid coordinates are exact.
+    fn orient_around_moving(&mut self) {
+        self.collect_around_moving(false);
+        self.inverted.clear();
+        for a in 0..self.around.len() {
+            let t = self.around[a];
+            if !self.orient_with_candidate(t as usize) {
+                self.inverted.push(t);
+            }
+        }
+        // In triangle order, as the full pass lists them.
+        self.inverted.sort_unstable();
     }
 
     /// Cell `i` was moved by `-shift` box lengths: add `shift` to its offset in
@@ -1382,7 +1512,13 @@ impl PeriodicTriangulation {
     }
 
     /// Lawson's flip algorithm with exact perturbed incircle tests.
-    fn restore_delaunay(&mut self, flips: &mut usize) -> FlipOutcome {
+    ///
+    /// With `local`, only the cells of `moving` moved since the last call,
+    /// which left every edge locally Delaunay: then only the triangles
+    /// around them and their neighbours (every edge with a moved point
+    /// among its four) are swept, the other flags are clear, and the flips
+    /// are the full sweep's, in the same order.
+    fn restore_delaunay(&mut self, flips: &mut usize, local: bool) -> FlipOutcome {
         let nt = self.triangles.len();
         let cap = 20 * nt + 1000;
         let mut made = 0usize;
@@ -1393,6 +1529,9 @@ impl PeriodicTriangulation {
         // corner) order, re-testing, since earlier flips may have changed an
         // edge; edges they make illegal are stacked.
         self.edge_flags.resize(nt, 0);
+        if local {
+            self.collect_around_moving(true);
+        }
         let any_illegal = AtomicBool::new(false);
         {
             let pass = SweepPass {
@@ -1404,7 +1543,16 @@ impl PeriodicTriangulation {
             };
             let wide = wide_lanes();
             let flags = &mut self.edge_flags;
-            if parallel(self.positions.len()) {
+            if local {
+                flags.fill(0);
+                for &t in &self.around {
+                    let bits = pass.triangle(t as usize);
+                    flags[t as usize] = bits;
+                    if bits != 0 {
+                        any_illegal.store(true, Ordering::Relaxed);
+                    }
+                }
+            } else if parallel(self.positions.len()) {
                 flags
                     .par_chunks_mut(TRIANGLE_CHUNK)
                     .enumerate()
@@ -1727,6 +1875,30 @@ fn by_fours<R>(
     }
     let rest = record_fours.into_remainder();
     one_by_one(t, rest, flag_fours.into_remainder(), one) || any != 0
+}
+
+/// A later round of an update works locally (see `settle`) while fewer
+/// than one cell in this many still moves.
+const LOCAL_ROUND_FRACTION: usize = 8;
+
+/// Adopt candidate `c` as the cell's position, wrapped into the box;
+/// `remaining` becomes what is left of the move `left`. The box lengths the
+/// wrap crossed.
+#[inline(always)]
+fn commit_cell(
+    b: &PeriodicBox,
+    position: &mut [f64; 2],
+    remaining: &mut [f64; 2],
+    c: [f64; 2],
+    left: [f64; 2],
+) -> [i32; 2] {
+    *remaining = [
+        left[0] - (c[0] - position[0]),
+        left[1] - (c[1] - position[1]),
+    ];
+    let wrap;
+    (*position, wrap) = b.wrap_grid_point(c);
+    wrap
 }
 
 /// Triangles per task of the parallel per-triangle passes of an update

@@ -504,3 +504,66 @@ fn moves_written_in_the_candidate_pass_equal_moves_given() {
         written.validate().unwrap();
     }
 }
+
+#[test]
+fn later_rounds_of_an_update_work_locally_with_the_results_of_full_passes() {
+    // Moves large enough that some triangles would invert (the update then
+    // cuts those cells' moves and finishes them in later rounds), across
+    // the box boundary too; 9000 points for the parallel full passes.
+    let mut local_rounds = 0;
+    for (n, amplitude, seed) in [
+        (300, 0.05, 51),
+        (300, 0.25, 52),
+        (3000, 0.1, 53),
+        (9000, 0.06, 54),
+    ] {
+        let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+        let p = random_points(n, &b, seed);
+        let mut local = PeriodicTriangulation::new(&p, b).unwrap();
+        let mut full = local.clone();
+        full.set_local_rounds(false);
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed + 100);
+        let (mut images_local, mut images_full) = (vec![[0; 2]; n], vec![[0; 2]; n]);
+        let bits =
+            |v: &[[f64; 2]]| -> Vec<[u64; 2]> { v.iter().map(|p| p.map(f64::to_bits)).collect() };
+        for step in 0..30 {
+            let d: Vec<[f64; 2]> = (0..n)
+                .map(|_| {
+                    [
+                        amplitude * (rng.random::<f64>() - 0.5),
+                        amplitude * (rng.random::<f64>() - 0.5),
+                    ]
+                })
+                .collect();
+            let a = local.displace(&d, Some(&mut images_local)).unwrap();
+            let f = full.displace(&d, Some(&mut images_full)).unwrap();
+            let case = format!("n = {n}, amplitude {amplitude}, step {step}");
+            assert_eq!(
+                (a.flips, a.substeps, a.rebuilt),
+                (f.flips, f.substeps, f.rebuilt),
+                "{case}"
+            );
+            assert_eq!(bits(local.positions()), bits(full.positions()), "{case}");
+            assert_eq!(images_local, images_full, "{case}");
+            assert_eq!(local.last_flips(), full.last_flips(), "{case}");
+            assert_eq!(local.to_parts(), full.to_parts(), "{case}");
+            // The Voronoi vertices of the slots in use (padding slots are
+            // never read).
+            let used = |t: &PeriodicTriangulation| -> Vec<[u64; 2]> {
+                let fans = t.fans();
+                (0..n)
+                    .flat_map(|i| bits(&fans.vertices[fans.row(i)]))
+                    .collect()
+            };
+            assert_eq!(used(&local), used(&full), "{case}");
+            local.validate().unwrap_or_else(|e| panic!("{case}: {e}"));
+        }
+        assert_eq!(full.local_rounds_taken(), 0);
+        local_rounds += local.local_rounds_taken();
+    }
+    eprintln!("{local_rounds} later rounds worked locally");
+    assert!(
+        local_rounds > 10,
+        "only {local_rounds} local rounds were taken"
+    );
+}
