@@ -125,6 +125,14 @@ impl ForceWorkspace {
     pub fn perimeters(&self) -> &[f64] {
         &self.perimeters
     }
+
+    /// The energy of the last evaluation, `E = sum_i E_i`, summed in cell
+    /// order (the value [`VoronoiModel::compute`] returns, bit for bit):
+    /// on demand, since a time step that records no energy needs no sum,
+    /// a serial chain of `N` additions (about 1% of a step at N = 1024).
+    pub fn energy(&self) -> f64 {
+        self.cell_energy.iter().sum()
+    }
 }
 
 impl VoronoiModel {
@@ -159,6 +167,19 @@ impl VoronoiModel {
         forces: &mut [[f64; 2]],
         bound: Option<(f64, f64)>,
     ) -> Result<(f64, bool), DynamicsError> {
+        let beyond = self.forces_bounded(tri, ws, forces, bound)?;
+        Ok((ws.energy(), beyond))
+    }
+
+    /// [`Self::compute_bounded`] without the energy's sum, which
+    /// [`ForceWorkspace::energy`] gives when it is wanted.
+    pub fn forces_bounded(
+        &self,
+        tri: &PeriodicTriangulation,
+        ws: &mut ForceWorkspace,
+        forces: &mut [[f64; 2]],
+        bound: Option<(f64, f64)>,
+    ) -> Result<bool, DynamicsError> {
         let n = tri.n_cells();
         if self.n_cells() != n || forces.len() != n {
             return Err(DynamicsError::Parameter(format!(
@@ -199,8 +220,8 @@ impl VoronoiModel {
                 |start, chunk| pass.run(start, chunk, build),
             );
         }
-        // Summed in cell order: the same total whatever the thread count.
-        let energy: f64 = ws.cell_energy.iter().sum();
+        // Each cell's energy stays in `ws.cell_energy`, summed in cell order
+        // on demand: the same total whatever the thread count.
 
         // Through the circumcentre Jacobians onto the three corners of each
         // triangle, in place: each corner's result replaces its slot's dE/dh.
@@ -244,7 +265,7 @@ impl VoronoiModel {
             };
             for_each_indexed(forces, threads, PARALLEL_GRAIN / 8, kernel);
         }
-        Ok((energy, beyond.into_inner()))
+        Ok(beyond.into_inner())
     }
 }
 

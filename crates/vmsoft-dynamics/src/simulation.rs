@@ -166,7 +166,6 @@ pub struct Simulation {
     order: Vec<u32>,
     ws: ForceWorkspace,
     forces: Vec<[f64; 2]>,
-    energy: f64,
     images: Vec<[i32; 2]>,
     angles: Vec<f64>,
     displacement: Vec<[f64; 2]>,
@@ -308,7 +307,6 @@ impl Simulation {
             order,
             ws: ForceWorkspace::default(),
             forces: vec![[0.0; 2]; n],
-            energy: 0.0,
             images,
             angles,
             displacement: vec![[0.0; 2]; n],
@@ -334,13 +332,12 @@ impl Simulation {
     fn update_forces(&mut self) -> Result<(), DynamicsError> {
         let scale = self.dynamics.mu * self.dynamics.dt;
         let limit = self.max_step_length;
-        let (energy, any_beyond) = self.model.compute_bounded(
+        let any_beyond = self.model.forces_bounded(
             &self.tri,
             &mut self.ws,
             &mut self.forces,
             Some((scale, limit)),
         )?;
-        self.energy = energy;
         let beyond =
             |f: &[f64; 2]| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit);
         // The gather flagged it: only then is the first such cell looked for.
@@ -701,11 +698,11 @@ impl Simulation {
                     .iter_mut()
                     .for_each(|d| *d = [d[0] * scale, d[1] * scale]);
             }
-            let before = self.energy;
+            let before = self.energy();
             self.step = start + iterations - 1;
             self.apply_displacement()?;
             // Energies closer than rounding cannot be ordered; only a real rise is undone.
-            if self.energy > before + 1e-13 * before.abs() {
+            if self.energy() > before + 1e-13 * before.abs() {
                 for d in self.displacement.iter_mut() {
                     *d = [-d[0], -d[1]];
                 }
@@ -725,7 +722,7 @@ impl Simulation {
         Ok(MinimizeReport {
             iterations,
             max_force: fmax,
-            energy: self.energy,
+            energy: self.energy(),
             converged: fmax < tolerance,
         })
     }
@@ -764,9 +761,9 @@ impl Simulation {
             for (d, f) in self.displacement.iter_mut().zip(&self.forces) {
                 *d = [step * f[0], step * f[1]];
             }
-            let before = self.energy;
+            let before = self.energy();
             self.apply_displacement()?;
-            if self.energy > before {
+            if self.energy() > before {
                 for d in self.displacement.iter_mut() {
                     *d = [-d[0], -d[1]];
                 }
@@ -825,7 +822,7 @@ impl Simulation {
 
     /// Energy of the current configuration.
     pub fn energy(&self) -> f64 {
-        self.energy
+        self.ws.energy()
     }
 
     /// Cumulative flip / sub-step / rebuild counters of the triangulation.
