@@ -1075,8 +1075,8 @@ mod wide {
         } = circumcentres(coords);
         let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
         // `b` and `c` as the portable kernel has them, from the frame's
-        // `u - b` and `u - c`: rounded twice, to keep the bits of every run
-        // made since the frames were stored.
+        // `u - b` and `u - c` (`CircumcentreFrame::vertex_from`): rounded
+        // twice, as when the frames were stored, so every run keeps its bits.
         let (bx, by) = (sub(ux, sub(ux, bx)), sub(uy, sub(uy, by)));
         let (cx, cy) = (sub(ux, sub(ux, ex)), sub(uy, sub(uy, ey)));
         // As in `circumcentre_pullback`, operation for operation.
@@ -1210,7 +1210,7 @@ mod tests {
     use super::*;
 
     /// Random polygons of 1 to 8 vertices, some with repeated vertices (zero
-    /// edges), as the per-vertex closure and as frames plus packed corners.
+    /// edges).
     fn polygons() -> Vec<(Vec<[f64; 2]>, CellTargets)> {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
         let mut found = Vec::new();

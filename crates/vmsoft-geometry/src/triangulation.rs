@@ -1925,7 +1925,7 @@ struct SweepPass<'a> {
 impl SweepPass<'_> {
     /// Triangles `start..start + flags.len()`: bit `k` of a flag marks edge
     /// `k` illegal. Whether any is. With `wide`, four triangles at a time in
-    /// AVX2 (the same frames to the bit, the same exact answers).
+    /// AVX2 (the same vertices to the bit, the same exact answers).
     fn run(&self, start: usize, flags: &mut [u8], wide: bool) -> bool {
         #[cfg(target_arch = "x86_64")]
         if wide {
