@@ -511,13 +511,19 @@ fn later_rounds_of_an_update_work_locally_with_the_results_of_full_passes() {
     // cuts those cells' moves and finishes them in later rounds), across
     // the box boundary too; 9000 points for the parallel full passes.
     let mut local_rounds = 0;
-    for (n, amplitude, seed) in [
-        (300, 0.05, 51),
-        (300, 0.25, 52),
-        (3000, 0.1, 53),
-        (9000, 0.06, 54),
-    ] {
-        let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+    let cases = [
+        (300, 1.0, 0.05, 51),
+        (300, 1.0, 0.25, 52),
+        (3000, 1.0, 0.1, 53),
+        (9000, 1.0, 0.06, 54),
+        // Few cells (a cell may neighbour itself) and a long thin box.
+        (16, 1.0, 0.3, 55),
+        (40, 1.0, 0.2, 56),
+        (1200, 6.0, 0.1, 57),
+    ];
+    for (n, aspect, amplitude, seed) in cases {
+        let side = (n as f64 / aspect).sqrt();
+        let b = PeriodicBox::new(aspect * side, side).unwrap();
         let p = random_points(n, &b, seed);
         let mut local = PeriodicTriangulation::new(&p, b).unwrap();
         let mut full = local.clone();
