@@ -837,8 +837,7 @@ impl PeriodicTriangulation {
     fn refresh_fans_after_flips(&mut self) -> Result<(), GeometryError> {
         let n = self.positions.len();
         self.cell_stamp.resize(n, 0);
-        self.stamp = self.stamp.wrapping_add(1);
-        let stamp = self.stamp;
+        let stamp = self.next_stamp();
         self.marked.clear();
         for f in &self.flips {
             for c in [f.lost[0], f.lost[1], f.gained[0], f.gained[1]] {
@@ -1079,9 +1078,9 @@ impl PeriodicTriangulation {
             }
             // A later round moves only the cells whose moves were cut short
             // (and, by a grid step, a few whose rounding left a residue): then
-            // only the triangles around them are oriented, committed and
-            // swept, with the same results as full passes, since every other
-            // triangle keeps its corners.
+            // only they are committed and only the triangles around them are
+            // oriented and swept, with the same results as full passes, since
+            // every other triangle keeps its corners.
             let mut local = false;
             if rounds > 1 {
                 self.fill_candidate(None, None);
@@ -1110,8 +1109,7 @@ impl PeriodicTriangulation {
             let mut give_up = false;
             while !self.inverted.is_empty() && !give_up {
                 report.substeps += 1;
-                self.stamp = self.stamp.wrapping_add(1);
-                let stamp = self.stamp;
+                let stamp = self.next_stamp();
                 self.marked.clear();
                 for &t in &self.inverted {
                     for &c in &self.triangles[t as usize] {
@@ -1363,6 +1361,20 @@ impl PeriodicTriangulation {
         }
     }
 
+    /// A stamp no cell or triangle holds yet, for the scans that mark what
+    /// they have seen in `cell_stamp` and `triangle_stamp`. When the counter
+    /// wraps (after 2^32 scans, days of stepping a small system), both marks
+    /// are cleared, so that no stale mark can equal the new stamp.
+    fn next_stamp(&mut self) -> u32 {
+        self.stamp = self.stamp.wrapping_add(1);
+        if self.stamp == 0 {
+            self.cell_stamp.fill(0);
+            self.triangle_stamp.fill(0);
+            self.stamp = 1;
+        }
+        self.stamp
+    }
+
     /// The cells whose candidate position is not their position, bit for
     /// bit, in index order, into `moving`.
     fn collect_moving(&mut self) {
@@ -1378,8 +1390,7 @@ impl PeriodicTriangulation {
     /// The triangles with a corner at a cell of `moving`, each once, into
     /// `around`; with `and_twins`, also their edge neighbours.
     fn collect_around_moving(&mut self, and_twins: bool) {
-        self.stamp = self.stamp.wrapping_add(1);
-        let stamp = self.stamp;
+        let stamp = self.next_stamp();
         self.around.clear();
         for m in 0..self.moving.len() {
             let first = self.vertex_corner[self.moving[m] as usize];
@@ -1413,8 +1424,9 @@ impl PeriodicTriangulation {
     /// [`Self::orient_all_with_candidate`] for the triangles around the
     /// cells of `moving` only: the others keep their corners, and their
     /// stored coordinates, a lattice translate at most of what a full pass
-    /// would store (when a corner was wrapped), give the same differences
-    /// bit for bit, as all grid coordinates are exact.
+    /// would store (when a corner was wrapped, or a flip kept a corner in
+    /// the old triangle's frame), give the same differences bit for bit, as
+    /// all grid coordinates are exact.
     fn orient_around_moving(&mut self) {
         self.collect_around_moving(false);
         self.inverted.clear();
@@ -2430,6 +2442,45 @@ fn walk_fan(first: u32, adjacency: &[[u32; 3]], row: &mut [u32]) -> Option<usize
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn a_wrapping_stamp_counter_leaves_no_stale_marks() {
+        // Updates with cut moves (repair loops, local rounds, fan refreshes)
+        // across the wrap of the stamp counter, every old mark set to the
+        // first stamp after the wrap: the results must be those of a copy
+        // far from the wrap.
+        let n = 400;
+        let b = PeriodicBox::square(20.0).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(61);
+        let p: Vec<[f64; 2]> = (0..n)
+            .map(|_| [20.0 * rng.random::<f64>(), 20.0 * rng.random::<f64>()])
+            .collect();
+        let mut plain = PeriodicTriangulation::new(&p, b).unwrap();
+        plain.displace(&vec![[0.0; 2]; n], None).unwrap();
+        let mut wrapping = plain.clone();
+        wrapping.stamp = u32::MAX;
+        wrapping.cell_stamp.fill(1);
+        wrapping.triangle_stamp.fill(1);
+        let mut cut = 0;
+        for _ in 0..12 {
+            let d: Vec<[f64; 2]> = (0..n)
+                .map(|_| {
+                    [
+                        0.3 * (rng.random::<f64>() - 0.5),
+                        0.3 * (rng.random::<f64>() - 0.5),
+                    ]
+                })
+                .collect();
+            let a = plain.displace(&d, None).unwrap();
+            let w = wrapping.displace(&d, None).unwrap();
+            assert_eq!((a.flips, a.substeps), (w.flips, w.substeps));
+            assert_eq!(plain.to_parts(), wrapping.to_parts());
+            wrapping.validate().unwrap();
+            cut += a.substeps;
+        }
+        assert!(cut > 0, "no move was cut short");
+        assert!(wrapping.stamp < 1000, "the counter did not wrap");
+    }
 
     /// Triangle 0 = `c`, triangle 1 across its edge 0 with the far apex
     /// `apex`, stored in a frame shifted by `shift` (as periodic frames are).

@@ -533,11 +533,23 @@ fn later_rounds_of_an_update_work_locally_with_the_results_of_full_passes() {
         let bits =
             |v: &[[f64; 2]]| -> Vec<[u64; 2]> { v.iter().map(|p| p.map(f64::to_bits)).collect() };
         for step in 0..30 {
-            let d: Vec<[f64; 2]> = (0..n)
-                .map(|_| {
+            // Every third step, large moves in one patch (radius 4) and small
+            // ones elsewhere: many cut moves in few cells.
+            let centre = [rng.random::<f64>() * b.lx(), rng.random::<f64>() * b.ly()];
+            let patch = step % 3 == 2;
+            let d: Vec<[f64; 2]> = local
+                .positions()
+                .iter()
+                .map(|q| {
+                    let r = b.minimum_image([q[0] - centre[0], q[1] - centre[1]]);
+                    let scale = match (patch, r[0].hypot(r[1]) < 4.0) {
+                        (false, _) => amplitude,
+                        (true, true) => 0.45,
+                        (true, false) => 0.01,
+                    };
                     [
-                        amplitude * (rng.random::<f64>() - 0.5),
-                        amplitude * (rng.random::<f64>() - 0.5),
+                        scale * (rng.random::<f64>() - 0.5),
+                        scale * (rng.random::<f64>() - 0.5),
                     ]
                 })
                 .collect();
