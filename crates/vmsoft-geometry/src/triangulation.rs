@@ -1156,7 +1156,8 @@ impl PeriodicTriangulation {
             }
             let caller_moves = (!remaining_live).then_some(displacements);
             if local {
-                // The repair may have cut more moves.
+                // The repair may have cut some of these moves to nothing
+                // (it cannot start one).
                 self.collect_moving();
                 self.commit_moving(&mut image_shifts);
             } else {
