@@ -1129,23 +1129,17 @@ impl PeriodicTriangulation {
                     }
                 }
                 self.inverted.clear();
-                for m in 0..self.marked.len() {
-                    let c = self.marked[m] as usize;
-                    let first = self.vertex_corner[c];
-                    let mut current = first;
-                    loop {
-                        let (t, k) = unpack(current);
-                        if self.triangle_stamp[t as usize] != stamp {
-                            self.triangle_stamp[t as usize] = stamp;
-                            if !self.orient_with_candidate(t as usize) {
-                                self.inverted.push(t);
-                            }
-                        }
-                        let (t2, k2) = unpack(self.adjacency[t as usize][next(k)]);
-                        current = pack(t2, next(k2));
-                        if current == first {
-                            break;
-                        }
+                triangles_around(
+                    &self.marked,
+                    (&self.vertex_corner, &self.adjacency),
+                    (&mut self.triangle_stamp, stamp),
+                    false,
+                    &mut self.around,
+                );
+                for a in 0..self.around.len() {
+                    let t = self.around[a];
+                    if !self.orient_with_candidate(t as usize) {
+                        self.inverted.push(t);
                     }
                 }
             }
@@ -1392,34 +1386,13 @@ impl PeriodicTriangulation {
     /// `around`; with `and_twins`, also their edge neighbours.
     fn collect_around_moving(&mut self, and_twins: bool) {
         let stamp = self.next_stamp();
-        self.around.clear();
-        for m in 0..self.moving.len() {
-            let first = self.vertex_corner[self.moving[m] as usize];
-            let mut current = first;
-            loop {
-                let (t, k) = unpack(current);
-                if self.triangle_stamp[t as usize] != stamp {
-                    self.triangle_stamp[t as usize] = stamp;
-                    self.around.push(t);
-                }
-                let (t2, k2) = unpack(self.adjacency[t as usize][next(k)]);
-                current = pack(t2, next(k2));
-                if current == first {
-                    break;
-                }
-            }
-        }
-        if and_twins {
-            for a in 0..self.around.len() {
-                for twin in self.adjacency[self.around[a] as usize] {
-                    let t2 = unpack(twin).0;
-                    if self.triangle_stamp[t2 as usize] != stamp {
-                        self.triangle_stamp[t2 as usize] = stamp;
-                        self.around.push(t2);
-                    }
-                }
-            }
-        }
+        triangles_around(
+            &self.moving,
+            (&self.vertex_corner, &self.adjacency),
+            (&mut self.triangle_stamp, stamp),
+            and_twins,
+            &mut self.around,
+        );
     }
 
     /// [`Self::orient_all_with_candidate`] for the triangles around the
@@ -1888,6 +1861,51 @@ fn by_fours<R>(
     }
     let rest = record_fours.into_remainder();
     one_by_one(t, rest, flag_fours.into_remainder(), one) || any != 0
+}
+
+/// The triangles with a corner at one of `cells` into `around` (cleared
+/// first), each once, in the order of a counter-clockwise walk around each
+/// cell from its `vertex_corner`; with `and_twins`, then also their edge
+/// neighbours. A triangle counts as seen when its `triangle_stamp` is
+/// `stamp`, which must be a stamp no triangle holds yet.
+fn triangles_around(
+    cells: &[u32],
+    (vertex_corner, adjacency): (&[u32], &[[u32; 3]]),
+    (triangle_stamp, stamp): (&mut [u32], u32),
+    and_twins: bool,
+    around: &mut Vec<u32>,
+) {
+    around.clear();
+    let mut first_time = |t: u32| {
+        let seen = triangle_stamp[t as usize] == stamp;
+        triangle_stamp[t as usize] = stamp;
+        !seen
+    };
+    for &c in cells {
+        let first = vertex_corner[c as usize];
+        let mut current = first;
+        loop {
+            let (t, k) = unpack(current);
+            if first_time(t) {
+                around.push(t);
+            }
+            let (t2, k2) = unpack(adjacency[t as usize][next(k)]);
+            current = pack(t2, next(k2));
+            if current == first {
+                break;
+            }
+        }
+    }
+    if and_twins {
+        for a in 0..around.len() {
+            for twin in adjacency[around[a] as usize] {
+                let t2 = unpack(twin).0;
+                if first_time(t2) {
+                    around.push(t2);
+                }
+            }
+        }
+    }
 }
 
 /// A later round of an update works locally (see `settle`) while fewer
