@@ -2,13 +2,47 @@
 //! kill-and-resume bit identity, refusal to overwrite, clear errors.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
+use std::sync::{PoisonError, RwLock};
 use std::time::Duration;
 
 use vmsoft_io::Trajectory;
 
 fn vmsoft() -> Command {
     Command::new(env!("CARGO_BIN_EXE_vmsoft"))
+}
+
+/// A child inherits the file descriptors open when it starts (the HDF5
+/// library's are not closed on exec), and with them HDF5's lock on those
+/// files, until it exits: a run started by one test while another test of
+/// this process had a file open kept that file locked against a later run
+/// ("unable to lock file, errno = 11" on a resume, seen once). So this
+/// process opens files only while no child is starting: children start
+/// under the read side of this lock, files are opened and closed under
+/// the write side.
+static STARTING_CHILDREN: RwLock<()> = RwLock::new(());
+
+/// Start `command` ([`STARTING_CHILDREN`]).
+fn start(command: &mut Command) -> Child {
+    let _starting = STARTING_CHILDREN
+        .read()
+        .unwrap_or_else(PoisonError::into_inner);
+    command.spawn().unwrap()
+}
+
+/// `f`, which opens (and closes) files in this process, while no child
+/// starts ([`STARTING_CHILDREN`]).
+fn with_files<T>(f: impl FnOnce() -> T) -> T {
+    let _open = STARTING_CHILDREN
+        .write()
+        .unwrap_or_else(PoisonError::into_inner);
+    f()
+}
+
+/// Run `command` to the end, its output captured.
+fn output(command: &mut Command) -> std::process::Output {
+    let command = command.stdout(Stdio::piped()).stderr(Stdio::piped());
+    start(command).wait_with_output().unwrap()
 }
 
 const SCENE: &str = r#"
@@ -40,6 +74,10 @@ fn setup(dir: &Path, scene: &str) -> PathBuf {
 
 /// Every dataset of a trajectory, as comparable numbers.
 fn contents(path: &Path) -> Vec<(String, Vec<f64>)> {
+    with_files(|| contents_now(path))
+}
+
+fn contents_now(path: &Path) -> Vec<(String, Vec<f64>)> {
     let t = Trajectory::open(path).unwrap();
     let mut out = vec![
         (
@@ -91,7 +129,7 @@ fn assert_same(a: &Path, b: &Path) {
 }
 
 fn run(args: &[&str]) -> std::process::Output {
-    vmsoft().args(args).output().unwrap()
+    output(vmsoft().args(args))
 }
 
 #[test]
@@ -122,10 +160,11 @@ fn thread_counts_give_identical_files_and_overwrite_is_refused() {
     ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_same(&one, &two);
-    let t = Trajectory::open(&one).unwrap();
-    assert_eq!(t.n_frames(), 31);
-    assert!(t.t1_len() > 10);
-    drop(t);
+    with_files(|| {
+        let t = Trajectory::open(&one).unwrap();
+        assert_eq!(t.n_frames(), 31);
+        assert!(t.t1_len() > 10);
+    });
     // A second run into the same file is refused without --force, and the file survives.
     let o = run(&["simulate", s, "-o", one.to_str().unwrap(), "--quiet"]);
     assert!(!o.status.success());
@@ -153,21 +192,21 @@ fn killed_runs_resume_bit_identically() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let killed = dir.path().join("killed.h5");
     let k = killed.to_str().unwrap();
-    let mut child = vmsoft()
-        .args(["simulate", s, "-o", k, "--quiet"])
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = start(
+        vmsoft()
+            .args(["simulate", s, "-o", k, "--quiet"])
+            .stderr(Stdio::null()),
+    );
     std::thread::sleep(Duration::from_millis(700));
     child.kill().unwrap();
     child.wait().unwrap();
     // Kill the resumed runs too, at different moments, then finish.
     for delay in [400u64, 900, 250] {
-        let mut child = vmsoft()
-            .args(["simulate", s, "-o", k, "--quiet", "--resume"])
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
+        let mut child = start(
+            vmsoft()
+                .args(["simulate", s, "-o", k, "--quiet", "--resume"])
+                .stderr(Stdio::null()),
+        );
         std::thread::sleep(Duration::from_millis(delay));
         child.kill().unwrap();
         child.wait().unwrap();
@@ -266,11 +305,13 @@ fn examples_parse_and_lattice_starts_run() {
             "{kind}: {}",
             String::from_utf8_lossy(&o.stderr)
         );
-        let t = Trajectory::open(&out).unwrap();
-        assert!(t.n_frames() >= 2);
-        if kind == "active" {
-            assert_eq!(t.polarization(-1).unwrap().len(), 64);
-        }
+        with_files(|| {
+            let t = Trajectory::open(&out).unwrap();
+            assert!(t.n_frames() >= 2);
+            if kind == "active" {
+                assert_eq!(t.polarization(-1).unwrap().len(), 64);
+            }
+        });
     }
 }
 
@@ -294,17 +335,19 @@ fn init_paths_in_a_scene_file_are_relative_to_that_file() {
         .replace("equilibrate = 100", "equilibrate = 0");
     std::fs::write(scenes.join("scene.toml"), scene).unwrap();
     let status = |extra: &[&str], out: &str| {
-        vmsoft()
-            .current_dir(dir.path())
-            .args(["simulate", "scenes/scene.toml", "-o", out, "--quiet"])
-            .args(extra)
-            .output()
-            .unwrap()
+        output(
+            vmsoft()
+                .current_dir(dir.path())
+                .args(["simulate", "scenes/scene.toml", "-o", out, "--quiet"])
+                .args(extra),
+        )
     };
     let o = status(&[], "a.h5");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let t = Trajectory::open(&dir.path().join("a.h5")).unwrap();
-    assert_eq!(t.positions(0).unwrap()[9], [1.5, 1.25]);
+    with_files(|| {
+        let t = Trajectory::open(&dir.path().join("a.h5")).unwrap();
+        assert_eq!(t.positions(0).unwrap()[9], [1.5, 1.25]);
+    });
     let o = status(&["--set", "system.init=here.txt"], "b.h5");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = status(&["--set", "system.init=start.txt"], "c.h5");
@@ -326,11 +369,13 @@ fn a_checkpoint_from_another_noise_stream_is_not_resumed() {
     let o = run(&["simulate", s, "-o", out.to_str().unwrap(), "--quiet"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let ckpt = dir.path().join("r.h5.ckpt");
-    let mut c = vmsoft_io::read_checkpoint(&ckpt).unwrap();
-    assert_eq!(c.noise_stream, vmsoft_dynamics::rng::NOISE_STREAM);
-    // As if written by a version that drew Box-Muller normals.
-    c.noise_stream = vmsoft_dynamics::rng::LEGACY_NOISE_STREAM.into();
-    vmsoft_io::write_checkpoint(&ckpt, &c).unwrap();
+    with_files(|| {
+        let mut c = vmsoft_io::read_checkpoint(&ckpt).unwrap();
+        assert_eq!(c.noise_stream, vmsoft_dynamics::rng::NOISE_STREAM);
+        // As if written by a version that drew Box-Muller normals.
+        c.noise_stream = vmsoft_dynamics::rng::LEGACY_NOISE_STREAM.into();
+        vmsoft_io::write_checkpoint(&ckpt, &c).unwrap();
+    });
     let before = std::fs::read(&out).unwrap();
     let o = run(&["simulate", s, "-o", out.to_str().unwrap(), "--resume"]);
     assert!(!o.status.success());
