@@ -111,8 +111,11 @@ pub struct CellFans {
 /// in all).
 const FAN_HEADROOM: u32 = 2;
 
-/// `candidate = snap(position + move)` for one chunk of points; whether
-/// every move is below `limit` in each coordinate (a non-finite one is not).
+/// `candidate = snap(position + move)` for one chunk of points, which
+/// starts at a multiple of [`PARALLEL_GRAIN`]; whether every move is below
+/// `limit` in each coordinate (a non-finite one is not). `outside[g]` says
+/// whether a candidate of the chunk's `g`-th block of [`PARALLEL_GRAIN`]
+/// points left the box (so that a commit need look for wraps only there).
 /// A plain loop over slices, so that it inlines into each pass's chunks.
 #[inline(always)]
 fn candidates_of(
@@ -121,11 +124,29 @@ fn candidates_of(
     moves: &[[f64; 2]],
     candidate: &mut [[f64; 2]],
     limit: f64,
+    outside: &mut [bool],
 ) -> bool {
     let mut fine = true;
-    for ((c, p), d) in candidate.iter_mut().zip(positions).zip(moves) {
-        fine &= d[0].abs() < limit && d[1].abs() < limit;
-        *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
+    let (lx, ly) = (b.lx(), b.ly());
+    let blocks = candidate
+        .chunks_mut(PARALLEL_GRAIN)
+        .zip(positions.chunks(PARALLEL_GRAIN))
+        .zip(moves.chunks(PARALLEL_GRAIN));
+    for (((candidate, positions), moves), outside) in blocks.zip(outside) {
+        // The largest bit pattern of each coordinate: for the grid values
+        // `snap` gives (never -0.0), `0 <= x < side` is `bits(x) <
+        // bits(side)`, a negative x having the sign bit set. Two integer
+        // maxima per point instead of four comparisons.
+        let mut highest = [0u64; 2];
+        for ((c, p), d) in candidate.iter_mut().zip(positions).zip(moves) {
+            fine &= d[0].abs() < limit && d[1].abs() < limit;
+            *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
+            highest = [
+                highest[0].max(c[0].to_bits()),
+                highest[1].max(c[1].to_bits()),
+            ];
+        }
+        *outside = highest[0] >= lx.to_bits() || highest[1] >= ly.to_bits();
     }
     fine
 }
@@ -240,6 +261,11 @@ pub struct PeriodicTriangulation {
     stack: Vec<u32>,
     edge_flags: Vec<u8>,
     wraps: Vec<[i32; 2]>,
+    // Per block of `PARALLEL_GRAIN` cells: whether a candidate left the box.
+    outside_blocks: Vec<bool>,
+    // After a commit by exchange (`commit_by_exchange`): the cells it wrapped,
+    // with what was left of their moves; `remaining` is not yet formed.
+    wrapped: Vec<(u32, [f64; 2])>,
     flags: Vec<u8>,
     inverted: Vec<u32>,
     marked: Vec<u32>,
@@ -253,6 +279,9 @@ pub struct PeriodicTriangulation {
     around: Vec<u32>,
     local_rounds: bool,
     local_rounds_taken: u64,
+    // Whether a first round's commit may exchange the arrays
+    // (`commit_by_exchange`); the tests compare it with the full commit.
+    exchange_commits: bool,
 }
 
 /// The complete state of a triangulation, for exact checkpoints: restoring it
@@ -335,6 +364,8 @@ impl PeriodicTriangulation {
             stack: Vec::new(),
             edge_flags: Vec::new(),
             wraps: Vec::new(),
+            outside_blocks: Vec::new(),
+            wrapped: Vec::new(),
             flags: Vec::new(),
             inverted: Vec::new(),
             marked: Vec::new(),
@@ -346,6 +377,7 @@ impl PeriodicTriangulation {
             around: Vec::new(),
             local_rounds: true,
             local_rounds_taken: 0,
+            exchange_commits: true,
         }
     }
 
@@ -989,23 +1021,30 @@ impl PeriodicTriangulation {
         let b = self.periodic_box;
         let n = self.positions.len();
         self.candidate.resize(n, [0.0; 2]);
+        self.outside_blocks
+            .resize(n.div_ceil(PARALLEL_GRAIN), false);
         let positions = &self.positions;
-        let fill =
-            |start: usize, (moved, state): (&mut [[f64; 2]], &mut [B]), candidate: &mut [_]| {
-                moves(start, moved, state);
-                let end = start + candidate.len();
-                candidates_of(&b, &positions[start..end], moved, candidate, limit)
-            };
+        let fill = |start: usize,
+                    (moved, state): (&mut [[f64; 2]], &mut [B]),
+                    (candidate, outside): (&mut [_], &mut [bool])| {
+            moves(start, moved, state);
+            let end = start + candidate.len();
+            candidates_of(&b, &positions[start..end], moved, candidate, limit, outside)
+        };
         let fine = if parallel(n) {
             displacements
                 .par_chunks_mut(PARALLEL_GRAIN)
                 .zip(companion.par_chunks_mut(PARALLEL_GRAIN))
                 .zip(self.candidate.par_chunks_mut(PARALLEL_GRAIN))
+                .zip(self.outside_blocks.par_chunks_mut(1))
                 .enumerate()
-                .map(|(k, (moved, candidate))| fill(k * PARALLEL_GRAIN, moved, candidate))
+                .map(|(k, ((moved, candidate), outside))| {
+                    fill(k * PARALLEL_GRAIN, moved, (candidate, outside))
+                })
                 .reduce(|| true, |a, b| a & b)
         } else {
-            fill(0, (&mut *displacements, companion), &mut self.candidate)
+            let whole = (&mut self.candidate[..], &mut self.outside_blocks[..]);
+            fill(0, (&mut *displacements, companion), whole)
         };
         self.settle(displacements, fine, limit, image_shifts)
     }
@@ -1148,19 +1187,31 @@ impl PeriodicTriangulation {
                 report.rebuilt = true;
                 break;
             }
-            let caller_moves = (!remaining_live).then_some(displacements);
+            // The first round with every move whole: the caller's moves.
+            let whole_moves = !remaining_live;
             if local {
                 // The repair may have cut some of these moves to nothing
                 // (it cannot start one).
                 self.collect_moving();
                 self.commit_moving(&mut image_shifts);
+            } else if whole_moves && self.exchange_commits {
+                // The common case.
+                self.commit_by_exchange(&mut image_shifts);
             } else {
-                self.commit_candidate(&mut image_shifts, caller_moves);
+                if whole_moves {
+                    // What is left of the caller's moves, as in later rounds.
+                    self.remaining.clear();
+                    self.remaining.extend_from_slice(displacements);
+                }
+                self.commit_candidate(&mut image_shifts);
             }
             remaining_live = true;
             match self.restore_delaunay(&mut report.flips, local) {
                 FlipOutcome::Delaunay => {}
                 FlipOutcome::NeedsRebuild => {
+                    if whole_moves && self.exchange_commits {
+                        self.form_remaining(displacements);
+                    }
                     self.rebuild_at_remaining(&mut image_shifts)?;
                     report.rebuilt = true;
                     break;
@@ -1186,24 +1237,27 @@ impl PeriodicTriangulation {
         let b = self.periodic_box;
         let n = self.positions.len();
         self.candidate.resize(n, [0.0; 2]);
+        self.outside_blocks
+            .resize(n.div_ceil(PARALLEL_GRAIN), false);
         let moves = caller_moves.unwrap_or(&self.remaining);
         let positions = &self.positions;
         let limit = max_step.unwrap_or(f64::INFINITY);
         // One call per chunk, so the loop inlines (a closure per cell did not).
-        let fill = |start: usize, candidate: &mut [[f64; 2]]| {
+        let fill = |start: usize, candidate: &mut [[f64; 2]], outside: &mut [bool]| {
             let end = start + candidate.len();
             let (positions, moves) = (&positions[start..end], &moves[start..end]);
-            candidates_of(&b, positions, moves, candidate, limit)
+            candidates_of(&b, positions, moves, candidate, limit, outside)
         };
         let too_large = if parallel(n) {
             !self
                 .candidate
                 .par_chunks_mut(PARALLEL_GRAIN)
+                .zip(self.outside_blocks.par_chunks_mut(1))
                 .enumerate()
-                .map(|(k, chunk)| fill(k * PARALLEL_GRAIN, chunk))
+                .map(|(k, (chunk, outside))| fill(k * PARALLEL_GRAIN, chunk, outside))
                 .reduce(|| true, |a, b| a & b)
         } else {
-            !fill(0, &mut self.candidate)
+            !fill(0, &mut self.candidate, &mut self.outside_blocks)
         };
         max_step.is_none() || !too_large
     }
@@ -1275,12 +1329,8 @@ impl PeriodicTriangulation {
 
     /// Adopt the candidate positions, wrap them, and fix the offsets of the
     /// triangles around every wrapped point. `remaining` becomes what is
-    /// left of the moves: of `caller_moves` if given, else of itself.
-    fn commit_candidate(
-        &mut self,
-        image_shifts: &mut Option<&mut [[i32; 2]]>,
-        caller_moves: Option<&[[f64; 2]]>,
-    ) {
+    /// left of itself.
+    fn commit_candidate(&mut self, image_shifts: &mut Option<&mut [[i32; 2]]>) {
         let b = self.periodic_box;
         let n = self.positions.len();
         self.wraps.resize(n, [0; 2]);
@@ -1296,8 +1346,8 @@ impl PeriodicTriangulation {
                 .zip(wraps.iter_mut())
                 .zip(&candidate[start..end]);
             let mut wrapped = false;
-            for (k, (((position, remaining), wrap), c)) in cells.enumerate() {
-                let left = caller_moves.map_or(*remaining, |moves| moves[start + k]);
+            for (((position, remaining), wrap), c) in cells {
+                let left = *remaining;
                 *wrap = commit_cell(&b, position, remaining, *c, left);
                 wrapped |= *wrap != [0, 0];
             }
@@ -1329,6 +1379,64 @@ impl PeriodicTriangulation {
                 }
                 self.shift_cell_offsets(i, shift);
             }
+        }
+    }
+
+    /// [`Self::commit_candidate`] for the first round of an update, whose
+    /// candidates are the caller's whole moves: the candidates become the
+    /// positions by exchanging the two arrays, which leaves the old
+    /// positions in `candidate`; only the blocks where a candidate left the
+    /// box are searched for the points to wrap, in index order as the full
+    /// commit wraps them. `remaining` is formed only if it is needed
+    /// ([`Self::form_remaining`]); the wrapped cells' part of it is kept in
+    /// `wrapped`, their unwrapped candidates being gone. The same positions,
+    /// offsets, image shifts and (once formed) `remaining` as the full
+    /// commit, without its pass over every cell.
+    fn commit_by_exchange(&mut self, image_shifts: &mut Option<&mut [[i32; 2]]>) {
+        std::mem::swap(&mut self.positions, &mut self.candidate);
+        self.wrapped.clear();
+        let (b, n) = (self.periodic_box, self.positions.len());
+        for block in 0..self.outside_blocks.len() {
+            if !self.outside_blocks[block] {
+                continue;
+            }
+            let start = block * PARALLEL_GRAIN;
+            for i in start..(start + PARALLEL_GRAIN).min(n) {
+                let c = self.positions[i];
+                if c[0] >= 0.0 && c[0] < b.lx() && c[1] >= 0.0 && c[1] < b.ly() {
+                    continue;
+                }
+                // What `commit_cell` leaves of a whole move `d`: d - (c - p).
+                // Formed from `d` later, when `remaining` is needed.
+                let old = self.candidate[i];
+                let shift;
+                (self.positions[i], shift) = b.wrap_grid_point(c);
+                self.wrapped
+                    .push((i as u32, [c[0] - old[0], c[1] - old[1]]));
+                if shift != [0, 0] {
+                    if let Some(shifts) = image_shifts.as_deref_mut() {
+                        shifts[i] = add_offset(shifts[i], shift);
+                    }
+                    self.shift_cell_offsets(i, shift);
+                }
+            }
+        }
+    }
+
+    /// `remaining` after [`Self::commit_by_exchange`] of the moves
+    /// `displacements`, bit for bit as [`commit_cell`] forms it:
+    /// `d - (c - p)`, with `c` the candidate (now the position, or kept in
+    /// `wrapped`) and `p` the old position (now in `candidate`).
+    fn form_remaining(&mut self, displacements: &[[f64; 2]]) {
+        let n = self.positions.len();
+        self.remaining.resize(n, [0.0; 2]);
+        for i in 0..n {
+            let (d, c, p) = (displacements[i], self.positions[i], self.candidate[i]);
+            self.remaining[i] = [d[0] - (c[0] - p[0]), d[1] - (c[1] - p[1])];
+        }
+        for &(i, moved) in &self.wrapped {
+            let d = displacements[i as usize];
+            self.remaining[i as usize] = [d[0] - moved[0], d[1] - moved[1]];
         }
     }
 
@@ -2499,6 +2607,53 @@ mod tests {
         }
         assert!(cut > 0, "no move was cut short");
         assert!(wrapping.stamp < 1000, "the counter did not wrap");
+    }
+
+    #[test]
+    fn commits_by_exchange_are_the_full_commits() {
+        // Systems of 1 to 12 cells, whose uncut moves can need a rebuild (so
+        // that `remaining` is formed from the exchanged arrays), and one of
+        // 3000 whose moves wrap cells across the box and invert triangles.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(62);
+        let (mut rebuilt_after_exchange, mut wraps, mut cut) = (0, 0, 0);
+        for n in (1..=12).chain([3000]) {
+            let side = (n as f64).sqrt();
+            let b = PeriodicBox::new(side, 1.3 * side).unwrap();
+            let p: Vec<[f64; 2]> = (0..n)
+                .map(|_| [side * rng.random::<f64>(), 1.3 * side * rng.random::<f64>()])
+                .collect();
+            let mut exchanging = PeriodicTriangulation::new(&p, b).unwrap();
+            let mut full = exchanging.clone();
+            full.exchange_commits = false;
+            let (mut images, mut full_images) = (vec![[0; 2]; n], vec![[0; 2]; n]);
+            for step in 0..300 {
+                let scale = if step % 3 == 0 { 0.4 } else { 0.05 };
+                let d: Vec<[f64; 2]> = (0..n)
+                    .map(|_| {
+                        let r = [rng.random::<f64>() - 0.5, rng.random::<f64>() - 0.5];
+                        [scale * r[0], scale * r[1]]
+                    })
+                    .collect();
+                let before = images.clone();
+                let a = exchanging.displace(&d, Some(&mut images)).unwrap();
+                let f = full.displace(&d, Some(&mut full_images)).unwrap();
+                assert_eq!(a, f, "n {n}, step {step}");
+                assert_eq!(images, full_images);
+                let bits = |t: &PeriodicTriangulation| {
+                    let p = t.positions.iter();
+                    p.map(|p| p.map(f64::to_bits)).collect::<Vec<_>>()
+                };
+                assert_eq!(bits(&exchanging), bits(&full), "n {n}, step {step}");
+                assert_eq!(exchanging.to_parts(), full.to_parts());
+                assert_eq!(exchanging.last_flips(), full.last_flips());
+                rebuilt_after_exchange += usize::from(a.rebuilt && a.substeps == 0);
+                wraps += images.iter().zip(&before).filter(|(a, b)| a != b).count();
+                cut += a.substeps;
+            }
+            exchanging.validate().unwrap();
+        }
+        eprintln!("rebuilt after an exchange {rebuilt_after_exchange}, wraps {wraps}, cut {cut}");
+        assert!(rebuilt_after_exchange > 10 && wraps > 1000 && cut > 100);
     }
 
     /// Triangle 0 = `c`, triangle 1 across its edge 0 with the far apex
