@@ -133,6 +133,21 @@ impl ForceWorkspace {
     pub fn energy(&self) -> f64 {
         self.cell_energy.iter().sum()
     }
+
+    /// The force `F_i = -dE/dr_i` on cell `i` after
+    /// [`VoronoiModel::corner_forces`] on the triangulation whose fans are
+    /// `fans`: minus the sum of the corner contributions in its fan row, in
+    /// fan order (the value [`VoronoiModel::forces_bounded`] gathers, bit
+    /// for bit, whatever the thread count).
+    #[inline(always)]
+    pub fn force_on(&self, fans: &CellFans, i: usize) -> [f64; 2] {
+        let mut sum = [0.0, 0.0];
+        for g in &self.vertex_gradient[fans.row(i)] {
+            sum[0] -= g[0];
+            sum[1] -= g[1];
+        }
+        sum
+    }
 }
 
 impl VoronoiModel {
@@ -172,7 +187,8 @@ impl VoronoiModel {
     }
 
     /// [`Self::compute_bounded`] without the energy's sum, which
-    /// [`ForceWorkspace::energy`] gives when it is wanted.
+    /// [`ForceWorkspace::energy`] gives when it is wanted:
+    /// [`Self::corner_forces`], then [`Self::gather_bounded`].
     pub fn forces_bounded(
         &self,
         tri: &PeriodicTriangulation,
@@ -180,12 +196,33 @@ impl VoronoiModel {
         forces: &mut [[f64; 2]],
         bound: Option<(f64, f64)>,
     ) -> Result<bool, DynamicsError> {
-        let n = tri.n_cells();
-        if self.n_cells() != n || forces.len() != n {
+        if forces.len() != tri.n_cells() {
             return Err(DynamicsError::Parameter(format!(
-                "model has {} cells, triangulation {n}, force buffer {}",
-                self.n_cells(),
+                "triangulation has {} cells, force buffer {}",
+                tri.n_cells(),
                 forces.len()
+            )));
+        }
+        self.corner_forces(tri, ws)?;
+        Ok(Self::gather_bounded(tri, ws, forces, bound))
+    }
+
+    /// The first two passes of [`Self::compute`]: every cell's area,
+    /// perimeter and energy, and in `ws` the force that each corner of
+    /// every triangle exerts on its cell. The forces themselves are the
+    /// sums per cell, [`ForceWorkspace::force_on`], which a time step forms
+    /// as it uses them ([`crate::Simulation::advance`]) and
+    /// [`Self::gather_bounded`] forms for every cell.
+    pub fn corner_forces(
+        &self,
+        tri: &PeriodicTriangulation,
+        ws: &mut ForceWorkspace,
+    ) -> Result<(), DynamicsError> {
+        let n = tri.n_cells();
+        if self.n_cells() != n {
+            return Err(DynamicsError::Parameter(format!(
+                "model has {} cells, triangulation {n}",
+                self.n_cells(),
             )));
         }
         let fans = tri.fans();
@@ -245,27 +282,34 @@ impl VoronoiModel {
             }
         }
 
-        // Gather per cell in fan order, its row's slots being contiguous: the
-        // same sums whatever the thread count.
+        Ok(())
+    }
+
+    /// The forces on every cell after [`Self::corner_forces`] on `tri` into
+    /// `forces` (one per cell), gathered per cell in fan order
+    /// ([`ForceWorkspace::force_on`]). With `bound = Some((scale, limit))`,
+    /// also whether some cell's force fails `|scale F_x| <= limit` and
+    /// `|scale F_y| <= limit` (a non-finite force fails it too).
+    pub fn gather_bounded(
+        tri: &PeriodicTriangulation,
+        ws: &ForceWorkspace,
+        forces: &mut [[f64; 2]],
+        bound: Option<(f64, f64)>,
+    ) -> bool {
+        let fans = tri.fans();
         let beyond = AtomicBool::new(false);
-        {
-            let corner_forces = &ws.vertex_gradient;
-            let kernel = |(i, f): (usize, &mut [f64; 2])| {
-                let mut sum = [0.0, 0.0];
-                for g in &corner_forces[fans.row(i)] {
-                    sum[0] -= g[0];
-                    sum[1] -= g[1];
+        let kernel = |(i, f): (usize, &mut [f64; 2])| {
+            let sum = ws.force_on(fans, i);
+            *f = sum;
+            if let Some((scale, limit)) = bound {
+                if !((scale * sum[0]).abs() <= limit && (scale * sum[1]).abs() <= limit) {
+                    beyond.store(true, Ordering::Relaxed);
                 }
-                *f = sum;
-                if let Some((scale, limit)) = bound {
-                    if !((scale * sum[0]).abs() <= limit && (scale * sum[1]).abs() <= limit) {
-                        beyond.store(true, Ordering::Relaxed);
-                    }
-                }
-            };
-            for_each_indexed(forces, threads, PARALLEL_GRAIN / 8, kernel);
-        }
-        Ok(beyond.into_inner())
+            }
+        };
+        let threads = parallel(forces.len());
+        for_each_indexed(forces, threads, PARALLEL_GRAIN / 8, kernel);
+        beyond.into_inner()
     }
 }
 

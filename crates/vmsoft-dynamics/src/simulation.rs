@@ -15,8 +15,8 @@
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    hilbert_order, on_pool_worker, parallel, wide_lanes, PeriodicBox, PeriodicTriangulation,
-    TriangulationParts, NO_CELL, PARALLEL_GRAIN,
+    hilbert_order, on_pool_worker, parallel, wide_lanes, CellFans, DisjointSlices, PeriodicBox,
+    PeriodicTriangulation, TriangulationParts, NO_CELL, PARALLEL_GRAIN,
 };
 
 use crate::rng::{coarse_normal_pair, normal_pairs8, uniform_pair, Stream};
@@ -166,6 +166,10 @@ pub struct Simulation {
     order: Vec<u32>,
     ws: ForceWorkspace,
     forces: Vec<[f64; 2]>,
+    // Whether `forces` are those of the current configuration. Within
+    // `advance`, a step leaves only the corner forces in `ws`, and the next
+    // step sums each cell's as it moves it (writing them to `forces`).
+    forces_fresh: bool,
     images: Vec<[i32; 2]>,
     angles: Vec<f64>,
     displacement: Vec<[f64; 2]>,
@@ -307,6 +311,7 @@ impl Simulation {
             order,
             ws: ForceWorkspace::default(),
             forces: vec![[0.0; 2]; n],
+            forces_fresh: false,
             images,
             angles,
             displacement: vec![[0.0; 2]; n],
@@ -330,14 +335,46 @@ impl Simulation {
     /// whether there is one (a non-finite force fails the bound too); only
     /// then are the forces scanned.
     fn update_forces(&mut self) -> Result<(), DynamicsError> {
-        let scale = self.dynamics.mu * self.dynamics.dt;
-        let limit = self.max_step_length;
-        let any_beyond = self.model.forces_bounded(
-            &self.tri,
-            &mut self.ws,
-            &mut self.forces,
-            Some((scale, limit)),
-        )?;
+        let bound = Some(self.drift_bound());
+        let any_beyond =
+            self.model
+                .forces_bounded(&self.tri, &mut self.ws, &mut self.forces, bound)?;
+        self.forces_fresh = true;
+        self.check_forces(any_beyond)
+    }
+
+    /// `(mu dt, spacing)`: a step refuses a drift `mu F dt` beyond the
+    /// spacing in a coordinate ([`Self::check_drift`]).
+    fn drift_bound(&self) -> (f64, f64) {
+        (self.dynamics.mu * self.dynamics.dt, self.max_step_length)
+    }
+
+    /// Only the corner forces of the current triangulation, into `ws`
+    /// (see `forces_fresh`).
+    fn update_corner_forces(&mut self) -> Result<(), DynamicsError> {
+        self.model.corner_forces(&self.tri, &mut self.ws)?;
+        self.forces_fresh = false;
+        self.drift_beyond_spacing = None;
+        Ok(())
+    }
+
+    /// The forces of the current configuration into `forces`, if a step
+    /// left only the corner forces, and their checks ([`Self::update_forces`]).
+    fn ensure_forces(&mut self) -> Result<(), DynamicsError> {
+        if self.forces_fresh {
+            return Ok(());
+        }
+        let bound = Some(self.drift_bound());
+        let any_beyond = VoronoiModel::gather_bounded(&self.tri, &self.ws, &mut self.forces, bound);
+        self.forces_fresh = true;
+        self.check_forces(any_beyond)
+    }
+
+    /// After the forces were gathered, `any_beyond` saying whether one
+    /// failed the drift bound: find the first such cell, and refuse a force
+    /// that is not finite.
+    fn check_forces(&mut self, any_beyond: bool) -> Result<(), DynamicsError> {
+        let (scale, limit) = self.drift_bound();
         let beyond =
             |f: &[f64; 2]| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit);
         // The gather flagged it: only then is the first such cell looked for.
@@ -393,15 +430,31 @@ impl Simulation {
     /// Advance `steps` time steps ([`Self::step`]), stopping at the first
     /// error. The steps run on a worker of the current rayon pool
     /// ([`vmsoft_geometry::on_pool_worker`]): called in a loop from the main
-    /// thread, [`Self::step`] would wake the pool for every pass. The same
-    /// bits either way.
+    /// thread, [`Self::step`] would wake the pool for every pass. Between
+    /// the steps, each cell's force is summed from its corner forces as the
+    /// next step moves it, in its candidate pass, rather than in a pass of
+    /// its own; all of them are gathered after the last step. The same bits
+    /// either way, and the same errors at the same steps.
     pub fn advance(&mut self, steps: u64) -> Result<(), DynamicsError> {
-        on_pool_worker(|| (0..steps).try_for_each(|_| self.step()))
+        on_pool_worker(|| {
+            (0..steps).try_for_each(|_| self.step_once(true))?;
+            self.ensure_forces()
+        })
     }
 
     /// Advance one time step.
     pub fn step(&mut self) -> Result<(), DynamicsError> {
-        self.check_drift()?;
+        self.ensure_forces()?;
+        self.step_once(false)
+    }
+
+    /// One time step. With `deferred`, only the corner forces of the new
+    /// configuration are computed (see `forces_fresh`).
+    fn step_once(&mut self, deferred: bool) -> Result<(), DynamicsError> {
+        let fresh = self.forces_fresh;
+        if fresh {
+            self.check_drift()?;
+        }
         let Dynamics {
             motion,
             mu,
@@ -411,7 +464,25 @@ impl Simulation {
         let refinement = self.noise_refinement;
         let step = self.step;
         let order = &self.order;
-        let forces = &self.forces;
+        let (scale, drift_limit) = self.drift_bound();
+        let (stored, ws) = (DisjointSlices::new(&mut self.forces), &self.ws);
+        // The force on cell `i`: the stored one, or summed from the corner
+        // forces and stored; NaN if its drift is beyond the spacing, so that
+        // the update refuses every move and the error names the first such
+        // cell (see `moved` below).
+        let force = |fans: &CellFans, i: usize| {
+            // SAFETY: the groups of cells are disjoint, and each reads or
+            // writes only its own cells' entries.
+            let stored = unsafe { stored.item(i) };
+            if !fresh {
+                let f = ws.force_on(fans, i);
+                *stored = f;
+                if !((scale * f[0]).abs() <= drift_limit && (scale * f[1]).abs() <= drift_limit) {
+                    return [f64::NAN; 2];
+                }
+            }
+            *stored
+        };
         let wide = wide_lanes();
         // The integrators run inside the update's candidate pass
         // (`PeriodicTriangulation::displace_with`), which refuses a move of
@@ -440,7 +511,10 @@ impl Simulation {
                 if integrator == Integrator::LeimkuhlerMatthews {
                     let cached = self.next_noise_step == Some(step);
                     self.next_noise.resize(displacement.len(), [0.0; 2]);
-                    let kernel = |i: usize, d: &mut [[f64; 2]], pending: &mut [[f64; 2]]| {
+                    let kernel = |i: usize,
+                                  d: &mut [[f64; 2]],
+                                  pending: &mut [[f64; 2]],
+                                  fans: &CellFans| {
                         let now = if cached {
                             let mut now = [[0.0; 2]; GROUP];
                             now[..pending.len()].copy_from_slice(pending);
@@ -450,7 +524,7 @@ impl Simulation {
                         };
                         let next = noise(Stream::Translation, step + 1, i, d.len());
                         for j in 0..d.len() {
-                            let f = forces[i + j];
+                            let f = force(fans, i + j);
                             pending[j] = next[j];
                             d[j] = [
                                 mu * f[0] * dt + amplitude * 0.5 * (now[j][0] + next[j][0]),
@@ -468,10 +542,10 @@ impl Simulation {
                         kernel,
                     )
                 } else {
-                    let kernel = |i: usize, d: &mut [[f64; 2]], _: &mut [()]| {
+                    let kernel = |i: usize, d: &mut [[f64; 2]], _: &mut [()], fans: &CellFans| {
                         let xi = noise(Stream::Translation, step, i, d.len());
                         for j in 0..d.len() {
-                            let f = forces[i + j];
+                            let f = force(fans, i + j);
                             d[j] = [
                                 mu * f[0] * dt + amplitude * xi[j][0],
                                 mu * f[1] * dt + amplitude * xi[j][1],
@@ -490,7 +564,7 @@ impl Simulation {
             } => {
                 let amplitude = (2.0 * mu * temperature * dt).sqrt();
                 let rotation = (2.0 * dr * dt).sqrt();
-                let kernel = |i: usize, d: &mut [[f64; 2]], theta: &mut [f64]| {
+                let kernel = |i: usize, d: &mut [[f64; 2]], theta: &mut [f64], fans: &CellFans| {
                     let xi = if temperature > 0.0 {
                         noise(Stream::Translation, step, i, d.len())
                     } else {
@@ -498,7 +572,7 @@ impl Simulation {
                     };
                     let turn = noise(Stream::Rotation, step, i, d.len());
                     for j in 0..d.len() {
-                        let f = forces[i + j];
+                        let f = force(fans, i + j);
                         // Portable, unlike the C library's (see `rng`).
                         let (s, c) = libm::sincos(theta[j]);
                         let mut step_vec = [(mu * f[0] + v0 * c) * dt, (mu * f[1] + v0 * s) * dt];
@@ -513,12 +587,26 @@ impl Simulation {
                 in_groups(tri, displacement, &mut self.angles, limit, images, kernel)
             }
         };
+        // The candidate pass stored every cell's force, whatever came after.
+        self.forces_fresh = true;
         match moved {
             Err(vmsoft_geometry::GeometryError::BadDisplacement { index, dx, dy }) => {
+                if !fresh {
+                    // A drift beyond the spacing, or a force that is not
+                    // finite, is reported as a step from stored forces
+                    // reports it.
+                    let (scale, limit) = (scale, drift_limit);
+                    let any_beyond = self
+                        .forces
+                        .iter()
+                        .any(|f| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit));
+                    self.check_forces(any_beyond)?;
+                    self.check_drift()?;
+                }
                 Err(self.too_far(index, [dx, dy]))
             }
             Err(e) => Err(remap_error(e, &self.order)),
-            Ok(_) => self.after_move(),
+            Ok(_) => self.after_move(deferred),
         }
     }
 
@@ -573,12 +661,12 @@ impl Simulation {
         }
         self.tri
             .displace(&self.displacement, Some(&mut self.images))?;
-        self.after_move()
+        self.after_move(false)
     }
 
     /// Log the update's flips as T1 events, advance the step counter and
-    /// compute the new forces.
-    fn after_move(&mut self) -> Result<(), DynamicsError> {
+    /// compute the new forces (with `deferred`, only the corner forces).
+    fn after_move(&mut self, deferred: bool) -> Result<(), DynamicsError> {
         if self.log_t1 {
             let order = &self.order;
             let user = |c: u32| {
@@ -600,7 +688,11 @@ impl Simulation {
             }));
         }
         self.step += 1;
-        self.update_forces()
+        if deferred {
+            self.update_corner_forces()
+        } else {
+            self.update_forces()
+        }
     }
 
     /// FIRE energy minimisation (Bitzek et al., PRL 97, 170201, 2006) until the
@@ -626,6 +718,7 @@ impl Simulation {
                 "minimisation tolerance must be > 0, got {tolerance}"
             )));
         }
+        self.ensure_forces()?;
         let n = self.forces.len();
         let mut velocity = vec![[0.0f64; 2]; n];
         let dt_max = 10.0 * self.dynamics.dt;
@@ -749,6 +842,7 @@ impl Simulation {
                 "relaxation target must be > 0, got {target_drift}"
             )));
         }
+        self.ensure_forces()?;
         let scale = self.dynamics.mu * self.dynamics.dt;
         // Step length as a multiple of mu dt, adapted by backtracking.
         let mut alpha = 1.0f64;
@@ -876,7 +970,14 @@ impl Simulation {
 
     /// Forces at the current configuration (caller's order).
     pub fn forces(&self) -> Vec<[f64; 2]> {
-        self.to_user(&self.forces)
+        if self.forces_fresh {
+            return self.to_user(&self.forces);
+        }
+        let fans = self.tri.fans();
+        let forces: Vec<[f64; 2]> = (0..self.n_cells())
+            .map(|i| self.ws.force_on(fans, i))
+            .collect();
+        self.to_user(&forces)
     }
 
     /// Cell areas (caller's order).
@@ -925,7 +1026,7 @@ const GROUP: usize = 8;
 /// groups of `k = GROUP` cells (fewer at the end) and updates their entries
 /// of `companion`. Each cell's result depends only on its own index, so any
 /// grouping and thread count give the same bits.
-fn in_groups<B: Send, F: Fn(usize, &mut [[f64; 2]], &mut [B]) + Sync>(
+fn in_groups<B: Send, F: Fn(usize, &mut [[f64; 2]], &mut [B], &CellFans) + Sync>(
     tri: &mut PeriodicTriangulation,
     displacement: &mut [[f64; 2]],
     companion: &mut [B],
@@ -933,9 +1034,9 @@ fn in_groups<B: Send, F: Fn(usize, &mut [[f64; 2]], &mut [B]) + Sync>(
     images: &mut [[i32; 2]],
     kernel: F,
 ) -> Result<vmsoft_geometry::UpdateReport, vmsoft_geometry::GeometryError> {
-    let groups = |start: usize, a: &mut [[f64; 2]], b: &mut [B]| {
+    let groups = |start: usize, a: &mut [[f64; 2]], b: &mut [B], fans: &CellFans| {
         for (g, (a, b)) in a.chunks_mut(GROUP).zip(b.chunks_mut(GROUP)).enumerate() {
-            kernel(start + GROUP * g, a, b);
+            kernel(start + GROUP * g, a, b, fans);
         }
     };
     tri.displace_with(displacement, companion, limit, groups, Some(images))

@@ -525,9 +525,9 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     };
     let mut sim = Simulation::new(&random_points(n, &b, 4), b, &model, d).unwrap();
     sim.relax(0.05, 20_000).unwrap();
-    for _ in 0..2000 {
-        sim.step().unwrap();
-    }
+    // `advance`, whose steps sum each force as they use it, gives the bits
+    // of `step` (`advancing_gives_the_bits_and_the_errors_of_single_steps`).
+    sim.advance(2000).unwrap();
     let active_hash = bit_hash(
         sim.unwrapped_positions()
             .into_iter()
@@ -537,6 +537,102 @@ fn normals_and_active_runs_are_the_same_on_every_machine() {
     println!("normals {normal_hash:#018x}, active run {active_hash:#018x}");
     assert_eq!(normal_hash, 0xf1d9_53cd_ee08_0728);
     assert_eq!(active_hash, 0xafd7_af5d_a7be_a0e6);
+}
+
+/// Everything a caller can read of a simulation, as bits.
+fn observed(sim: &Simulation) -> (Vec<u64>, Vec<vmsoft_dynamics::T1Event>, u64) {
+    let mut bits: Vec<u64> = sim
+        .unwrapped_positions()
+        .into_iter()
+        .chain(sim.forces())
+        .flatten()
+        .chain(sim.angles())
+        .chain(sim.areas())
+        .map(f64::to_bits)
+        .collect();
+    bits.push(sim.energy().to_bits());
+    let mut sim = sim.clone();
+    (bits, sim.take_t1_events(), sim.step_count())
+}
+
+#[test]
+fn advancing_gives_the_bits_and_the_errors_of_single_steps() {
+    // `advance` sums each cell's force from its corner forces in the next
+    // step's candidate pass; `step` gathers every force after its move.
+    // Every integrator, on one thread (300 cells) and on two (9000, every
+    // pass on the pool), in advances of several lengths.
+    let lm = Motion::Thermal {
+        temperature: 0.01,
+        integrator: Integrator::LeimkuhlerMatthews,
+    };
+    let active = Motion::Active {
+        v0: 0.3,
+        dr: 1.0,
+        temperature: 0.001,
+    };
+    for (n, threads) in [(300, 1), (9000, 2)] {
+        let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+        let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+        let start = relaxed_points(n, &b, 21);
+        for motion in [thermal(0.01, 0.01, 5).motion, lm, active] {
+            let d = Dynamics {
+                motion,
+                ..thermal(0.01, 0.01, 5)
+            };
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut stepped = Simulation::new(&start, b, &model, d).unwrap();
+                let mut advanced = stepped.clone();
+                for length in [1, 7, 0, 13, 19] {
+                    for _ in 0..length {
+                        stepped.step().unwrap();
+                    }
+                    advanced.advance(length).unwrap();
+                    assert_eq!(observed(&stepped), observed(&advanced), "{motion:?}, n {n}");
+                }
+                assert!(!stepped.take_t1_events().is_empty(), "no flip in {n} cells");
+            });
+        }
+    }
+    // Time steps or temperatures too large: the same errors, at the same
+    // steps, after the same moves. Some must be drifts beyond the cell
+    // spacing that only a later step of an advance meets (its forces summed
+    // in the candidate pass), some moves beyond a quarter box.
+    let n = 256;
+    let b = PeriodicBox::square(16.0).unwrap();
+    let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
+    let message = |e: Option<DynamicsError>| e.map(|e| e.to_string());
+    let (mut later_drifts, mut later_too_far) = (0, 0);
+    let random = random_points(n, &b, 30);
+    let relaxed = relaxed_points(n, &b, 13);
+    // Free particles (no forces) with moves of rms 1 in a box of 16.
+    let free = VoronoiModel::monodisperse(n, 3.8, 1.0, 0.0, 0.0).unwrap();
+    let cases = [(&random, 0.03), (&relaxed, 0.5), (&relaxed, 2.0)]
+        .map(|(start, dt)| (start, &model, thermal(0.01, dt, 2)))
+        .into_iter()
+        .chain([(&relaxed, &free, thermal(50.0, 0.01, 3))]);
+    for (start, model, d) in cases {
+        let mut stepped = Simulation::new(start, b, model, d).unwrap();
+        let mut advanced = stepped.clone();
+        let error = message((0..100).find_map(|_| stepped.step().err()));
+        let advance_error = message(advanced.advance(100).err());
+        assert_eq!(error, advance_error, "{d:?}");
+        assert!(
+            observed(&stepped) == observed(&advanced),
+            "{d:?}: the states differ"
+        );
+        if let Some(e) = error.filter(|_| stepped.step_count() > 1) {
+            later_drifts += usize::from(e.contains("cell spacing"));
+            later_too_far += usize::from(e.contains("quarter box"));
+        }
+    }
+    assert!(
+        later_drifts > 0 && later_too_far > 0,
+        "{later_drifts} {later_too_far}"
+    );
 }
 
 #[test]

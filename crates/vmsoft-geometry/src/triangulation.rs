@@ -996,18 +996,21 @@ impl PeriodicTriangulation {
     }
 
     /// [`Self::displace`], the moves being written by `moves` as the
-    /// candidate positions are formed: `moves(start, chunk, state)` fills
-    /// `chunk`, the moves of points `start..start + chunk.len()`, of
+    /// candidate positions are formed: `moves(start, chunk, state, fans)`
+    /// fills `chunk`, the moves of points `start..start + chunk.len()`, of
     /// `displacements`, and may update their entries `state` of
     /// `companion` (per-point state of the caller's, such as orientations).
-    /// It runs on rayon's pool, in chunks whose starts are multiples of 8,
-    /// when the system is large enough. One pass over the points instead
-    /// of two, each chunk read back while it is in cache.
+    /// `fans` are the triangulation's fans before the move, for moves made
+    /// of values the caller keeps per fan slot (such as the forces that the
+    /// corners of a cell's triangles exert on it). It runs on rayon's
+    /// pool, in chunks whose starts are multiples of 8, when the system is
+    /// large enough. One pass over the points instead of two, each chunk
+    /// read back while it is in cache.
     ///
     /// A move of `max_move` or more in a coordinate (or not finite) is
     /// refused as [`GeometryError::BadDisplacement`] before any point
     /// moves; `max_move` is capped at half the shorter box side.
-    pub fn displace_with<B: Send, M: Fn(usize, &mut [[f64; 2]], &mut [B]) + Sync>(
+    pub fn displace_with<B: Send, M: Fn(usize, &mut [[f64; 2]], &mut [B], &CellFans) + Sync>(
         &mut self,
         displacements: &mut [[f64; 2]],
         companion: &mut [B],
@@ -1023,11 +1026,11 @@ impl PeriodicTriangulation {
         self.candidate.resize(n, [0.0; 2]);
         self.outside_blocks
             .resize(n.div_ceil(PARALLEL_GRAIN), false);
-        let positions = &self.positions;
+        let (positions, fans) = (&self.positions, &self.fans);
         let fill = |start: usize,
                     (moved, state): (&mut [[f64; 2]], &mut [B]),
                     (candidate, outside): (&mut [_], &mut [bool])| {
-            moves(start, moved, state);
+            moves(start, moved, state, fans);
             let end = start + candidate.len();
             candidates_of(&b, &positions[start..end], moved, candidate, limit, outside)
         };

@@ -452,7 +452,7 @@ fn moves_written_in_the_candidate_pass_equal_moves_given() {
                 .collect();
             let report = given.displace(&d, Some(&mut images_given)).unwrap();
             let (mut moves, mut calls) = (vec![[f64::NAN; 2]; n], vec![0u32; n]);
-            let write = |start: usize, chunk: &mut [[f64; 2]], seen: &mut [u32]| {
+            let write = |start: usize, chunk: &mut [[f64; 2]], seen: &mut [u32], _: &_| {
                 assert_eq!(start % 8, 0, "a chunk starts at {start}");
                 chunk.copy_from_slice(&d[start..start + chunk.len()]);
                 seen.iter_mut().for_each(|c| *c += 1);
@@ -485,7 +485,7 @@ fn moves_written_in_the_candidate_pass_equal_moves_given() {
         // A move at the caller's limit is refused before anything moves.
         let before = written.positions().to_vec();
         let mut moves = vec![[0.0; 2]; n];
-        let write = |start: usize, chunk: &mut [[f64; 2]], _: &mut [()]| {
+        let write = |start: usize, chunk: &mut [[f64; 2]], _: &mut [()], _: &_| {
             for (k, m) in chunk.iter_mut().enumerate() {
                 *m = if start + k == n / 2 {
                     [0.0, -0.25]
