@@ -17,7 +17,7 @@
 
 use rand::{Rng, SeedableRng};
 use vmsoft::dynamics::{ForceWorkspace, VoronoiModel};
-use vmsoft::geometry::{hilbert_order, PeriodicBox, PeriodicTriangulation};
+use vmsoft::geometry::{hilbert_order, CellFans, PeriodicBox, PeriodicTriangulation};
 
 /// A tissue and the thermal noise that moves it.
 pub struct ThermalState {
@@ -136,25 +136,39 @@ impl ThermalState {
         state
     }
 
-    /// One step: energy and forces, then the move; returns the energy.
-    pub fn step(&mut self) -> f64 {
-        let energy = self
-            .model
-            .compute(&self.tri, &mut self.ws, &mut self.forces)
-            .unwrap();
+    /// One step as `Simulation::advance` takes it: the cells' energies and
+    /// corner forces, then the move, each cell's force summed from its
+    /// corner forces as its move is formed in the update's candidate pass
+    /// (the total energy is not summed: a step that records none does not).
+    /// Returns the flips made.
+    pub fn step(&mut self) -> usize {
+        self.model.corner_forces(&self.tri, &mut self.ws).unwrap();
         // Each field shifted along the cells by a different amount each time
         // it is used: noise that repeats with the fields' period would sum to
         // a constant random force on each cell, which drives flips (most at
         // large N, which has the fewest fields).
         let field = &self.noise[self.counter % self.noise.len()];
-        let shift = self.counter.wrapping_mul(NOISE_SHIFT) % field.len();
-        let xi = field[shift..].iter().chain(&field[..shift]);
+        let n = field.len();
+        let shift = self.counter.wrapping_mul(NOISE_SHIFT) % n;
         self.counter += 1;
-        for ((d, f), x) in self.displacement.iter_mut().zip(&self.forces).zip(xi) {
-            *d = [f[0] * DT + x[0], f[1] * DT + x[1]];
-        }
-        self.flips += self.tri.displace(&self.displacement, None).unwrap().flips;
-        energy
+        let ws = &self.ws;
+        let moves = |start: usize, d: &mut [[f64; 2]], _: &mut [()], fans: &CellFans| {
+            for (k, d) in d.iter_mut().enumerate() {
+                let i = start + k;
+                let f = ws.force_on(fans, i);
+                let j = i + shift;
+                let x = field[if j < n { j } else { j - n }];
+                *d = [f[0] * DT + x[0], f[1] * DT + x[1]];
+            }
+        };
+        let (limit, nothing) = (f64::INFINITY, &mut vec![(); n]);
+        let displacement = &mut self.displacement;
+        let report = self
+            .tri
+            .displace_with(displacement, nothing, limit, moves, None);
+        let flips = report.unwrap().flips;
+        self.flips += flips;
+        flips
     }
 }
 
