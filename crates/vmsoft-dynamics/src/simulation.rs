@@ -172,6 +172,9 @@ pub struct Simulation {
     forces_fresh: bool,
     images: Vec<[i32; 2]>,
     angles: Vec<f64>,
+    // The angles a step turns to, adopted only if its update moves the
+    // cells: a refused step leaves the angles as they were.
+    turned_angles: Vec<f64>,
     displacement: Vec<[f64; 2]>,
     // Leimkuhler-Matthews uses xi_{n+1} in step n and again in step n+1: the
     // draw is kept (for the step it belongs to) instead of being made twice.
@@ -314,6 +317,7 @@ impl Simulation {
             forces_fresh: false,
             images,
             angles,
+            turned_angles: Vec::new(),
             displacement: vec![[0.0; 2]; n],
             next_noise: Vec::new(),
             next_noise_step: None,
@@ -564,7 +568,9 @@ impl Simulation {
             } => {
                 let amplitude = (2.0 * mu * temperature * dt).sqrt();
                 let rotation = (2.0 * dr * dt).sqrt();
-                let kernel = |i: usize, d: &mut [[f64; 2]], theta: &mut [f64], fans: &CellFans| {
+                let (angles, turned) = (&self.angles, &mut self.turned_angles);
+                turned.resize(angles.len(), 0.0);
+                let kernel = |i: usize, d: &mut [[f64; 2]], turned: &mut [f64], fans: &CellFans| {
                     let xi = if temperature > 0.0 {
                         noise(Stream::Translation, step, i, d.len())
                     } else {
@@ -574,21 +580,29 @@ impl Simulation {
                     for j in 0..d.len() {
                         let f = force(fans, i + j);
                         // Portable, unlike the C library's (see `rng`).
-                        let (s, c) = libm::sincos(theta[j]);
+                        let theta = angles[i + j];
+                        let (s, c) = libm::sincos(theta);
                         let mut step_vec = [(mu * f[0] + v0 * c) * dt, (mu * f[1] + v0 * s) * dt];
                         if temperature > 0.0 {
                             step_vec[0] += amplitude * xi[j][0];
                             step_vec[1] += amplitude * xi[j][1];
                         }
                         d[j] = step_vec;
-                        theta[j] += rotation * turn[j][0];
+                        turned[j] = theta + rotation * turn[j][0];
                     }
                 };
-                in_groups(tri, displacement, &mut self.angles, limit, images, kernel)
+                in_groups(tri, displacement, turned, limit, images, kernel)
             }
         };
         // The candidate pass stored every cell's force, whatever came after.
         self.forces_fresh = true;
+        let refused = matches!(
+            moved,
+            Err(vmsoft_geometry::GeometryError::BadDisplacement { .. })
+        );
+        if !refused && matches!(motion, Motion::Active { .. }) {
+            std::mem::swap(&mut self.angles, &mut self.turned_angles);
+        }
         match moved {
             Err(vmsoft_geometry::GeometryError::BadDisplacement { index, dx, dy }) => {
                 if !fresh {

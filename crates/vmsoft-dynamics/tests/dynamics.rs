@@ -279,12 +279,13 @@ fn a_move_beyond_a_quarter_box_is_refused_before_anything_moves() {
             ..thermal(1e5, 0.01, 2)
         };
         let mut sim = Simulation::new(&relaxed_points(n, &b, 13), b, &model, d).unwrap();
-        let before = sim.unwrapped_positions();
+        let (before, angles) = (sim.unwrapped_positions(), sim.angles());
         match sim.step() {
             Err(DynamicsError::BlowUp(msg)) => assert!(msg.contains("quarter box"), "{msg}"),
             other => panic!("expected a blow-up error, got {other:?}"),
         }
         assert_eq!(sim.unwrapped_positions(), before);
+        assert_eq!(sim.angles(), angles, "a refused step turned the polarities");
         assert_eq!(sim.step_count(), 0);
     }
 }
@@ -598,9 +599,10 @@ fn advancing_gives_the_bits_and_the_errors_of_single_steps() {
         }
     }
     // Time steps or temperatures too large: the same errors, at the same
-    // steps, after the same moves. Some must be drifts beyond the cell
-    // spacing that only a later step of an advance meets (its forces summed
-    // in the candidate pass), some moves beyond a quarter box.
+    // steps, after the same moves and turns. Some must be drifts beyond the
+    // cell spacing that only a later step of an advance meets (its forces
+    // summed in the candidate pass, after the polarities' turns are drawn),
+    // some moves beyond a quarter box.
     let n = 256;
     let b = PeriodicBox::square(16.0).unwrap();
     let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
@@ -610,10 +612,17 @@ fn advancing_gives_the_bits_and_the_errors_of_single_steps() {
     let relaxed = relaxed_points(n, &b, 13);
     // Free particles (no forces) with moves of rms 1 in a box of 16.
     let free = VoronoiModel::monodisperse(n, 3.8, 1.0, 0.0, 0.0).unwrap();
+    let active = Dynamics {
+        motion: active,
+        ..thermal(0.01, 0.5, 2)
+    };
     let cases = [(&random, 0.03), (&relaxed, 0.5), (&relaxed, 2.0)]
         .map(|(start, dt)| (start, &model, thermal(0.01, dt, 2)))
         .into_iter()
-        .chain([(&relaxed, &free, thermal(50.0, 0.01, 3))]);
+        .chain([
+            (&relaxed, &free, thermal(50.0, 0.01, 3)),
+            (&relaxed, &model, active),
+        ]);
     for (start, model, d) in cases {
         let mut stepped = Simulation::new(start, b, model, d).unwrap();
         let mut advanced = stepped.clone();
@@ -630,7 +639,7 @@ fn advancing_gives_the_bits_and_the_errors_of_single_steps() {
         }
     }
     assert!(
-        later_drifts > 0 && later_too_far > 0,
+        later_drifts > 1 && later_too_far > 0,
         "{later_drifts} {later_too_far}"
     );
 }
