@@ -374,9 +374,9 @@ impl Simulation {
         self.check_forces(any_beyond)
     }
 
-    /// After the forces were gathered, `any_beyond` saying whether one
-    /// failed the drift bound: find the first such cell, and refuse a force
-    /// that is not finite.
+    /// After the forces were gathered, `any_beyond` saying whether one may
+    /// fail the drift bound (`false` skips the scan): find the first such
+    /// cell, and refuse a force that is not finite.
     fn check_forces(&mut self, any_beyond: bool) -> Result<(), DynamicsError> {
         let (scale, limit) = self.drift_bound();
         let beyond =
@@ -608,13 +608,8 @@ impl Simulation {
                 if !fresh {
                     // A drift beyond the spacing, or a force that is not
                     // finite, is reported as a step from stored forces
-                    // reports it.
-                    let (scale, limit) = (scale, drift_limit);
-                    let any_beyond = self
-                        .forces
-                        .iter()
-                        .any(|f| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit));
-                    self.check_forces(any_beyond)?;
+                    // reports it (the scan finds the first such cell, if any).
+                    self.check_forces(true)?;
                     self.check_drift()?;
                 }
                 Err(self.too_far(index, [dx, dy]))
