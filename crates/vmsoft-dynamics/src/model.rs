@@ -301,16 +301,21 @@ impl VoronoiModel {
         let kernel = |(i, f): (usize, &mut [f64; 2])| {
             let sum = ws.force_on(fans, i);
             *f = sum;
-            if let Some((scale, limit)) = bound {
-                if !((scale * sum[0]).abs() <= limit && (scale * sum[1]).abs() <= limit) {
-                    beyond.store(true, Ordering::Relaxed);
-                }
+            if bound.is_some_and(|bound| exceeds(sum, bound)) {
+                beyond.store(true, Ordering::Relaxed);
             }
         };
         let threads = parallel(forces.len());
         for_each_indexed(forces, threads, PARALLEL_GRAIN / 8, kernel);
         beyond.into_inner()
     }
+}
+
+/// Whether `f` fails `|scale f_x| <= limit` and `|scale f_y| <= limit`
+/// (a non-finite `f` fails it): the drift bound of a time step.
+#[inline(always)]
+pub(crate) fn exceeds(f: [f64; 2], (scale, limit): (f64, f64)) -> bool {
+    !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit)
 }
 
 /// Run `kernel` over `(index, &mut item)`, on rayon's pool in chunks of at

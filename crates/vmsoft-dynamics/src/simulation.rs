@@ -19,6 +19,7 @@ use vmsoft_geometry::{
     PeriodicTriangulation, TriangulationParts, NO_CELL, PARALLEL_GRAIN,
 };
 
+use crate::model::exceeds;
 use crate::rng::{coarse_normal_pair, normal_pairs8, uniform_pair, Stream};
 use crate::{DynamicsError, ForceWorkspace, VoronoiModel};
 
@@ -378,9 +379,8 @@ impl Simulation {
     /// fail the drift bound (`false` skips the scan): find the first such
     /// cell, and refuse a force that is not finite.
     fn check_forces(&mut self, any_beyond: bool) -> Result<(), DynamicsError> {
-        let (scale, limit) = self.drift_bound();
-        let beyond =
-            |f: &[f64; 2]| !((scale * f[0]).abs() <= limit && (scale * f[1]).abs() <= limit);
+        let bound = self.drift_bound();
+        let beyond = |f: &[f64; 2]| exceeds(*f, bound);
         // The gather flagged it: only then is the first such cell looked for.
         self.drift_beyond_spacing = if any_beyond {
             first_position(&self.forces, beyond)
@@ -468,7 +468,7 @@ impl Simulation {
         let refinement = self.noise_refinement;
         let step = self.step;
         let order = &self.order;
-        let (scale, drift_limit) = self.drift_bound();
+        let bound = self.drift_bound();
         let (stored, ws) = (DisjointSlices::new(&mut self.forces), &self.ws);
         // The force on cell `i`: the stored one, or summed from the corner
         // forces and stored; NaN if its drift is beyond the spacing, so that
@@ -481,7 +481,7 @@ impl Simulation {
             if !fresh {
                 let f = ws.force_on(fans, i);
                 *stored = f;
-                if !((scale * f[0]).abs() <= drift_limit && (scale * f[1]).abs() <= drift_limit) {
+                if exceeds(f, bound) {
                     return [f64::NAN; 2];
                 }
             }

@@ -114,12 +114,18 @@ impl PeriodicBox {
         ([x, y], [kx, ky])
     }
 
+    /// Whether `p` lies in the box, `[0, lx) x [0, ly)`.
+    #[inline]
+    pub fn contains(&self, p: [f64; 2]) -> bool {
+        p[0] >= 0.0 && p[0] < self.lx && p[1] >= 0.0 && p[1] < self.ly
+    }
+
     /// [`Self::wrap`] for a point already on the grid: the same result, with
     /// a fast path for the common case of a point inside the box (no
     /// division, no `floor`, which is a libm call on baseline x86-64).
     #[inline]
     pub fn wrap_grid_point(&self, p: [f64; 2]) -> ([f64; 2], [i32; 2]) {
-        if p[0] >= 0.0 && p[0] < self.lx && p[1] >= 0.0 && p[1] < self.ly {
+        if self.contains(p) {
             // `+ 0.0` maps -0.0 to 0.0, as the slow path does.
             ([p[0] + 0.0, p[1] + 0.0], [0, 0])
         } else {

@@ -1406,7 +1406,7 @@ impl PeriodicTriangulation {
             let start = block * PARALLEL_GRAIN;
             for i in start..(start + PARALLEL_GRAIN).min(n) {
                 let c = self.positions[i];
-                if c[0] >= 0.0 && c[0] < b.lx() && c[1] >= 0.0 && c[1] < b.ly() {
+                if b.contains(c) {
                     continue;
                 }
                 // What `commit_cell` leaves of a whole move `d`: d - (c - p).
