@@ -4,7 +4,9 @@
 //! computes energy and forces, forms `F dt + noise` (noise of rms
 //! `sqrt(2 T dt)` per coordinate from pre-drawn fields used in turn, so drawing
 //! it is not timed) and updates the triangulation. "forces_only" is energy +
-//! forces on a fixed triangulation. Each batch of iterations runs on a worker
+//! forces on a fixed triangulation (the force passes write over the fan
+//! slots' Voronoi vertices, which are formed again before each evaluation,
+//! untimed, as a step's update forms them). Each batch of iterations runs on a worker
 //! of rayon's pool, as `Simulation::advance` steps.
 //!
 //! `cargo bench --bench dynamics_benchmark`
@@ -48,11 +50,14 @@ fn thermal_step(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("forces_only", n), |bench| {
             bench.iter_custom(|iterations| {
                 on_pool_worker(|| {
-                    let started = Instant::now();
+                    let mut spent = Duration::ZERO;
                     for _ in 0..iterations {
+                        tri.restore_fan_vertices();
+                        let started = Instant::now();
                         std::hint::black_box(model.compute(tri, ws, forces).unwrap());
+                        spent += started.elapsed();
                     }
-                    started.elapsed()
+                    spent
                 })
             })
         });

@@ -9,7 +9,7 @@
 
 #![allow(missing_docs)]
 
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 #[path = "../benches/support/thermal_state.rs"]
 mod thermal_state;
@@ -29,6 +29,9 @@ fn run() {
         .unwrap_or((4_000_000 / n).max(3));
     let part = args.next().unwrap_or_else(|| "all".into());
     let mut state = ThermalState::new(n);
+    // Energy and forces at a fixed configuration. The force passes write
+    // over the fan slots' Voronoi vertices, which a step's update forms
+    // again; here they are formed again before each evaluation, untimed.
     let forces_only = |state: &mut ThermalState| {
         let ThermalState {
             tri,
@@ -37,7 +40,10 @@ fn run() {
             forces,
             ..
         } = state;
+        tri.restore_fan_vertices();
+        let t0 = Instant::now();
         model.compute(tri, ws, forces).unwrap();
+        t0.elapsed()
     };
     if part != "all" {
         for _ in 0..iterations {
@@ -50,27 +56,21 @@ fn run() {
         return;
     }
     let per_cell = |seconds: f64| seconds / (iterations * n) as f64 * 1e9;
-    let best = |f: &mut dyn FnMut()| {
+    let best = |f: &mut dyn FnMut() -> Duration| {
         (0..7)
-            .map(|_| {
-                let t0 = Instant::now();
-                f();
-                t0.elapsed().as_secs_f64()
-            })
+            .map(|_| f().as_secs_f64())
             .fold(f64::INFINITY, f64::min)
     };
     let flips_before = state.flips;
     let whole = best(&mut || {
+        let t0 = Instant::now();
         for _ in 0..iterations {
             state.step();
         }
+        t0.elapsed()
     });
     let flip_rate = (state.flips - flips_before) as f64 / (7 * iterations) as f64;
-    let forces = best(&mut || {
-        for _ in 0..iterations {
-            forces_only(&mut state);
-        }
-    });
+    let forces = best(&mut || (0..iterations).map(|_| forces_only(&mut state)).sum());
     println!(
         "N={n} threads={}: update+forces {:.1} ns/cell, forces {:.1}, update {:.1} \
          (best of 7 x {iterations}); flips per step {flip_rate:.2}",

@@ -12,10 +12,10 @@
 //! use vmsoft::dynamics::{ForceWorkspace, VoronoiModel};
 //! let b = PeriodicBox::square(3.0).unwrap();
 //! let pts: Vec<[f64; 2]> = (0..9).map(|k| [(k / 3) as f64 + 0.5, (k % 3) as f64 + 0.5]).collect();
-//! let tri = PeriodicTriangulation::new(&pts, b).unwrap();
+//! let mut tri = PeriodicTriangulation::new(&pts, b).unwrap();
 //! let model = VoronoiModel::monodisperse(9, 3.8, 1.0, 1.0, 1.0).unwrap();
 //! let mut forces = vec![[0.0; 2]; 9];
-//! let e = model.compute(&tri, &mut ForceWorkspace::default(), &mut forces).unwrap();
+//! let e = model.compute(&mut tri, &mut ForceWorkspace::default(), &mut forces).unwrap();
 //! assert!((e - 9.0 * 0.5 * 0.2f64.powi(2)).abs() < 1e-12);
 //! ```
 

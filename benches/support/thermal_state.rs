@@ -16,8 +16,8 @@
 #![allow(missing_docs, dead_code)]
 
 use rand::{Rng, SeedableRng};
-use vmsoft::dynamics::{ForceWorkspace, VoronoiModel};
-use vmsoft::geometry::{hilbert_order, CellFans, PeriodicBox, PeriodicTriangulation};
+use vmsoft::dynamics::{force_on, ForceWorkspace, VoronoiModel};
+use vmsoft::geometry::{hilbert_order, FanSlots, PeriodicBox, PeriodicTriangulation};
 
 /// A tissue and the thermal noise that moves it.
 pub struct ThermalState {
@@ -86,7 +86,7 @@ impl ThermalState {
         let mut forces = vec![[0.0; 2]; n];
         // Relax the random start so the bench sees a tissue-like state.
         for _ in 0..50 {
-            model.compute(&tri, &mut ws, &mut forces).unwrap();
+            model.compute(&mut tri, &mut ws, &mut forces).unwrap();
             // Capped: a random start can hold a sliver cell with a huge force.
             let d: Vec<[f64; 2]> = forces
                 .iter()
@@ -142,7 +142,9 @@ impl ThermalState {
     /// (the total energy is not summed: a step that records none does not).
     /// Returns the flips made.
     pub fn step(&mut self) -> usize {
-        self.model.corner_forces(&self.tri, &mut self.ws).unwrap();
+        self.model
+            .corner_forces(&mut self.tri, &mut self.ws)
+            .unwrap();
         // Each field shifted along the cells by a different amount each time
         // it is used: noise that repeats with the fields' period would sum to
         // a constant random force on each cell, which drives flips (most at
@@ -151,11 +153,10 @@ impl ThermalState {
         let n = field.len();
         let shift = self.counter.wrapping_mul(NOISE_SHIFT) % n;
         self.counter += 1;
-        let ws = &self.ws;
-        let moves = |start: usize, d: &mut [[f64; 2]], _: &mut [()], fans: &CellFans| {
+        let moves = |start: usize, d: &mut [[f64; 2]], _: &mut [()], slots: FanSlots<'_>| {
             for (k, d) in d.iter_mut().enumerate() {
                 let i = start + k;
-                let f = ws.force_on(fans, i);
+                let f = force_on(slots, i);
                 let j = i + shift;
                 let x = field[if j < n { j } else { j - n }];
                 *d = [f[0] * DT + x[0], f[1] * DT + x[1]];

@@ -9,7 +9,7 @@ mod model;
 pub mod rng;
 mod simulation;
 
-pub use model::{circumcentre_pullback, ForceWorkspace, VoronoiModel};
+pub use model::{circumcentre_pullback, force_on, ForceWorkspace, VoronoiModel};
 pub use simulation::{
     Dynamics, Integrator, MinimizeReport, Motion, Simulation, SimulationState, T1Event,
 };

@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use rayon::prelude::*;
 use vmsoft_geometry::{
     parallel, prefetch, prefetch_pays, wide_lanes, CellFans, CircumcentreFrame, DisjointSlices,
-    KernelBuild, PeriodicTriangulation, PARALLEL_GRAIN,
+    FanSlots, FanSlotsMut, KernelBuild, PeriodicTriangulation, PARALLEL_GRAIN,
 };
 
 use crate::DynamicsError;
@@ -110,9 +110,6 @@ pub struct ForceWorkspace {
     areas: Vec<f64>,
     perimeters: Vec<f64>,
     cell_energy: Vec<f64>,
-    /// Per fan slot: `dE/dh` at its vertex from the cell's polygon, then,
-    /// after the pull-back, the force contribution of its corner.
-    vertex_gradient: Vec<[f64; 2]>,
 }
 
 impl ForceWorkspace {
@@ -133,21 +130,22 @@ impl ForceWorkspace {
     pub fn energy(&self) -> f64 {
         self.cell_energy.iter().sum()
     }
+}
 
-    /// The force `F_i = -dE/dr_i` on cell `i` after
-    /// [`VoronoiModel::corner_forces`] on the triangulation whose fans are
-    /// `fans`: minus the sum of the corner contributions in its fan row, in
-    /// fan order (the value [`VoronoiModel::forces_bounded`] gathers, bit
-    /// for bit, whatever the thread count).
-    #[inline(always)]
-    pub fn force_on(&self, fans: &CellFans, i: usize) -> [f64; 2] {
-        let mut sum = [0.0, 0.0];
-        for g in &self.vertex_gradient[fans.row(i)] {
-            sum[0] -= g[0];
-            sum[1] -= g[1];
-        }
-        sum
+/// The force `F_i = -dE/dr_i` on cell `i` after [`VoronoiModel::corner_forces`]
+/// on the triangulation whose fan slots are `slots`
+/// ([`PeriodicTriangulation::fan_slots`], which then hold the corner
+/// contributions): minus the sum of its row, in fan order (the value
+/// [`VoronoiModel::gather_bounded`] gathers, bit for bit, whatever the
+/// thread count).
+#[inline(always)]
+pub fn force_on(slots: FanSlots<'_>, i: usize) -> [f64; 2] {
+    let mut sum = [0.0, 0.0];
+    for g in slots.row(i) {
+        sum[0] -= g[0];
+        sum[1] -= g[1];
     }
+    sum
 }
 
 impl VoronoiModel {
@@ -156,14 +154,16 @@ impl VoronoiModel {
     ///
     /// Three passes, each a map (so the result is the same for any thread
     /// count): per cell, from the Voronoi vertices that the triangulation
-    /// keeps per fan slot ([`CellFans::vertices`]), its polygon's area,
-    /// perimeter, energy and `dE/dh` at each vertex, into its fan slots; per
-    /// triangle, from its corner coordinates, the Jacobian pull-back onto
-    /// its corners, written over their slots; then per cell the sum of its
-    /// row of slots.
+    /// keeps per fan slot ([`PeriodicTriangulation::fan_vertices`]), its
+    /// polygon's area, perimeter, energy and `dE/dh` at each vertex, written
+    /// over the vertices; per triangle, from its corner coordinates, the
+    /// Jacobian pull-back onto its corners, written over their slots; then
+    /// per cell the sum of its row of slots. The fan slots hold those
+    /// corner forces afterwards, until the next update writes the vertices
+    /// again.
     pub fn compute(
         &self,
-        tri: &PeriodicTriangulation,
+        tri: &mut PeriodicTriangulation,
         ws: &mut ForceWorkspace,
         forces: &mut [[f64; 2]],
     ) -> Result<f64, DynamicsError> {
@@ -177,7 +177,7 @@ impl VoronoiModel {
     /// pass of its own.
     pub fn compute_bounded(
         &self,
-        tri: &PeriodicTriangulation,
+        tri: &mut PeriodicTriangulation,
         ws: &mut ForceWorkspace,
         forces: &mut [[f64; 2]],
         bound: Option<(f64, f64)>,
@@ -191,7 +191,7 @@ impl VoronoiModel {
     /// [`Self::corner_forces`], then [`Self::gather_bounded`].
     pub fn forces_bounded(
         &self,
-        tri: &PeriodicTriangulation,
+        tri: &mut PeriodicTriangulation,
         ws: &mut ForceWorkspace,
         forces: &mut [[f64; 2]],
         bound: Option<(f64, f64)>,
@@ -204,18 +204,19 @@ impl VoronoiModel {
             )));
         }
         self.corner_forces(tri, ws)?;
-        Ok(Self::gather_bounded(tri, ws, forces, bound))
+        Ok(Self::gather_bounded(tri, forces, bound))
     }
 
     /// The first two passes of [`Self::compute`]: every cell's area,
-    /// perimeter and energy, and in `ws` the force that each corner of
-    /// every triangle exerts on its cell. The forces themselves are the
-    /// sums per cell, [`ForceWorkspace::force_on`], which a time step forms
-    /// as it uses them ([`crate::Simulation::advance`]) and
+    /// perimeter and energy into `ws`, and in the fan slots of `tri`
+    /// ([`PeriodicTriangulation::fan_vertices_to_overwrite`]) the force that
+    /// each corner of every triangle exerts on its cell. The forces
+    /// themselves are the sums per cell, [`force_on`], which a time step
+    /// forms as it uses them ([`crate::Simulation::advance`]) and
     /// [`Self::gather_bounded`] forms for every cell.
     pub fn corner_forces(
         &self,
-        tri: &PeriodicTriangulation,
+        tri: &mut PeriodicTriangulation,
         ws: &mut ForceWorkspace,
     ) -> Result<(), DynamicsError> {
         let n = tri.n_cells();
@@ -225,13 +226,15 @@ impl VoronoiModel {
                 self.n_cells(),
             )));
         }
-        let fans = tri.fans();
-        let slots = fans.corners.len();
         let nt = tri.triangles().len();
         ws.areas.resize(n, 0.0);
         ws.perimeters.resize(n, 0.0);
         ws.cell_energy.resize(n, 0.0);
-        ws.vertex_gradient.resize(slots, [0.0; 2]);
+        let FanSlotsMut {
+            fans,
+            values,
+            coords,
+        } = tri.fan_vertices_to_overwrite();
         // All passes decide by the cell count: one thread or all for the
         // whole evaluation, never arrays handed between cores pass by pass.
         let threads = parallel(n);
@@ -244,7 +247,7 @@ impl VoronoiModel {
         {
             let pass = PolygonPass {
                 fans,
-                gradient: DisjointSlices::new(&mut ws.vertex_gradient),
+                slots: DisjointSlices::new(values),
                 areas: DisjointSlices::new(&mut ws.areas),
                 perimeters: DisjointSlices::new(&mut ws.perimeters),
                 model: self,
@@ -265,8 +268,8 @@ impl VoronoiModel {
         {
             let pass = PullbackPass {
                 slot_of_corner: &fans.slot_of_corner,
-                slot_values: DisjointSlices::new(&mut ws.vertex_gradient),
-                coords: tri.triangle_coordinates(),
+                slot_values: DisjointSlices::new(values),
+                coords,
                 prefetching,
             };
             let wide = wide_lanes();
@@ -287,19 +290,18 @@ impl VoronoiModel {
 
     /// The forces on every cell after [`Self::corner_forces`] on `tri` into
     /// `forces` (one per cell), gathered per cell in fan order
-    /// ([`ForceWorkspace::force_on`]). With `bound = Some((scale, limit))`,
-    /// also whether some cell's force fails `|scale F_x| <= limit` and
-    /// `|scale F_y| <= limit` (a non-finite force fails it too).
+    /// ([`force_on`]). With `bound = Some((scale, limit))`, also whether
+    /// some cell's force fails `|scale F_x| <= limit` and `|scale F_y| <=
+    /// limit` (a non-finite force fails it too).
     pub fn gather_bounded(
         tri: &PeriodicTriangulation,
-        ws: &ForceWorkspace,
         forces: &mut [[f64; 2]],
         bound: Option<(f64, f64)>,
     ) -> bool {
-        let fans = tri.fans();
+        let slots = tri.fan_slots();
         let beyond = AtomicBool::new(false);
         let kernel = |(i, f): (usize, &mut [f64; 2])| {
-            let sum = ws.force_on(fans, i);
+            let sum = force_on(slots, i);
             *f = sum;
             if bound.is_some_and(|bound| exceeds(sum, bound)) {
                 beyond.store(true, Ordering::Relaxed);
@@ -361,10 +363,11 @@ const PREFETCH_TRIANGLES: usize = 16;
 const POLYGON_CHUNK: usize = 128;
 
 /// The first force pass: per cell, its polygon's area, perimeter, energy and
-/// `dE/dh` at each vertex (in its fan slots).
+/// `dE/dh` at each vertex, written over the vertex in its fan slot.
 struct PolygonPass<'a> {
     fans: &'a CellFans,
-    gradient: DisjointSlices<'a, [f64; 2]>,
+    /// Per fan slot: its Voronoi vertex, then `dE/dh` there.
+    slots: DisjointSlices<'a, [f64; 2]>,
     areas: DisjointSlices<'a, f64>,
     perimeters: DisjointSlices<'a, f64>,
     model: &'a VoronoiModel,
@@ -456,18 +459,17 @@ impl PolygonPass<'_> {
         }
         // SAFETY: cells own disjoint slot ranges, of `capacity` slots, and
         // one entry each.
-        let (g, area, perimeter) = unsafe {
+        let (slots, area, perimeter) = unsafe {
             (
-                self.gradient.range(begin, begin + LANES),
+                self.slots.range(begin, begin + LANES),
                 &mut self.areas.range(i, i + 1)[0],
                 &mut self.perimeters.range(i, i + 1)[0],
             )
         };
         Some(wide::Polygon {
             m,
-            vertices: fans.vertices[begin..begin + LANES].try_into().unwrap(),
+            slots: slots.try_into().unwrap(),
             cell: self.targets(i),
-            g: g.try_into().unwrap(),
             area,
             perimeter,
         })
@@ -487,60 +489,42 @@ impl PolygonPass<'_> {
 
     #[inline(always)]
     fn cell<const WIDTH: usize>(&self, i: usize) -> f64 {
-        // Every build reads the fans' own vertex copies, row after row,
-        // which the hardware prefetches.
+        // Every build reads the fans' slots row after row, which the
+        // hardware prefetches.
         let fans = self.fans;
         let row = fans.row(i);
         let (begin, end) = (row.start, row.end);
-        let vertices = &fans.vertices[begin..end];
-        let vertex = |s: usize| vertices[s];
+        let m = row.len();
         // The wide kernels store whole groups of eight slots, so they get
         // every slot the row owns ([`CellFans::MIN_CAPACITY`] or more).
         let owned = begin + fans.capacity[i] as usize;
         // SAFETY: cells own disjoint slot ranges and one entry each.
         let (row_slots, area, perimeter) = unsafe {
             (
-                self.gradient.range(begin, owned.max(end)),
+                self.slots.range(begin, owned.max(end)),
                 &mut self.areas.range(i, i + 1)[0],
                 &mut self.perimeters.range(i, i + 1)[0],
             )
         };
         let cell = self.targets(i);
-        let m = vertices.len();
         if m <= LANES {
             #[cfg(target_arch = "x86_64")]
             match WIDTH {
                 // SAFETY: only `cells_avx512` runs with width 8.
                 8 => {
                     return unsafe {
-                        wide::polygon_gradient_avx512(vertices, cell, row_slots, area, perimeter)
+                        wide::polygon_gradient_avx512(m, row_slots, cell, area, perimeter)
                     }
                 }
                 // SAFETY: only `cells_avx2` runs with width 4.
                 4 => {
-                    let vertices = &fans.vertices[begin..begin + row_slots.len()];
-                    return unsafe {
-                        wide::polygon_gradient(m, vertices, cell, row_slots, area, perimeter)
-                    };
+                    return unsafe { wide::polygon_gradient(m, row_slots, cell, area, perimeter) };
                 }
                 _ => {}
             }
-        }
-        let g = &mut row_slots[..m];
-        if m <= LANES {
-            polygon_gradient_lanes(m, vertex, cell, g, area, perimeter)
-        } else if m <= LOCAL_POLYGON {
-            // Gathered once into a closed loop (`w[m] = w[0]`) on the stack:
-            // both passes over the polygon then read it there.
-            let mut w = [[0.0; 2]; LOCAL_POLYGON + 1];
-            for (s, slot) in w.iter_mut().enumerate().take(m) {
-                *slot = vertex(s);
-            }
-            w[m] = w[0];
-            polygon_gradient(m, |s| w[s], cell, g, area, perimeter)
+            polygon_gradient_lanes(m, row_slots, cell, area, perimeter)
         } else {
-            let closed = |s: usize| vertex(if s == m { 0 } else { s });
-            polygon_gradient(m, closed, cell, g, area, perimeter)
+            polygon_gradient(m, row_slots, cell, area, perimeter)
         }
     }
 }
@@ -691,21 +675,20 @@ const RING: [[u8; LANES + 4]; LANES] = {
 /// several edges per instruction, without branches). Lane `s` holds vertex
 /// `s` and the edge that ends there; lanes `m..` repeat vertices and are
 /// masked out of the sums. The area and perimeter are summed by
-/// [`lane_sum`].
+/// [`lane_sum`]. Only the first `m` slots of `row` are read and written.
 #[inline(always)]
 fn polygon_gradient_lanes(
     m: usize,
-    vertex: impl Fn(usize) -> [f64; 2],
+    row: &mut [[f64; 2]],
     cell: CellTargets,
-    g: &mut [[f64; 2]],
     area: &mut f64,
     perimeter: &mut f64,
 ) -> f64 {
-    assert!((1..=LANES).contains(&m) && g.len() == m);
+    assert!((1..=LANES).contains(&m) && row.len() >= m);
     let ring = &RING[m - 1][..LANES + 2];
     let (mut ring_x, mut ring_y) = ([0.0; LANES + 2], [0.0; LANES + 2]);
     for e in 0..LANES + 2 {
-        [ring_x[e], ring_y[e]] = vertex(ring[e] as usize);
+        [ring_x[e], ring_y[e]] = row[ring[e] as usize];
     }
     // Edge `s - 1 -> s` (the one ending at vertex s), its cross product,
     // length and direction.
@@ -736,7 +719,7 @@ fn polygon_gradient_lanes(
         gx[s] = ca * (ring_y[s + 2] - ring_y[s]) + cp * (unit_x[s] - unit_x[after]);
         gy[s] = ca * (ring_x[s] - ring_x[s + 2]) + cp * (unit_y[s] - unit_y[after]);
     }
-    for (s, slot) in g.iter_mut().enumerate() {
+    for (s, slot) in row[..m].iter_mut().enumerate() {
         *slot = [gx[s], gy[s]];
     }
     0.5 * (cell.ka * da * da + cell.kp * dp * dp)
@@ -841,34 +824,31 @@ mod wide {
     };
 
     /// One cell's polygon for [`polygon_gradients`]: `m` vertices, vertex
-    /// `s` being `vertices[s]`, its gradient to go to the first `m` of the
-    /// eight slots `g`.
+    /// `s` in slot `s` of the eight `slots`, its gradient to be written over
+    /// them.
     pub(super) struct Polygon<'a> {
         pub(super) m: usize,
-        pub(super) vertices: &'a [[f64; 2]; LANES],
+        pub(super) slots: &'a mut [[f64; 2]; LANES],
         pub(super) cell: CellTargets,
-        pub(super) g: &'a mut [[f64; 2]; LANES],
         pub(super) area: &'a mut f64,
         pub(super) perimeter: &'a mut f64,
     }
 
-    /// [`polygon_gradients`] for one polygon given as slices (`vertices`
-    /// and `g` of eight or more slots); its energy.
+    /// [`polygon_gradients`] for one polygon given as a slice of eight or
+    /// more slots; its energy.
     #[inline]
     #[target_feature(enable = "avx2")]
     pub(super) fn polygon_gradient(
         m: usize,
-        vertices: &[[f64; 2]],
+        row: &mut [[f64; 2]],
         cell: CellTargets,
-        g: &mut [[f64; 2]],
         area: &mut f64,
         perimeter: &mut f64,
     ) -> f64 {
         let polygon = Polygon {
             m,
-            vertices: vertices[..LANES].try_into().unwrap(),
+            slots: (&mut row[..LANES]).try_into().unwrap(),
             cell,
-            g: (&mut g[..LANES]).try_into().unwrap(),
             area,
             perimeter,
         };
@@ -876,13 +856,14 @@ mod wide {
     }
 
     /// [`super::polygon_gradient_lanes`] for `C` polygons at once, each read
-    /// from a fan row's slots ([`vmsoft_geometry::CellFans::vertices`]) with
-    /// contiguous loads; their energies. Each step is taken for all `C`
+    /// from a fan row's slots ([`vmsoft_geometry::PeriodicTriangulation::fan_vertices`])
+    /// with contiguous loads, its gradient written over them; their
+    /// energies. Each step is taken for all `C`
     /// before the next, so that the polygons' chains of dependent
     /// operations (through a square root and a division) overlap: one at a
     /// time, each cell waited on its own.
     ///
-    /// All eight slots of each `g` are stored, the last `8 - m` with padding
+    /// All eight slots of each row are stored, the last `8 - m` with padding
     /// values, by plain stores (a fan row has at least eight,
     /// [`vmsoft_geometry::CellFans::MIN_CAPACITY`]): masked stores are slow
     /// on AMD CPUs, and no branch depends on `m` (the vertex counts of
@@ -904,7 +885,7 @@ mod wide {
         });
         // Lane s of each half: vertex s - 1, s and s + 1 around the polygon.
         let around = |c: usize, [lo, hi]: [__m256d; 2], coordinate: usize| {
-            let vertices = polygons[c].vertices;
+            let vertices = &*polygons[c].slots;
             let first = _mm256_set1_pd(vertices[0][coordinate]);
             let last = _mm256_set1_pd(vertices[m[c] - 1][coordinate]);
             let here = [
@@ -915,7 +896,8 @@ mod wide {
             let after = [one_on(here[0], here[1]), one_on(here[1], first)];
             (before, here, after)
         };
-        let rows: [_; C] = std::array::from_fn(|c| row_lanes(polygons[c].vertices));
+        // Every vertex is read here, before any slot is written.
+        let rows: [_; C] = std::array::from_fn(|c| row_lanes(polygons[c].slots));
         let xs: [_; C] = std::array::from_fn(|c| around(c, rows[c].0, 0));
         let ys: [_; C] = std::array::from_fn(|c| around(c, rows[c].1, 1));
         let pick = |c: usize, which: usize, h: usize| {
@@ -971,7 +953,7 @@ mod wide {
                 (one_on(unit[0].0, unit[1].0), one_on(unit[0].1, unit[1].1)),
                 (one_on(unit[1].0, unit[0].0), one_on(unit[1].1, unit[0].1)),
             ];
-            let slots = polygon.g.as_flattened_mut().as_mut_ptr();
+            let slots = polygon.slots.as_flattened_mut().as_mut_ptr();
             for h in 0..2 {
                 let ((xb, yb), (xa, ya)) = (pick(c, 0, h), pick(c, 2, h));
                 let gx = _mm256_add_pd(
@@ -989,7 +971,7 @@ mod wide {
                     _mm256_permute2f128_pd::<0x31>(even, odd),
                 ];
                 for (pair, value) in pairs.into_iter().enumerate() {
-                    // SAFETY: slots 4h + 2 pair and the next are below 8, in `g`.
+                    // SAFETY: slots 4h + 2 pair and the next are below 8, in the row.
                     unsafe { _mm256_storeu_pd(slots.add(2 * (4 * h + 2 * pair)), value) };
                 }
             }
@@ -1026,20 +1008,21 @@ mod wide {
     }
 
     /// [`polygon_gradient`] with eight lanes per register: the whole polygon
-    /// in one, so one square root and one division per cell; it stores only
-    /// the first `m` slots of `g`.
+    /// in one, so one square root and one division per cell. It reads the
+    /// `m` vertices from the first slots of `row` and stores only those
+    /// slots, with the gradient.
     #[inline]
     #[target_feature(enable = "avx512f,avx2")]
     pub(super) fn polygon_gradient_avx512(
-        vertices: &[[f64; 2]],
+        m: usize,
+        row: &mut [[f64; 2]],
         cell: CellTargets,
-        g: &mut [[f64; 2]],
         area: &mut f64,
         perimeter: &mut f64,
     ) -> f64 {
-        let m = vertices.len();
-        assert!((1..=LANES).contains(&m) && g.len() >= m);
-        let pairs = vertex_pairs(vertices);
+        assert!((1..=LANES).contains(&m) && row.len() >= m);
+        let pairs = vertex_pairs(&row[..m]);
+        let g = row;
         let (x, y) = avx512::lanes_of(pairs);
         // SAFETY: each row of the table is eight contiguous i64.
         let index = |k: usize| unsafe { _mm512_loadu_si512(AROUND[m - 1][k].as_ptr().cast()) };
@@ -1150,10 +1133,6 @@ mod wide {
     }
 }
 
-/// Polygons of up to this many vertices (all but pathological ones: the mean
-/// is six) are gathered onto the stack once instead of read twice.
-const LOCAL_POLYGON: usize = 15;
-
 /// One cell's energy parameters.
 #[derive(Clone, Copy)]
 struct CellTargets {
@@ -1163,49 +1142,53 @@ struct CellTargets {
     kp: f64,
 }
 
-/// Area, perimeter and energy of the polygon with vertices `vertex(0..m)`
-/// (relative to the cell centre, counter-clockwise; `vertex(m)` must be
-/// `vertex(0)`), and `dE/dh_s` into `g`:
+/// Area, perimeter and energy of the polygon whose vertices (relative to
+/// the cell centre, counter-clockwise) are the first `m` slots of `row`,
+/// and `dE/dh_s` written over vertex `s`:
 /// `A = 1/2 sum w_s x w_{s+1}`, `P = sum |w_{s+1} - w_s|`,
 /// `dA/dh_s = (y_+ - y_-, x_- - x_+)/2`,
-/// `dP/dh_s = unit(w_s - w_-) + unit(w_s - w_+)`. The edge directions of the
-/// first loop wait in `g` for the second, which overwrites them in order.
+/// `dP/dh_s = unit(w_s - w_-) + unit(w_s - w_+)`. The second loop keeps the
+/// vertices it has overwritten (and the first) in a rolling window, and
+/// forms each edge's direction again, with the first loop's operations.
 #[inline(always)]
 fn polygon_gradient(
     m: usize,
-    vertex: impl Fn(usize) -> [f64; 2],
+    row: &mut [[f64; 2]],
     cell: CellTargets,
-    g: &mut [[f64; 2]],
     area: &mut f64,
     perimeter: &mut f64,
 ) -> f64 {
-    let g = &mut g[..m];
-    let (mut twice_area, mut length) = (0.0, 0.0);
-    let first = vertex(0);
-    let mut w = first;
-    for (s, unit) in g.iter_mut().enumerate() {
-        let next = vertex(s + 1);
-        twice_area += w[0] * next[1] - w[1] * next[0];
-        let d = [next[0] - w[0], next[1] - w[1]];
-        let l = (d[0] * d[0] + d[1] * d[1]).sqrt();
-        length += l;
-        // A zero-length edge contributes its subgradient 0.
+    let w = &mut row[..m];
+    let edge = |a: [f64; 2], b: [f64; 2]| {
+        let d = [b[0] - a[0], b[1] - a[1]];
+        (d, (d[0] * d[0] + d[1] * d[1]).sqrt())
+    };
+    // A zero-length edge contributes its subgradient 0.
+    let unit = |a: [f64; 2], b: [f64; 2]| {
+        let (d, l) = edge(a, b);
         let inv = if l > 0.0 { 1.0 / l } else { 0.0 };
-        *unit = [d[0] * inv, d[1] * inv];
-        w = next;
+        [d[0] * inv, d[1] * inv]
+    };
+    let (first, last) = (w[0], w[m - 1]);
+    let (mut twice_area, mut length) = (0.0, 0.0);
+    for s in 0..m {
+        let (here, next) = (w[s], if s + 1 == m { first } else { w[s + 1] });
+        twice_area += here[0] * next[1] - here[1] * next[0];
+        length += edge(here, next).1;
     }
     *area = 0.5 * twice_area;
     *perimeter = length;
     let da = *area - cell.a0;
     let dp = length - cell.p0;
     let (ca, cp) = (0.5 * cell.ka * da, cell.kp * dp);
-    // Rolling window: `before` = w_{s-1}, `here` = w_s.
-    let (mut before, mut here) = (vertex(m - 1), first);
-    let mut unit_before = g[m - 1];
+    // Rolling window: `before` = w_{s-1}, `here` = w_s, read before slot s
+    // is overwritten.
+    let (mut before, mut here) = (last, first);
+    let mut unit_before = unit(last, first);
     for s in 0..m {
-        let after = vertex(s + 1);
-        let unit_here = g[s];
-        g[s] = [
+        let after = if s + 1 == m { first } else { w[s + 1] };
+        let unit_here = unit(here, after);
+        w[s] = [
             ca * (after[1] - before[1]) + cp * (unit_before[0] - unit_here[0]),
             ca * (before[0] - after[0]) + cp * (unit_before[1] - unit_here[1]),
         ];
@@ -1261,10 +1244,15 @@ mod tests {
     /// Random polygons of 1 to 8 vertices, some with repeated vertices (zero
     /// edges).
     fn polygons() -> Vec<(Vec<[f64; 2]>, CellTargets)> {
+        polygons_up_to(LANES)
+    }
+
+    /// Random polygons of 1 to `most` vertices, as [`polygons`].
+    fn polygons_up_to(most: usize) -> Vec<(Vec<[f64; 2]>, CellTargets)> {
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
         let mut found = Vec::new();
         for trial in 0..4000 {
-            let m = 1 + trial % LANES;
+            let m = 1 + trial % most;
             let mut w: Vec<[f64; 2]> = (0..m)
                 .map(|s| {
                     let angle = std::f64::consts::TAU * (s as f64 + rng.random::<f64>()) / m as f64;
@@ -1288,9 +1276,73 @@ mod tests {
     }
 
     fn lanes_kernel(w: &[[f64; 2]], cell: CellTargets) -> (Vec<[f64; 2]>, f64, f64, f64) {
-        let (mut g, mut area, mut perimeter) = (vec![[0.0; 2]; w.len()], 0.0, 0.0);
-        let e = polygon_gradient_lanes(w.len(), |s| w[s], cell, &mut g, &mut area, &mut perimeter);
+        let (mut g, mut area, mut perimeter) = (w.to_vec(), 0.0, 0.0);
+        let e = polygon_gradient_lanes(w.len(), &mut g, cell, &mut area, &mut perimeter);
         (g, area, perimeter, e)
+    }
+
+    fn sequential_kernel(w: &[[f64; 2]], cell: CellTargets) -> (Vec<[f64; 2]>, f64, f64, f64) {
+        // Slots past the polygon, as a fan row has, which it must not touch.
+        let mut row = w.to_vec();
+        row.extend([[f64::NAN; 2]; 3]);
+        let (mut area, mut perimeter) = (0.0, 0.0);
+        let e = polygon_gradient(w.len(), &mut row, cell, &mut area, &mut perimeter);
+        assert!(row[w.len()..]
+            .iter()
+            .all(|v| v[0].is_nan() && v[1].is_nan()));
+        row.truncate(w.len());
+        (row, area, perimeter, e)
+    }
+
+    /// The polygon's energy `kA/2 (A - A0)^2 + kP/2 (P - P0)^2`, from its
+    /// vertices alone (the shoelace area and the summed edge lengths).
+    fn polygon_energy(w: &[[f64; 2]], cell: CellTargets) -> f64 {
+        let m = w.len();
+        let (mut twice_area, mut perimeter) = (0.0, 0.0);
+        for s in 0..m {
+            let (a, b) = (w[s], w[(s + 1) % m]);
+            twice_area += a[0] * b[1] - a[1] * b[0];
+            perimeter += (b[0] - a[0]).hypot(b[1] - a[1]);
+        }
+        let (da, dp) = (0.5 * twice_area - cell.a0, perimeter - cell.p0);
+        0.5 * (cell.ka * da * da + cell.kp * dp * dp)
+    }
+
+    #[test]
+    fn the_in_place_polygon_gradient_is_the_energy_s_derivative() {
+        // Up to 24 vertices: the in-place kernel of polygons beyond the
+        // lanes, whose second loop keeps what it overwrote.
+        let mut checked = 0;
+        for (w, cell) in polygons_up_to(24) {
+            let m = w.len();
+            let (g, area, perimeter, e) = sequential_kernel(&w, cell);
+            assert!((e - polygon_energy(&w, cell)).abs() <= 1e-13 * (1.0 + e.abs()));
+            assert!(area.is_finite() && perimeter.is_finite());
+            // A repeated vertex has no derivative (a zero edge): skip those.
+            let repeated = (0..m).any(|s| w[s] == w[(s + 1) % m]);
+            if repeated || m < 3 {
+                continue;
+            }
+            let h = 1e-6;
+            for s in 0..m {
+                for axis in 0..2 {
+                    let moved = |by: f64| {
+                        let mut v = w.clone();
+                        v[s][axis] += by;
+                        polygon_energy(&v, cell)
+                    };
+                    let numeric = (moved(h) - moved(-h)) / (2.0 * h);
+                    let scale = 1.0 + g[s][axis].abs();
+                    assert!(
+                        (g[s][axis] - numeric).abs() < 1e-6 * scale,
+                        "m = {m}, vertex {s}, axis {axis}: {} vs {numeric}",
+                        g[s][axis]
+                    );
+                }
+            }
+            checked += 1;
+        }
+        assert!(checked > 2000, "{checked} polygons checked");
     }
 
     #[test]
@@ -1298,16 +1350,7 @@ mod tests {
         for (w, cell) in polygons() {
             let m = w.len();
             let (g, area, perimeter, e) = lanes_kernel(&w, cell);
-            let (mut g_seq, mut area_seq, mut perimeter_seq) = (vec![[0.0; 2]; m], 0.0, 0.0);
-            let closed = |s: usize| w[s % m];
-            let e_seq = polygon_gradient(
-                m,
-                closed,
-                cell,
-                &mut g_seq,
-                &mut area_seq,
-                &mut perimeter_seq,
-            );
+            let (g_seq, area_seq, perimeter_seq, e_seq) = sequential_kernel(&w, cell);
             let close = |a: f64, b: f64| (a - b).abs() <= 1e-13 * (1.0 + b.abs());
             assert!(close(area, area_seq) && close(perimeter, perimeter_seq) && close(e, e_seq));
             for (a, b) in g.iter().zip(&g_seq) {
@@ -1319,11 +1362,12 @@ mod tests {
         }
     }
 
-    /// A wide polygon kernel as the tests call it: the polygon `w`, its
-    /// targets, the slots given for its gradient, then area and perimeter.
+    /// A wide polygon kernel as the tests call it: the vertex count, the
+    /// targets, the row of slots given (holding the vertices, to be
+    /// overwritten with the gradient), then area and perimeter.
     #[cfg(target_arch = "x86_64")]
     type WideKernel<'a> =
-        &'a dyn Fn(&[[f64; 2]], CellTargets, &mut [[f64; 2]], &mut f64, &mut f64) -> f64;
+        &'a dyn Fn(usize, CellTargets, &mut [[f64; 2]], &mut f64, &mut f64) -> f64;
 
     #[cfg(target_arch = "x86_64")]
     #[test]
@@ -1332,13 +1376,9 @@ mod tests {
             eprintln!("no AVX2 on this CPU: nothing to compare");
             return;
         }
-        // Vertex s in slot s of a row of eight, the slots past the polygon
-        // holding stale values (here NaN) as unused slots of a fan row do.
-        let kernel = |w: &[[f64; 2]], cell, g: &mut [[f64; 2]], area: &mut _, perimeter: &mut _| {
-            let mut row = [[f64::NAN; 2]; LANES];
-            row[..w.len()].copy_from_slice(w);
+        let kernel = |m, cell, row: &mut [[f64; 2]], area: &mut _, perimeter: &mut _| {
             // SAFETY: the CPU has AVX2 (checked above).
-            unsafe { wide::polygon_gradient(w.len(), &row, cell, g, area, perimeter) }
+            unsafe { wide::polygon_gradient(m, row, cell, area, perimeter) }
         };
         // The AVX2 build always stores a whole row of eight.
         wide_polygons_match_the_portable_kernel(&kernel, |_| vec![LANES]);
@@ -1369,8 +1409,7 @@ mod tests {
                 unreachable!()
             };
             let rows = [padded(w0), padded(w1)];
-            let mut single = [[[0.0; 2]; LANES]; 2];
-            let mut together = [[[0.0; 2]; LANES]; 2];
+            let (mut single, mut together) = (rows, rows);
             let (mut a, mut p) = ([0.0; 2], [0.0; 2]);
             let (mut a2, mut p2) = ([0.0; 2], [0.0; 2]);
             let cells = [*cell0, *cell1];
@@ -1379,14 +1418,7 @@ mod tests {
             for c in 0..2 {
                 // SAFETY: the CPU has AVX2 (checked above).
                 e[c] = unsafe {
-                    wide::polygon_gradient(
-                        ms[c],
-                        &rows[c],
-                        cells[c],
-                        &mut single[c],
-                        &mut a[c],
-                        &mut p[c],
-                    )
+                    wide::polygon_gradient(ms[c], &mut single[c], cells[c], &mut a[c], &mut p[c])
                 };
             }
             let [g0, g1] = &mut together;
@@ -1395,17 +1427,15 @@ mod tests {
             let polygons = [
                 wide::Polygon {
                     m: ms[0],
-                    vertices: &rows[0],
+                    slots: g0,
                     cell: cells[0],
-                    g: g0,
                     area: area0,
                     perimeter: perimeter0,
                 },
                 wide::Polygon {
                     m: ms[1],
-                    vertices: &rows[1],
+                    slots: g1,
                     cell: cells[1],
-                    g: g1,
                     area: area1,
                     perimeter: perimeter1,
                 },
@@ -1444,16 +1474,18 @@ mod tests {
             eprintln!("no AVX-512 on this CPU: nothing to compare");
             return;
         }
-        let kernel = |w: &[[f64; 2]], cell, g: &mut [[f64; 2]], area: &mut _, perimeter: &mut _| {
+        let kernel = |m, cell, row: &mut [[f64; 2]], area: &mut _, perimeter: &mut _| {
             // SAFETY: the CPU has AVX-512F (checked above).
-            unsafe { wide::polygon_gradient_avx512(w, cell, g, area, perimeter) }
+            unsafe { wide::polygon_gradient_avx512(m, row, cell, area, perimeter) }
         };
         wide_polygons_match_the_portable_kernel(&kernel, |m| vec![m, m.max(LANES)]);
     }
 
     /// Bit-for-bit comparison of `kernel` (which the CPU must support) with
-    /// [`polygon_gradient_lanes`], for each number of gradient slots that
-    /// `givens(m)` lists, and a check that it writes no slot past those.
+    /// [`polygon_gradient_lanes`], for each number of slots that `givens(m)`
+    /// lists (vertex s in slot s, the slots past the polygon holding stale
+    /// values, here NaN, as unused slots of a fan row do), and a check that
+    /// it writes no slot past those.
     #[cfg(target_arch = "x86_64")]
     fn wide_polygons_match_the_portable_kernel(
         kernel: WideKernel<'_>,
@@ -1470,8 +1502,10 @@ mod tests {
             // The slots after those given belong to other cells: untouched.
             let sentinel = [f64::from_bits(0x7ff8_dead_beef_0000); 2];
             let mut padded = vec![sentinel; given + LANES];
+            padded[..given].fill([f64::NAN; 2]);
+            padded[..m].copy_from_slice(&w);
             let (mut area, mut perimeter) = (0.0, 0.0);
-            let e = kernel(&w, cell, &mut padded[..given], &mut area, &mut perimeter);
+            let e = kernel(m, cell, &mut padded[..given], &mut area, &mut perimeter);
             let bits = |v: f64| v.to_bits();
             assert!(
                 padded[given..]

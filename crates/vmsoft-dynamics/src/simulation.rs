@@ -15,11 +15,11 @@
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    hilbert_order, on_pool_worker, parallel, wide_lanes, CellFans, DisjointSlices, PeriodicBox,
+    hilbert_order, on_pool_worker, parallel, wide_lanes, DisjointSlices, FanSlots, PeriodicBox,
     PeriodicTriangulation, TriangulationParts, NO_CELL, PARALLEL_GRAIN,
 };
 
-use crate::model::exceeds;
+use crate::model::{exceeds, force_on};
 use crate::rng::{coarse_normal_pair, normal_pairs8, uniform_pair, Stream};
 use crate::{DynamicsError, ForceWorkspace, VoronoiModel};
 
@@ -343,7 +343,7 @@ impl Simulation {
         let bound = Some(self.drift_bound());
         let any_beyond =
             self.model
-                .forces_bounded(&self.tri, &mut self.ws, &mut self.forces, bound)?;
+                .forces_bounded(&mut self.tri, &mut self.ws, &mut self.forces, bound)?;
         self.forces_fresh = true;
         self.check_forces(any_beyond)
     }
@@ -357,7 +357,7 @@ impl Simulation {
     /// Only the corner forces of the current triangulation, into `ws`
     /// (see `forces_fresh`).
     fn update_corner_forces(&mut self) -> Result<(), DynamicsError> {
-        self.model.corner_forces(&self.tri, &mut self.ws)?;
+        self.model.corner_forces(&mut self.tri, &mut self.ws)?;
         self.forces_fresh = false;
         self.drift_beyond_spacing = None;
         Ok(())
@@ -370,7 +370,7 @@ impl Simulation {
             return Ok(());
         }
         let bound = Some(self.drift_bound());
-        let any_beyond = VoronoiModel::gather_bounded(&self.tri, &self.ws, &mut self.forces, bound);
+        let any_beyond = VoronoiModel::gather_bounded(&self.tri, &mut self.forces, bound);
         self.forces_fresh = true;
         self.check_forces(any_beyond)
     }
@@ -469,17 +469,17 @@ impl Simulation {
         let step = self.step;
         let order = &self.order;
         let bound = self.drift_bound();
-        let (stored, ws) = (DisjointSlices::new(&mut self.forces), &self.ws);
+        let stored = DisjointSlices::new(&mut self.forces);
         // The force on cell `i`: the stored one, or summed from the corner
         // forces and stored; NaN if its drift is beyond the spacing, so that
         // the update refuses every move and the error names the first such
         // cell (see `moved` below).
-        let force = |fans: &CellFans, i: usize| {
+        let force = |slots: FanSlots<'_>, i: usize| {
             // SAFETY: the groups of cells are disjoint, and each reads or
             // writes only its own cells' entries.
             let stored = unsafe { stored.item(i) };
             if !fresh {
-                let f = ws.force_on(fans, i);
+                let f = force_on(slots, i);
                 *stored = f;
                 if exceeds(f, bound) {
                     return [f64::NAN; 2];
@@ -518,7 +518,7 @@ impl Simulation {
                     let kernel = |i: usize,
                                   d: &mut [[f64; 2]],
                                   pending: &mut [[f64; 2]],
-                                  fans: &CellFans| {
+                                  slots: FanSlots<'_>| {
                         let now = if cached {
                             let mut now = [[0.0; 2]; GROUP];
                             now[..pending.len()].copy_from_slice(pending);
@@ -528,7 +528,7 @@ impl Simulation {
                         };
                         let next = noise(Stream::Translation, step + 1, i, d.len());
                         for j in 0..d.len() {
-                            let f = force(fans, i + j);
+                            let f = force(slots, i + j);
                             pending[j] = next[j];
                             d[j] = [
                                 mu * f[0] * dt + amplitude * 0.5 * (now[j][0] + next[j][0]),
@@ -546,16 +546,17 @@ impl Simulation {
                         kernel,
                     )
                 } else {
-                    let kernel = |i: usize, d: &mut [[f64; 2]], _: &mut [()], fans: &CellFans| {
-                        let xi = noise(Stream::Translation, step, i, d.len());
-                        for j in 0..d.len() {
-                            let f = force(fans, i + j);
-                            d[j] = [
-                                mu * f[0] * dt + amplitude * xi[j][0],
-                                mu * f[1] * dt + amplitude * xi[j][1],
-                            ];
-                        }
-                    };
+                    let kernel =
+                        |i: usize, d: &mut [[f64; 2]], _: &mut [()], slots: FanSlots<'_>| {
+                            let xi = noise(Stream::Translation, step, i, d.len());
+                            for j in 0..d.len() {
+                                let f = force(slots, i + j);
+                                d[j] = [
+                                    mu * f[0] * dt + amplitude * xi[j][0],
+                                    mu * f[1] * dt + amplitude * xi[j][1],
+                                ];
+                            }
+                        };
                     // No second array: a slice of `()` costs no memory.
                     let mut nothing = vec![(); displacement.len()];
                     in_groups(tri, displacement, &mut nothing, limit, images, kernel)
@@ -570,27 +571,29 @@ impl Simulation {
                 let rotation = (2.0 * dr * dt).sqrt();
                 let (angles, turned) = (&self.angles, &mut self.turned_angles);
                 turned.resize(angles.len(), 0.0);
-                let kernel = |i: usize, d: &mut [[f64; 2]], turned: &mut [f64], fans: &CellFans| {
-                    let xi = if temperature > 0.0 {
-                        noise(Stream::Translation, step, i, d.len())
-                    } else {
-                        [[0.0; 2]; GROUP]
-                    };
-                    let turn = noise(Stream::Rotation, step, i, d.len());
-                    for j in 0..d.len() {
-                        let f = force(fans, i + j);
-                        // Portable, unlike the C library's (see `rng`).
-                        let theta = angles[i + j];
-                        let (s, c) = libm::sincos(theta);
-                        let mut step_vec = [(mu * f[0] + v0 * c) * dt, (mu * f[1] + v0 * s) * dt];
-                        if temperature > 0.0 {
-                            step_vec[0] += amplitude * xi[j][0];
-                            step_vec[1] += amplitude * xi[j][1];
+                let kernel =
+                    |i: usize, d: &mut [[f64; 2]], turned: &mut [f64], slots: FanSlots<'_>| {
+                        let xi = if temperature > 0.0 {
+                            noise(Stream::Translation, step, i, d.len())
+                        } else {
+                            [[0.0; 2]; GROUP]
+                        };
+                        let turn = noise(Stream::Rotation, step, i, d.len());
+                        for j in 0..d.len() {
+                            let f = force(slots, i + j);
+                            // Portable, unlike the C library's (see `rng`).
+                            let theta = angles[i + j];
+                            let (s, c) = libm::sincos(theta);
+                            let mut step_vec =
+                                [(mu * f[0] + v0 * c) * dt, (mu * f[1] + v0 * s) * dt];
+                            if temperature > 0.0 {
+                                step_vec[0] += amplitude * xi[j][0];
+                                step_vec[1] += amplitude * xi[j][1];
+                            }
+                            d[j] = step_vec;
+                            turned[j] = theta + rotation * turn[j][0];
                         }
-                        d[j] = step_vec;
-                        turned[j] = theta + rotation * turn[j][0];
-                    }
-                };
+                    };
                 in_groups(tri, displacement, turned, limit, images, kernel)
             }
         };
@@ -982,10 +985,8 @@ impl Simulation {
         if self.forces_fresh {
             return self.to_user(&self.forces);
         }
-        let fans = self.tri.fans();
-        let forces: Vec<[f64; 2]> = (0..self.n_cells())
-            .map(|i| self.ws.force_on(fans, i))
-            .collect();
+        let slots = self.tri.fan_slots();
+        let forces: Vec<[f64; 2]> = (0..self.n_cells()).map(|i| force_on(slots, i)).collect();
         self.to_user(&forces)
     }
 
@@ -1035,7 +1036,7 @@ const GROUP: usize = 8;
 /// groups of `k = GROUP` cells (fewer at the end) and updates their entries
 /// of `companion`. Each cell's result depends only on its own index, so any
 /// grouping and thread count give the same bits.
-fn in_groups<B: Send, F: Fn(usize, &mut [[f64; 2]], &mut [B], &CellFans) + Sync>(
+fn in_groups<B: Send, F: Fn(usize, &mut [[f64; 2]], &mut [B], FanSlots<'_>) + Sync>(
     tri: &mut PeriodicTriangulation,
     displacement: &mut [[f64; 2]],
     companion: &mut [B],
@@ -1043,9 +1044,9 @@ fn in_groups<B: Send, F: Fn(usize, &mut [[f64; 2]], &mut [B], &CellFans) + Sync>
     images: &mut [[i32; 2]],
     kernel: F,
 ) -> Result<vmsoft_geometry::UpdateReport, vmsoft_geometry::GeometryError> {
-    let groups = |start: usize, a: &mut [[f64; 2]], b: &mut [B], fans: &CellFans| {
+    let groups = |start: usize, a: &mut [[f64; 2]], b: &mut [B], slots: FanSlots<'_>| {
         for (g, (a, b)) in a.chunks_mut(GROUP).zip(b.chunks_mut(GROUP)).enumerate() {
-            kernel(start + GROUP * g, a, b, fans);
+            kernel(start + GROUP * g, a, b, slots);
         }
     };
     tri.displace_with(displacement, companion, limit, groups, Some(images))

@@ -10,10 +10,10 @@ fn energy(model: &VoronoiModel, p: &[[f64; 2]], b: PeriodicBox) -> f64 {
 }
 
 fn forces(model: &VoronoiModel, p: &[[f64; 2]], b: PeriodicBox) -> (f64, Vec<[f64; 2]>) {
-    let tri = PeriodicTriangulation::new(p, b).unwrap();
+    let mut tri = PeriodicTriangulation::new(p, b).unwrap();
     let mut ws = ForceWorkspace::default();
     let mut f = vec![[0.0; 2]; p.len()];
-    let e = model.compute(&tri, &mut ws, &mut f).unwrap();
+    let e = model.compute(&mut tri, &mut ws, &mut f).unwrap();
     (e, f)
 }
 
@@ -185,4 +185,26 @@ fn forces_are_bit_identical_for_any_thread_count() {
             assert_eq!(f1[i][a].to_bits(), f3[i][a].to_bits());
         }
     }
+}
+
+#[test]
+fn evaluating_again_without_a_move_gives_the_same_bits() {
+    // The force passes write over the fan slots' Voronoi vertices; a second
+    // evaluation at the same positions must form them again first.
+    let b = PeriodicBox::new(20.0, 15.0).unwrap();
+    let p = random_points(300, &b, 41);
+    let model = VoronoiModel::monodisperse(p.len(), 3.8, 1.0, 1.0, 1.0).unwrap();
+    let mut tri = PeriodicTriangulation::new(&p, b).unwrap();
+    let mut ws = ForceWorkspace::default();
+    let bits = |f: &[[f64; 2]]| f.iter().map(|v| v.map(f64::to_bits)).collect::<Vec<_>>();
+    let mut first = vec![[0.0; 2]; p.len()];
+    let e1 = model.compute(&mut tri, &mut ws, &mut first).unwrap();
+    assert!(tri.fan_vertices().is_none());
+    let mut second = vec![[0.0; 2]; p.len()];
+    let e2 = model.compute(&mut tri, &mut ws, &mut second).unwrap();
+    assert_eq!(e1.to_bits(), e2.to_bits());
+    assert_eq!(bits(&first), bits(&second));
+    let (e_fresh, fresh) = forces(&model, &p, b);
+    assert_eq!(e1.to_bits(), e_fresh.to_bits());
+    assert_eq!(bits(&first), bits(&fresh));
 }

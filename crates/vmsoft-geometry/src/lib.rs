@@ -39,8 +39,8 @@ pub use error::GeometryError;
 pub use lanes::{avx512_lanes, wide_lanes, KernelBuild};
 pub use periodic_box::{PeriodicBox, GRID_BITS};
 pub use triangulation::{
-    CellFans, CircumcentreFrame, EdgeFlip, PeriodicTriangulation, TopologyCounters,
-    TriangulationParts, UpdateReport, NO_CELL,
+    CellFans, CircumcentreFrame, EdgeFlip, FanSlots, FanSlotsMut, PeriodicTriangulation,
+    TopologyCounters, TriangulationParts, UpdateReport, NO_CELL,
 };
 pub use voronoi::{
     circumcentre_from_origin, on_pool_worker, parallel, prefetch, prefetch_pays, DisjointSlices,

@@ -94,16 +94,40 @@ pub struct CellFans {
     pub slot_of_corner: Vec<[u32; 3]>,
     /// For each slot, the cell whose fan holds it.
     pub cell_of_slot: Vec<u32>,
-    /// For each slot in use, its Voronoi vertex (the circumcentre of its
-    /// triangle) relative to the row's cell: the same bits as the corner's
-    /// [`CircumcentreFrame::vertex_from`]. Stored per slot so that a cell's
-    /// polygon is read with contiguous loads instead of a gather through
-    /// its corners; `[x, y]` pairs rather than separate arrays, so that the
-    /// sweep that fills them writes one cache line per corner. Unused slots
-    /// hold stale values.
-    pub vertices: Vec<[f64; 2]>,
     /// Slots left behind by moved rows since the last full rebuild.
     dead_slots: usize,
+}
+
+/// A triangulation's fans with the value each slot holds
+/// ([`PeriodicTriangulation::fan_slots`]).
+#[derive(Debug, Clone, Copy)]
+pub struct FanSlots<'a> {
+    /// The fans, which lay the slots out.
+    pub fans: &'a CellFans,
+    /// One value per slot.
+    pub values: &'a [[f64; 2]],
+}
+
+impl FanSlots<'_> {
+    /// The values of cell `i`'s slots, in its fan's counter-clockwise order.
+    #[inline(always)]
+    pub fn row(&self, i: usize) -> &[[f64; 2]] {
+        &self.values[self.fans.row(i)]
+    }
+}
+
+/// The fan slots of a triangulation, open for writing over its Voronoi
+/// vertices ([`PeriodicTriangulation::fan_vertices_to_overwrite`]).
+#[derive(Debug)]
+pub struct FanSlotsMut<'a> {
+    /// The fans, which lay the slots out.
+    pub fans: &'a CellFans,
+    /// One value per slot: on return the Voronoi vertex
+    /// ([`PeriodicTriangulation::fan_vertices`]), then the caller's.
+    pub values: &'a mut [[f64; 2]],
+    /// The triangles' corner coordinates
+    /// ([`PeriodicTriangulation::triangle_coordinates`]).
+    pub coords: &'a [[[f64; 2]; 3]],
 }
 
 /// Spare slots given to every row at a full rebuild of the fans, and to a
@@ -156,7 +180,7 @@ fn row_capacity(len: u32) -> u32 {
     (len + FAN_HEADROOM).max(CellFans::MIN_CAPACITY)
 }
 
-/// Each slot's Voronoi vertex ([`CellFans::vertices`]) for the corners
+/// Each slot's Voronoi vertex ([`PeriodicTriangulation::fan_vertices`]) for the corners
 /// `row` of one fan row, from their triangles' corner coordinates `coords`
 /// (the frame of [`CircumcentreFrame::of`], the same bits as the sweep's).
 fn copy_row_vertices(row: &[u32], coords: &[[[f64; 2]; 3]], vertices: &mut [[f64; 2]]) {
@@ -253,6 +277,17 @@ pub struct PeriodicTriangulation {
     adjacency: Vec<[u32; 3]>,
     vertex_corner: Vec<u32>,
     fans: CellFans,
+    // Per fan slot in use, its Voronoi vertex (the circumcentre of its
+    // triangle) relative to the row's cell, the same bits as the corner's
+    // `CircumcentreFrame::vertex_from`; unused slots hold stale values. Kept
+    // per slot so that a cell's polygon is read with contiguous loads
+    // instead of a gather through its corners; `[x, y]` pairs rather than
+    // separate arrays, so that the sweep that fills them writes one cache
+    // line per corner. A caller may write its own values over them
+    // (`fan_vertices_to_overwrite`): then `slots_hold_vertices` is false
+    // until an update or a rebuild writes the vertices again.
+    slot_values: Vec<[f64; 2]>,
+    slots_hold_vertices: bool,
     counters: TopologyCounters,
     flips: Vec<EdgeFlip>,
     // Scratch reused by every update, so the time step does not allocate.
@@ -357,6 +392,8 @@ impl PeriodicTriangulation {
             adjacency: Vec::new(),
             vertex_corner: Vec::new(),
             fans: CellFans::default(),
+            slot_values: Vec::new(),
+            slots_hold_vertices: true,
             counters: TopologyCounters::default(),
             flips: Vec::new(),
             candidate: Vec::new(),
@@ -424,6 +461,73 @@ impl PeriodicTriangulation {
         &self.fans
     }
 
+    /// Each fan slot's Voronoi vertex: the circumcentre of its corner's
+    /// triangle relative to the slot's cell, the same bits as
+    /// [`CircumcentreFrame::vertex_from`] (unused slots hold stale values).
+    /// `None` once a caller has written over them
+    /// ([`Self::fan_vertices_to_overwrite`]), until the next update.
+    #[inline]
+    pub fn fan_vertices(&self) -> Option<&[[f64; 2]]> {
+        self.slots_hold_vertices.then_some(&self.slot_values[..])
+    }
+
+    /// Write each fan slot's Voronoi vertex again if a caller wrote over
+    /// them ([`Self::fan_vertices_to_overwrite`]); nothing to do otherwise.
+    /// One circumcentre per triangle, with the sweep's operations, so the
+    /// same bits as an update leaves.
+    pub fn restore_fan_vertices(&mut self) {
+        if self.slots_hold_vertices {
+            return;
+        }
+        let values = DisjointSlices::new(&mut self.slot_values);
+        let (coords, slot_of_corner) = (&self.coords, &self.fans.slot_of_corner);
+        let triangle = |t: usize| {
+            let frame = CircumcentreFrame::of(&coords[t]).0;
+            for (&slot, vertex) in slot_of_corner[t].iter().zip(&frame.vertex_from) {
+                // SAFETY: `slot_of_corner` is one to one, so each slot is
+                // written by one corner only.
+                unsafe { *values.item(slot as usize) = *vertex };
+            }
+        };
+        if parallel(self.positions.len()) {
+            (0..coords.len())
+                .into_par_iter()
+                .with_min_len(TRIANGLE_CHUNK)
+                .for_each(triangle);
+        } else {
+            (0..coords.len()).for_each(triangle);
+        }
+        self.slots_hold_vertices = true;
+    }
+
+    /// The fans with the values their slots hold now: the Voronoi vertices
+    /// ([`Self::fan_vertices`]), or what a caller wrote over them since the
+    /// last update.
+    #[inline]
+    pub fn fan_slots(&self) -> FanSlots<'_> {
+        FanSlots {
+            fans: &self.fans,
+            values: &self.slot_values,
+        }
+    }
+
+    /// The fan slots, holding the Voronoi vertices (formed again first if a
+    /// caller has written over them), for the caller to read and then write
+    /// over with values of its own, up to the next update. The force
+    /// kernels of the dynamics turn each slot's vertex into the force its
+    /// corner exerts, in place: a time step then streams one per-slot array
+    /// instead of two, about a fifth of the memory it touches (at N = 1024
+    /// it then fits a 512 KiB L2 cache).
+    pub fn fan_vertices_to_overwrite(&mut self) -> FanSlotsMut<'_> {
+        self.restore_fan_vertices();
+        self.slots_hold_vertices = false;
+        FanSlotsMut {
+            fans: &self.fans,
+            values: &mut self.slot_values,
+            coords: &self.coords,
+        }
+    }
+
     /// Cumulative flip, sub-step and rebuild counters.
     #[inline]
     pub fn counters(&self) -> TopologyCounters {
@@ -463,7 +567,7 @@ impl PeriodicTriangulation {
     /// each of its corners, for the current positions: computed from its
     /// corner coordinates ([`Self::triangle_coordinates`]) with the same
     /// operations as the update's sweep, so the same bits as the fans'
-    /// vertices ([`CellFans::vertices`]). Not stored: at N = 2^20 the
+    /// vertices ([`Self::fan_vertices`]). Not stored: at N = 2^20 the
     /// 64-byte record per triangle, written by the sweep and read back by
     /// the force pass, was about a seventh of a step's memory traffic.
     #[inline]
@@ -806,14 +910,14 @@ impl PeriodicTriangulation {
         fans.slot_of_corner.resize(nt, [0; 3]);
         fans.cell_of_slot.clear();
         fans.cell_of_slot.resize(slots, 0);
-        fans.vertices.resize(slots, [0.0; 2]);
+        self.slot_values.resize(slots, [0.0; 2]);
         // Walk every cell's fan into its own row (rows are disjoint, so cells
         // run on all threads), then index the corners.
         let (start, capacity, len) = (&fans.start, &fans.capacity, &fans.len);
         let (vertex_corner, adjacency) = (&self.vertex_corner, &self.adjacency);
         let corners = DisjointSlices::new(&mut fans.corners);
         let cells = DisjointSlices::new(&mut fans.cell_of_slot);
-        let vertices = DisjointSlices::new(&mut fans.vertices);
+        let vertices = DisjointSlices::new(&mut self.slot_values);
         let coords = &self.coords;
         let walk = |i: usize| -> Result<(), GeometryError> {
             let begin = start[i] as usize;
@@ -854,6 +958,7 @@ impl PeriodicTriangulation {
                 fans.slot_of_corner[t as usize][k] = slot as u32;
             }
         }
+        self.slots_hold_vertices = true;
         Ok(())
     }
 
@@ -905,7 +1010,7 @@ impl PeriodicTriangulation {
             copy_row_vertices(
                 &fans.corners[used.clone()],
                 &self.coords,
-                &mut fans.vertices[used],
+                &mut self.slot_values[used],
             );
         }
         Ok(())
@@ -952,12 +1057,12 @@ impl PeriodicTriangulation {
         fans.corners.resize(begin + capacity, CellFans::UNUSED);
         fans.corners[begin + found..].fill(CellFans::UNUSED);
         fans.cell_of_slot.resize(begin + capacity, i as u32);
-        fans.vertices.resize(begin + capacity, [0.0; 2]);
+        self.slot_values.resize(begin + capacity, [0.0; 2]);
         let used = begin..begin + found;
         copy_row_vertices(
             &fans.corners[used.clone()],
             &self.coords,
-            &mut fans.vertices[used],
+            &mut self.slot_values[used],
         );
         fans.corners[old.clone()].fill(CellFans::UNUSED);
         fans.dead_slots += old.len();
@@ -996,13 +1101,14 @@ impl PeriodicTriangulation {
     }
 
     /// [`Self::displace`], the moves being written by `moves` as the
-    /// candidate positions are formed: `moves(start, chunk, state, fans)`
+    /// candidate positions are formed: `moves(start, chunk, state, slots)`
     /// fills `chunk`, the moves of points `start..start + chunk.len()`, of
     /// `displacements`, and may update their entries `state` of
     /// `companion` (per-point state of the caller's, such as orientations).
-    /// `fans` are the triangulation's fans before the move, for moves made
-    /// of values the caller keeps per fan slot (such as the forces that the
-    /// corners of a cell's triangles exert on it). It runs on rayon's
+    /// `slots` are the triangulation's fans before the move with what their
+    /// slots hold ([`Self::fan_slots`]), for moves made of values the caller
+    /// wrote there (such as the forces that the corners of a cell's
+    /// triangles exert on it). It runs on rayon's
     /// pool, in chunks whose starts are multiples of 8, when the system is
     /// large enough. One pass over the points instead of two, each chunk
     /// read back while it is in cache.
@@ -1010,7 +1116,7 @@ impl PeriodicTriangulation {
     /// A move of `max_move` or more in a coordinate (or not finite) is
     /// refused as [`GeometryError::BadDisplacement`] before any point
     /// moves; `max_move` is capped at half the shorter box side.
-    pub fn displace_with<B: Send, M: Fn(usize, &mut [[f64; 2]], &mut [B], &CellFans) + Sync>(
+    pub fn displace_with<B: Send, M: Fn(usize, &mut [[f64; 2]], &mut [B], FanSlots<'_>) + Sync>(
         &mut self,
         displacements: &mut [[f64; 2]],
         companion: &mut [B],
@@ -1026,11 +1132,15 @@ impl PeriodicTriangulation {
         self.candidate.resize(n, [0.0; 2]);
         self.outside_blocks
             .resize(n.div_ceil(PARALLEL_GRAIN), false);
-        let (positions, fans) = (&self.positions, &self.fans);
+        let slots = FanSlots {
+            fans: &self.fans,
+            values: &self.slot_values,
+        };
+        let positions = &self.positions;
         let fill = |start: usize,
                     (moved, state): (&mut [[f64; 2]], &mut [B]),
                     (candidate, outside): (&mut [_], &mut [bool])| {
-            moves(start, moved, state, fans);
+            moves(start, moved, state, slots);
             let end = start + candidate.len();
             candidates_of(&b, &positions[start..end], moved, candidate, limit, outside)
         };
@@ -1230,6 +1340,9 @@ impl PeriodicTriangulation {
         self.counters.flips += report.flips as u64;
         self.counters.substeps += report.substeps as u64;
         self.counters.rebuilds += u64::from(report.rebuilt);
+        // Every path to here swept every triangle in its first round, or
+        // rebuilt the fans: each slot in use holds its vertex again.
+        self.slots_hold_vertices = true;
         Ok(report)
     }
 
@@ -1636,7 +1749,7 @@ impl PeriodicTriangulation {
                 adjacency: &self.adjacency,
                 prefetching: prefetch_pays(self.positions.len()),
                 slot_of_corner: &self.fans.slot_of_corner,
-                vertices: DisjointSlices::new(&mut self.fans.vertices),
+                vertices: DisjointSlices::new(&mut self.slot_values),
             };
             let wide = wide_lanes();
             let flags = &mut self.edge_flags;
@@ -1842,14 +1955,15 @@ impl PeriodicTriangulation {
         {
             return Err("fans do not cover every corner".into());
         }
-        if f.vertices.len() != f.corners.len() {
+        if self.slot_values.len() != f.corners.len() {
             return Err("fan vertex arrays do not match the slots".into());
         }
         for (slot, &packed) in f.corners.iter().enumerate() {
-            if packed != CellFans::UNUSED {
+            // Values a caller wrote over the vertices are its own.
+            if packed != CellFans::UNUSED && self.slots_hold_vertices {
                 let (t, k) = unpack(packed);
                 // Compared bit for bit: a degenerate triangle's vertex may be NaN.
-                let stored = f.vertices[slot].map(f64::to_bits);
+                let stored = self.slot_values[slot].map(f64::to_bits);
                 let frame = self
                     .coords
                     .get(t as usize)
@@ -2056,7 +2170,7 @@ struct SweepPass<'a> {
     adjacency: &'a [[u32; 3]],
     prefetching: bool,
     /// Where each corner's vertex goes in the fans' per-slot arrays
-    /// ([`CellFans::vertices`]). After flips earlier in the same update
+    /// ([`PeriodicTriangulation::fan_vertices`]). After flips earlier in the same update
     /// this map is stale for the flipped triangles, but still one to one,
     /// and it points into rows of the flips' cells, which
     /// [`PeriodicTriangulation::refresh_fans_after_flips`] refills.

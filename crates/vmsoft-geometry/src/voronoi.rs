@@ -74,10 +74,20 @@ impl VoronoiGeometry {
         self.perimeters.resize(n, 0.0);
         let go_parallel = parallel(n);
         {
-            // The fans keep each slot's vertex in step with every move.
+            // The fans keep each slot's vertex in step with every move, unless
+            // a caller wrote over them; then each is formed from its frame,
+            // with the same bits.
+            let kept = tri.fan_vertices();
             let vertex = |(slot, w): (usize, &mut [f64; 2])| {
-                if fans.corners[slot] != crate::CellFans::UNUSED {
-                    *w = fans.vertices[slot];
+                let packed = fans.corners[slot];
+                if packed != crate::CellFans::UNUSED {
+                    *w = match kept {
+                        Some(kept) => kept[slot],
+                        None => {
+                            let (t, k) = PeriodicTriangulation::unpack_corner(packed);
+                            tri.circumcentre_frame(t).vertex_from[k]
+                        }
+                    };
                 }
             };
             if go_parallel {

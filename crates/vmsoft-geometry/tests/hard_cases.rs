@@ -3,7 +3,7 @@
 
 use rand::{Rng, SeedableRng};
 use vmsoft_geometry::{
-    hilbert_order, GeometryError, PeriodicBox, PeriodicTriangulation, Tessellation,
+    hilbert_order, FanSlots, GeometryError, PeriodicBox, PeriodicTriangulation, Tessellation,
 };
 
 fn check_invariants(points: &[[f64; 2]], b: PeriodicBox) -> Tessellation {
@@ -311,6 +311,66 @@ fn fans_kept_up_by_flips_match_fans_built_from_scratch() {
     assert!(flips > 1000, "only {flips} flips");
 }
 
+#[test]
+fn fan_slots_written_over_hold_the_vertices_again_after_an_update() {
+    // Two copies moved alike; the caller writes NaN over one copy's fan
+    // slots after every update, as the force passes write their values.
+    let b = PeriodicBox::new(14.0, 10.0).unwrap();
+    let pts = random_points(140, &b, 31);
+    let mut plain = PeriodicTriangulation::new(&pts, b).unwrap();
+    let mut written = plain.clone();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(32);
+    let used_bits = |tri: &PeriodicTriangulation, values: &[[f64; 2]]| -> Vec<[u64; 2]> {
+        let fans = tri.fans();
+        (0..tri.n_cells())
+            .flat_map(|i| values[fans.row(i)].iter().map(|v| v.map(f64::to_bits)))
+            .collect()
+    };
+    let (mut flips, mut rebuilds) = (0, 0);
+    for step in 0..120 {
+        let expected = used_bits(&plain, plain.fan_vertices().unwrap());
+        {
+            let slots = written.fan_vertices_to_overwrite();
+            assert_eq!(used_bits(&plain, slots.values), expected, "step {step}");
+            slots.values.fill([f64::NAN; 2]);
+        }
+        assert!(written.fan_vertices().is_none());
+        written
+            .validate()
+            .unwrap_or_else(|e| panic!("step {step}: {e}"));
+        // The polygons of a triangulation whose slots were written over.
+        let from = |tri: &PeriodicTriangulation| {
+            let t = Tessellation::from_triangulation(tri.clone());
+            (t.areas().to_vec(), t.perimeters().to_vec())
+        };
+        assert_eq!(from(&written), from(&plain), "step {step}");
+        // A refused update leaves the caller's values alone.
+        let mut refused = vec![[0.0; 2]; pts.len()];
+        refused[7] = [f64::NAN, 0.0];
+        assert!(written.displace(&refused, None).is_err());
+        assert!(written.fan_slots().values.iter().all(|v| v[0].is_nan()));
+        if step % 7 == 3 {
+            written.restore_fan_vertices();
+            assert_eq!(
+                used_bits(&written, written.fan_vertices().unwrap()),
+                expected
+            );
+        }
+        let amplitude = [0.02, 0.08, 0.4][step % 3];
+        let d = uniform_moves(pts.len(), amplitude, &mut rng);
+        let report = plain.displace(&d, None).unwrap();
+        assert_eq!(written.displace(&d, None).unwrap(), report, "step {step}");
+        (flips, rebuilds) = (flips + report.flips, rebuilds + usize::from(report.rebuilt));
+        assert_eq!(
+            used_bits(&written, written.fan_vertices().unwrap()),
+            used_bits(&plain, plain.fan_vertices().unwrap()),
+            "step {step}"
+        );
+    }
+    assert!(flips > 500, "only {flips} flips");
+    eprintln!("{flips} flips, {rebuilds} rebuilds");
+}
+
 /// Moves uniform in `[-amplitude, amplitude)` per coordinate.
 fn uniform_moves(n: usize, amplitude: f64, rng: &mut impl Rng) -> Vec<[f64; 2]> {
     (0..n)
@@ -452,11 +512,12 @@ fn moves_written_in_the_candidate_pass_equal_moves_given() {
                 .collect();
             let report = given.displace(&d, Some(&mut images_given)).unwrap();
             let (mut moves, mut calls) = (vec![[f64::NAN; 2]; n], vec![0u32; n]);
-            let write = |start: usize, chunk: &mut [[f64; 2]], seen: &mut [u32], _: &_| {
-                assert_eq!(start % 8, 0, "a chunk starts at {start}");
-                chunk.copy_from_slice(&d[start..start + chunk.len()]);
-                seen.iter_mut().for_each(|c| *c += 1);
-            };
+            let write =
+                |start: usize, chunk: &mut [[f64; 2]], seen: &mut [u32], _: FanSlots<'_>| {
+                    assert_eq!(start % 8, 0, "a chunk starts at {start}");
+                    chunk.copy_from_slice(&d[start..start + chunk.len()]);
+                    seen.iter_mut().for_each(|c| *c += 1);
+                };
             let limit = f64::INFINITY;
             let again = written
                 .displace_with(
@@ -485,7 +546,7 @@ fn moves_written_in_the_candidate_pass_equal_moves_given() {
         // A move at the caller's limit is refused before anything moves.
         let before = written.positions().to_vec();
         let mut moves = vec![[0.0; 2]; n];
-        let write = |start: usize, chunk: &mut [[f64; 2]], _: &mut [()], _: &_| {
+        let write = |start: usize, chunk: &mut [[f64; 2]], _: &mut [()], _: FanSlots<'_>| {
             for (k, m) in chunk.iter_mut().enumerate() {
                 *m = if start + k == n / 2 {
                     [0.0, -0.25]
@@ -568,10 +629,8 @@ fn later_rounds_of_an_update_work_locally_with_the_results_of_full_passes() {
             // The Voronoi vertices of the slots in use (padding slots are
             // never read).
             let used = |t: &PeriodicTriangulation| -> Vec<[u64; 2]> {
-                let fans = t.fans();
-                (0..n)
-                    .flat_map(|i| bits(&fans.vertices[fans.row(i)]))
-                    .collect()
+                let (fans, vertices) = (t.fans(), t.fan_vertices().unwrap());
+                (0..n).flat_map(|i| bits(&vertices[fans.row(i)])).collect()
             };
             assert_eq!(used(&local), used(&full), "{case}");
             local.validate().unwrap_or_else(|e| panic!("{case}: {e}"));

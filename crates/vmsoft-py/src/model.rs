@@ -80,9 +80,9 @@ impl PyVoronoiModel {
         let (points, model) = self.prepare(points)?;
         let b = self.periodic_box.inner;
         py.detach(move || {
-            let tri = PeriodicTriangulation::new(&points, b)?;
+            let mut tri = PeriodicTriangulation::new(&points, b)?;
             let mut forces = vec![[0.0; 2]; points.len()];
-            let energy = model.compute(&tri, &mut ForceWorkspace::default(), &mut forces)?;
+            let energy = model.compute(&mut tri, &mut ForceWorkspace::default(), &mut forces)?;
             Ok((energy, forces))
         })
         .map_err(dynamics_error)
