@@ -15,7 +15,7 @@
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    hilbert_order, on_pool_worker, parallel, wide_lanes, DisjointSlices, FanSlots, PeriodicBox,
+    hilbert_order, on_pool_worker, parallel, wide_lanes, FanSlots, PeriodicBox,
     PeriodicTriangulation, TriangulationParts, NO_CELL, PARALLEL_GRAIN,
 };
 
@@ -168,8 +168,9 @@ pub struct Simulation {
     ws: ForceWorkspace,
     forces: Vec<[f64; 2]>,
     // Whether `forces` are those of the current configuration. Within
-    // `advance`, a step leaves only the corner forces in `ws`, and the next
-    // step sums each cell's as it moves it (writing them to `forces`).
+    // `advance`, a step leaves only the corner forces, in the fan slots of
+    // `tri`, and the next step sums each cell's as it moves it; they are
+    // gathered into `forces` only when wanted (`ensure_forces`).
     forces_fresh: bool,
     images: Vec<[i32; 2]>,
     angles: Vec<f64>,
@@ -469,23 +470,22 @@ impl Simulation {
         let step = self.step;
         let order = &self.order;
         let bound = self.drift_bound();
-        let stored = DisjointSlices::new(&mut self.forces);
+        let stored = &self.forces;
         // The force on cell `i`: the stored one, or summed from the corner
-        // forces and stored; NaN if its drift is beyond the spacing, so that
-        // the update refuses every move and the error names the first such
-        // cell (see `moved` below).
+        // forces in the fan slots, and not stored (an update that moves the
+        // cells leaves new corner forces to sum, and a refused one leaves the
+        // slots as they were, see `moved` below); NaN if its drift is beyond
+        // the spacing, so that the update refuses every move.
         let force = |slots: FanSlots<'_>, i: usize| {
-            // SAFETY: the groups of cells are disjoint, and each reads or
-            // writes only its own cells' entries.
-            let stored = unsafe { stored.item(i) };
-            if !fresh {
-                let f = force_on(slots, i);
-                *stored = f;
-                if exceeds(f, bound) {
-                    return [f64::NAN; 2];
-                }
+            if fresh {
+                return stored[i];
             }
-            *stored
+            let f = force_on(slots, i);
+            if exceeds(f, bound) {
+                [f64::NAN; 2]
+            } else {
+                f
+            }
         };
         let wide = wide_lanes();
         // The integrators run inside the update's candidate pass
@@ -597,8 +597,6 @@ impl Simulation {
                 in_groups(tri, displacement, turned, limit, images, kernel)
             }
         };
-        // The candidate pass stored every cell's force, whatever came after.
-        self.forces_fresh = true;
         let refused = matches!(
             moved,
             Err(vmsoft_geometry::GeometryError::BadDisplacement { .. })
@@ -611,8 +609,10 @@ impl Simulation {
                 if !fresh {
                     // A drift beyond the spacing, or a force that is not
                     // finite, is reported as a step from stored forces
-                    // reports it (the scan finds the first such cell, if any).
-                    self.check_forces(true)?;
+                    // reports it: the refused update left the corner forces
+                    // in the fan slots, and the gather finds the first such
+                    // cell, if any.
+                    self.ensure_forces()?;
                     self.check_drift()?;
                 }
                 Err(self.too_far(index, [dx, dy]))
