@@ -355,7 +355,7 @@ impl Simulation {
         (self.dynamics.mu * self.dynamics.dt, self.max_step_length)
     }
 
-    /// Only the corner forces of the current triangulation, into `ws`
+    /// Only the corner forces of the current triangulation, into its fan slots
     /// (see `forces_fresh`).
     fn update_corner_forces(&mut self) -> Result<(), DynamicsError> {
         self.model.corner_forces(&mut self.tri, &mut self.ws)?;

@@ -99,20 +99,40 @@ pub struct CellFans {
 }
 
 /// A triangulation's fans with the value each slot holds
-/// ([`PeriodicTriangulation::fan_slots`]).
+/// ([`PeriodicTriangulation::fan_slots`]): the rows' starts and lengths
+/// ([`CellFans::start`], [`CellFans::len`]) and the values, as slices, so
+/// that a loop over cells keeps them in registers (through a reference to
+/// the fans, the compiler loaded the vectors' addresses again for every
+/// cell: 15 instructions per cell in the candidate pass).
 #[derive(Debug, Clone, Copy)]
 pub struct FanSlots<'a> {
-    /// The fans, which lay the slots out.
-    pub fans: &'a CellFans,
-    /// One value per slot.
-    pub values: &'a [[f64; 2]],
+    start: &'a [u32],
+    len: &'a [u32],
+    values: &'a [[f64; 2]],
 }
 
-impl FanSlots<'_> {
-    /// The values of cell `i`'s slots, in its fan's counter-clockwise order.
+impl<'a> FanSlots<'a> {
+    /// The slots of `fans`, holding `values`.
+    fn new(fans: &'a CellFans, values: &'a [[f64; 2]]) -> Self {
+        Self {
+            start: &fans.start,
+            len: &fans.len,
+            values,
+        }
+    }
+
+    /// The values of cell `i`'s slots, in its fan's counter-clockwise order
+    /// ([`CellFans::row`]).
     #[inline(always)]
-    pub fn row(&self, i: usize) -> &[[f64; 2]] {
-        &self.values[self.fans.row(i)]
+    pub fn row(&self, i: usize) -> &'a [[f64; 2]] {
+        let begin = self.start[i] as usize;
+        &self.values[begin..begin + self.len[i] as usize]
+    }
+
+    /// Every slot's value.
+    #[inline]
+    pub fn values(&self) -> &'a [[f64; 2]] {
+        self.values
     }
 }
 
@@ -505,10 +525,7 @@ impl PeriodicTriangulation {
     /// last update.
     #[inline]
     pub fn fan_slots(&self) -> FanSlots<'_> {
-        FanSlots {
-            fans: &self.fans,
-            values: &self.slot_values,
-        }
+        FanSlots::new(&self.fans, &self.slot_values)
     }
 
     /// The fan slots, holding the Voronoi vertices (formed again first if a
@@ -1132,10 +1149,7 @@ impl PeriodicTriangulation {
         self.candidate.resize(n, [0.0; 2]);
         self.outside_blocks
             .resize(n.div_ceil(PARALLEL_GRAIN), false);
-        let slots = FanSlots {
-            fans: &self.fans,
-            values: &self.slot_values,
-        };
+        let slots = FanSlots::new(&self.fans, &self.slot_values);
         let positions = &self.positions;
         let fill = |start: usize,
                     (moved, state): (&mut [[f64; 2]], &mut [B]),

@@ -348,7 +348,7 @@ fn fan_slots_written_over_hold_the_vertices_again_after_an_update() {
         let mut refused = vec![[0.0; 2]; pts.len()];
         refused[7] = [f64::NAN, 0.0];
         assert!(written.displace(&refused, None).is_err());
-        assert!(written.fan_slots().values.iter().all(|v| v[0].is_nan()));
+        assert!(written.fan_slots().values().iter().all(|v| v[0].is_nan()));
         if step % 7 == 3 {
             written.restore_fan_vertices();
             assert_eq!(
