@@ -253,6 +253,10 @@ fn unpack(x: u32) -> (u32, usize) {
     (x >> 2, (x & 3) as usize)
 }
 
+/// [`prev`] as a table over the two bits of a packed corner, for corners
+/// read at run time (no branch; entry 3 is never used).
+const PREVIOUS_CORNER: [usize; 4] = [2, 0, 1, 0];
+
 #[inline]
 fn next(k: usize) -> usize {
     if k == 2 {
@@ -2283,8 +2287,8 @@ mod wide {
     use std::arch::x86_64::*;
 
     use super::{
-        in_circle_perturbed, next, orient2d, pack, prev, quad_points, unpack, OrientPass,
-        SweepPass, LIFTED_ERRBOUND,
+        in_circle_perturbed, next, orient2d, pack, quad_points, unpack, OrientPass, SweepPass,
+        LIFTED_ERRBOUND, PREVIOUS_CORNER,
     };
     use crate::lanes::avx2::{
         abs, circumcentres, lanes_of, pair, store_records, transpose, Circumcentres,
@@ -2347,8 +2351,8 @@ mod wide {
         let half_det_scale = add(abs(mul(bx, ey)), abs(mul(by, ex)));
         let errbound = _mm256_set1_pd(LIFTED_ERRBOUND);
         let mut bits = [0u8; 4];
+        let adjacency: &[[u32; 3]; 4] = pass.adjacency[t..t + 4].try_into().unwrap();
         for k in 0..3 {
-            let adjacency: &[[u32; 3]; 4] = pass.adjacency[t..t + 4].try_into().unwrap();
             let mut far = [(0usize, 0usize); 4];
             let mut live = 0;
             for j in 0..4 {
@@ -2361,8 +2365,16 @@ mod wide {
             if live == 0 {
                 continue;
             }
-            let apex = |j: usize| pair(&pass.coords[far[j].0][far[j].1]);
-            let shared = |j: usize| pair(&pass.coords[far[j].0][prev(far[j].1)]);
+            let corner = |j: usize, k2: usize| {
+                debug_assert!(far[j].0 < pass.coords.len() && k2 < 3);
+                // SAFETY: every adjacency entry names a triangle of the
+                // triangulation and one of its three corners, which
+                // `PeriodicTriangulation::validate` checks; unchecked, since
+                // these indices were a fifth of the sweep's instructions.
+                pair(unsafe { pass.coords.get_unchecked(far[j].0).get_unchecked(k2) })
+            };
+            let apex = |j: usize| corner(j, far[j].1);
+            let shared = |j: usize| corner(j, PREVIOUS_CORNER[far[j].1]);
             let (ax, ay) = lanes_of([apex(0), apex(1), apex(2), apex(3)]);
             let (qx, qy) = lanes_of([shared(0), shared(1), shared(2), shared(3)]);
             let (px, py) = corners[next(k)];
@@ -2412,7 +2424,13 @@ mod wide {
         assert!(coords.len() == 4 && flags.len() == 4);
         let v: &[[u32; 3]; 4] = pass.triangles[t..t + 4].try_into().unwrap();
         let o: &[[[i32; 2]; 3]; 4] = pass.offsets[t..t + 4].try_into().unwrap();
-        let at = |j: usize, k: usize| pair(&pass.candidate[v[j][k] as usize]);
+        let at = |j: usize, k: usize| {
+            let cell = v[j][k] as usize;
+            debug_assert!(cell < pass.candidate.len());
+            // SAFETY: every corner of every triangle is a cell of the
+            // triangulation, which `PeriodicTriangulation::validate` checks.
+            pair(unsafe { pass.candidate.get_unchecked(cell) })
+        };
         let (ax, ay) = lanes_of([at(0, 0), at(1, 0), at(2, 0), at(3, 0)]);
         let (sub, add, mul) = (_mm256_sub_pd, _mm256_add_pd, _mm256_mul_pd);
         let (lx, ly) = (
