@@ -457,13 +457,13 @@ impl PolygonPass<'_> {
         if m > LANES || (fans.capacity[i] as usize) < LANES {
             return None;
         }
-        // SAFETY: cells own disjoint slot ranges, of `capacity` slots, and
-        // one entry each.
+        // SAFETY: cells own disjoint slot ranges, of `capacity` (here at
+        // least eight) slots within the fans' (validated), and one entry each.
         let (slots, area, perimeter) = unsafe {
             (
-                self.slots.range(begin, begin + LANES),
-                &mut self.areas.range(i, i + 1)[0],
-                &mut self.perimeters.range(i, i + 1)[0],
+                self.slots.range_unchecked(begin, begin + LANES),
+                self.areas.item_unchecked(i),
+                self.perimeters.item_unchecked(i),
             )
         };
         Some(wide::Polygon {
@@ -498,12 +498,13 @@ impl PolygonPass<'_> {
         // The wide kernels store whole groups of eight slots, so they get
         // every slot the row owns ([`CellFans::MIN_CAPACITY`] or more).
         let owned = begin + fans.capacity[i] as usize;
-        // SAFETY: cells own disjoint slot ranges and one entry each.
+        // SAFETY: cells own disjoint slot ranges within the fans'
+        // (validated), and one entry each.
         let (row_slots, area, perimeter) = unsafe {
             (
-                self.slots.range(begin, owned.max(end)),
-                &mut self.areas.range(i, i + 1)[0],
-                &mut self.perimeters.range(i, i + 1)[0],
+                self.slots.range_unchecked(begin, owned.max(end)),
+                self.areas.item_unchecked(i),
+                self.perimeters.item_unchecked(i),
             )
         };
         let cell = self.targets(i);
@@ -582,14 +583,15 @@ impl PullbackPass<'_> {
     /// The value of fan slot `slot`.
     ///
     /// # Safety
-    /// Only for a slot of a corner of the triangle being computed, which
-    /// no other task touches.
+    /// Only for a slot of a corner of the triangle being computed (from
+    /// `slot_of_corner`, whose entries are slots of the fans: the
+    /// triangulation validates them), which no other task touches.
     #[inline(always)]
     #[allow(clippy::mut_from_ref)]
     unsafe fn slot(&self, slot: u32) -> &mut [f64; 2] {
         let slot = slot as usize;
         // SAFETY: the caller's contract.
-        unsafe { &mut self.slot_values.range(slot, slot + 1)[0] }
+        unsafe { self.slot_values.item_unchecked(slot) }
     }
 
     /// Write triangle `t`'s corner gradients over its slots' `dE/dh`.

@@ -2264,8 +2264,9 @@ impl SweepPass<'_> {
         let (frame, lifted) = CircumcentreFrame::of(&self.coords[t]);
         for (&slot, vertex) in self.slot_of_corner[t].iter().zip(&frame.vertex_from) {
             // SAFETY: `slot_of_corner` is one to one, so each slot is
-            // written by one corner only.
-            unsafe { *self.vertices.item(slot as usize) = *vertex };
+            // written by one corner only, and its entries are slots
+            // (`validate` checks both).
+            unsafe { *self.vertices.item_unchecked(slot as usize) = *vertex };
         }
         let mut bits = 0u8;
         for k in 0..3 {
@@ -2342,8 +2343,14 @@ mod wide {
             ];
             for (&slot, vertex) in slots.iter().zip(vertices) {
                 // SAFETY: `slot_of_corner` is one to one, so each slot is
-                // written by one corner only; the slot holds two f64.
-                unsafe { _mm_storeu_pd(pass.vertices.item(slot as usize).as_mut_ptr(), vertex) };
+                // written by one corner only, and its entries are slots
+                // (`validate` checks both); the slot holds two f64.
+                unsafe {
+                    _mm_storeu_pd(
+                        pass.vertices.item_unchecked(slot as usize).as_mut_ptr(),
+                        vertex,
+                    )
+                };
             }
         }
         let scale_x = add(mul(abs(ey), bb), mul(abs(by), ee));

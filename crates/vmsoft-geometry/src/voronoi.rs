@@ -189,6 +189,34 @@ impl<'a, T> DisjointSlices<'a, T> {
         unsafe { &mut *self.ptr.add(i) }
     }
 
+    /// [`Self::item`] without its bounds check in release builds, for the
+    /// time step's passes, whose indices come from the triangulation's
+    /// validated index arrays (the checks were about 2% of a step's
+    /// instructions).
+    ///
+    /// # Safety
+    /// `i` must be in bounds, and no other live reference may point to it.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn item_unchecked(&self, i: usize) -> &mut T {
+        debug_assert!(i < self.len, "index out of bounds");
+        // SAFETY: the caller's contract.
+        unsafe { &mut *self.ptr.add(i) }
+    }
+
+    /// [`Self::range`] without its bounds check in release builds (see
+    /// [`Self::item_unchecked`]).
+    ///
+    /// # Safety
+    /// `begin <= end <= len`, and no two live sub-slices may overlap.
+    #[inline(always)]
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn range_unchecked(&self, begin: usize, end: usize) -> &mut [T] {
+        debug_assert!(begin <= end && end <= self.len, "range out of bounds");
+        // SAFETY: the caller's contract.
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(begin), end - begin) }
+    }
+
     /// The sub-slice `begin..end`.
     ///
     /// # Safety
