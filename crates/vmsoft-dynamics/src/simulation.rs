@@ -617,7 +617,16 @@ impl Simulation {
                 }
                 Err(self.too_far(index, [dx, dy]))
             }
-            Err(e) => Err(remap_error(e, &self.order)),
+            Err(e) => {
+                // An update that failed part-way (not a refusal) has left
+                // the triangulation, and the corner forces in its fan
+                // slots, unusable: the forces read NaN from now on, and a
+                // further step is refused, rather than summing what the
+                // slots happen to hold.
+                self.forces.fill([f64::NAN; 2]);
+                self.forces_fresh = true;
+                Err(remap_error(e, &self.order))
+            }
             Ok(_) => self.after_move(deferred),
         }
     }
