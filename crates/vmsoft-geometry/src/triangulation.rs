@@ -538,7 +538,7 @@ impl PeriodicTriangulation {
     /// kernels of the dynamics turn each slot's vertex into the force its
     /// corner exerts, in place: a time step then streams one per-slot array
     /// instead of two, about a fifth of the memory it touches (at N = 1024
-    /// it then fits a 512 KiB L2 cache).
+    /// it then nearly fits a 512 KiB L2 cache).
     pub fn fan_vertices_to_overwrite(&mut self) -> FanSlotsMut<'_> {
         self.restore_fan_vertices();
         self.slots_hold_vertices = false;
