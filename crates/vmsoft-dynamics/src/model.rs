@@ -1129,8 +1129,12 @@ mod wide {
         let g0y = sub(sub(gy, gby), gcy);
         let mut out = [[[0.0; 2]; 3]; 4];
         store_records(&mut out, [g0x, g0y, gbx, gby, gcx, gcy]);
-        for (j, record) in out.into_iter().enumerate() {
-            pass.store(t + j, record);
+        // Through the slots read above, not `store`'s second lookup.
+        for (record, slots) in out.into_iter().zip(slots) {
+            for (slot, value) in slots.into_iter().zip(record) {
+                // SAFETY: the four triangles' own slots.
+                unsafe { *pass.slot(slot) = value };
+            }
         }
     }
 }
