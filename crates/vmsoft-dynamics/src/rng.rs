@@ -86,11 +86,26 @@ const LAYER_AREA: f64 = 9.912_563_035_262_17e-3;
 struct Ziggurat {
     edge: [f64; LAYERS + 1],
     ratio: [f64; LAYERS],
+    /// `(ratio[i], edge[i])` side by side, so that the four-lane first
+    /// comparison reads both of a lane's values with one 16-byte load.
+    #[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
+    ratio_and_edge: [[f64; 2]; LAYERS],
 }
 
+static ZIGGURAT: std::sync::OnceLock<Ziggurat> = std::sync::OnceLock::new();
+
+/// The ziggurat's tables, computed at the first call.
+#[inline]
 fn ziggurat() -> &'static Ziggurat {
-    static TABLES: std::sync::OnceLock<Ziggurat> = std::sync::OnceLock::new();
-    TABLES.get_or_init(|| {
+    // The fast path alone: with the tables' construction inlined as well,
+    // each call cost about 30 instructions.
+    ZIGGURAT.get().unwrap_or_else(|| build_ziggurat())
+}
+
+#[cold]
+#[inline(never)]
+fn build_ziggurat() -> &'static Ziggurat {
+    ZIGGURAT.get_or_init(|| {
         let mut edge = [0.0; LAYERS + 1];
         let mut f = libm::exp(-0.5 * TAIL_START * TAIL_START);
         edge[0] = LAYER_AREA / f;
@@ -103,7 +118,12 @@ fn ziggurat() -> &'static Ziggurat {
         for i in 0..LAYERS {
             ratio[i] = edge[i + 1] / edge[i];
         }
-        Ziggurat { edge, ratio }
+        let ratio_and_edge = std::array::from_fn(|i| [ratio[i], edge[i]]);
+        Ziggurat {
+            edge,
+            ratio,
+            ratio_and_edge,
+        }
     })
 }
 
@@ -229,6 +249,11 @@ pub fn normal_pairs8(
 /// and IEEE-754 operations as [`ziggurat_normal`], so the same bits. A cell
 /// with a draw that the first comparison rejects (about 2% of cells) is
 /// redone from its block by [`normals_of_block`].
+///
+/// The lanes hold the cells in the order `0, 2, 1, 3` ([`LANE_OF_ENTRY`]),
+/// so that the two unpacks that pair each cell's `x` with its `y` put
+/// cells 0, 1 and cells 2, 3 side by side, ready to store, with no shuffle
+/// across the register's halves.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn normal_pairs_avx2<const R: usize>(
@@ -237,66 +262,61 @@ fn normal_pairs_avx2<const R: usize>(
     step: u64,
     cells: [[u32; 4]; R],
 ) -> [[[f64; 2]; 4]; R] {
-    let words = philox_lanes_avx2(seed, stream, step, cells);
-    let mut normals = [[[0.0; 2]; 4]; R];
-    for ((normals, words), cells) in normals.iter_mut().zip(words).zip(cells) {
-        *normals = normals_of_lanes(words, seed, stream, step, cells);
-    }
-    normals
-}
-
-/// The normal pairs of four cells from their Philox words
-/// ([`philox_lanes_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[inline]
-#[target_feature(enable = "avx2")]
-fn normals_of_lanes(
-    [c0, c1, c2, c3]: [std::arch::x86_64::__m256i; 4],
-    seed: u64,
-    stream: Stream,
-    step: u64,
-    cells: [u32; 4],
-) -> [[f64; 2]; 4] {
     use std::arch::x86_64::*;
-    // The low halves of the lanes hold the block's words (see
-    // `philox_lanes_avx2`): words 0 and 1 make the first draw's 64 bits,
-    // words 2 and 3 the second's.
-    let low = _mm256_set1_epi64x(0xffff_ffff);
-    let first = _mm256_or_si256(_mm256_slli_epi64::<32>(c0), _mm256_and_si256(c1, low));
-    let second = _mm256_or_si256(_mm256_slli_epi64::<32>(c2), _mm256_and_si256(c3, low));
+    let lanes = cells.map(|[a, b, c, d]| [a, c, b, d]);
+    let words = philox_lanes_avx2(seed, stream, step, lanes);
     let z = ziggurat();
-    let (x, x_accepted) = ziggurat_first_try_avx2(z, first);
-    let (y, y_accepted) = ziggurat_first_try_avx2(z, second);
-    let (mut xs, mut ys) = ([0.0; 4], [0.0; 4]);
-    // SAFETY: four f64 each.
-    unsafe {
-        _mm256_storeu_pd(xs.as_mut_ptr(), x);
-        _mm256_storeu_pd(ys.as_mut_ptr(), y);
-    }
-    let mut normals = [0, 1, 2, 3].map(|j| [xs[j], ys[j]]);
-    let mut redo = !(x_accepted & y_accepted) & 0b1111;
-    if redo != 0 {
-        let blocks = lanes_to_blocks([c0, c1, c2, c3]);
-        while redo != 0 {
-            let j = redo.trailing_zeros() as usize;
-            redo &= redo - 1;
-            normals[j] = normals_of_block(blocks[j], seed, stream, step, cells[j]);
+    let low = _mm256_set1_epi64x(0xffff_ffff);
+    let mut normals = [[[0.0; 2]; 4]; R];
+    for r in 0..R {
+        // The low halves of the lanes hold the block's words (see
+        // `philox_lanes_avx2`): words 0 and 1 make the first draw's 64 bits,
+        // words 2 and 3 the second's.
+        let [c0, c1, c2, c3] = words[r];
+        let first = _mm256_or_si256(_mm256_slli_epi64::<32>(c0), _mm256_and_si256(c1, low));
+        let second = _mm256_or_si256(_mm256_slli_epi64::<32>(c2), _mm256_and_si256(c3, low));
+        let (x, x_accepted) = ziggurat_first_try_avx2(z, first);
+        let (y, y_accepted) = ziggurat_first_try_avx2(z, second);
+        // Per 128-bit half, the first unpack takes the half's first lane
+        // (cells 0 and 1), the second its second lane (cells 2 and 3).
+        let out = normals[r].as_mut_ptr().cast::<f64>();
+        // SAFETY: `normals[r]` is eight contiguous f64.
+        unsafe {
+            _mm256_storeu_pd(out, _mm256_unpacklo_pd(x, y));
+            _mm256_storeu_pd(out.add(4), _mm256_unpackhi_pd(x, y));
+        }
+        let mut redo = !(x_accepted & y_accepted) & 0b1111;
+        if redo != 0 {
+            let blocks = lanes_to_blocks(words[r]);
+            while redo != 0 {
+                let lane = redo.trailing_zeros() as usize;
+                redo &= redo - 1;
+                let j = LANE_OF_ENTRY[lane];
+                normals[r][j] = normals_of_block(blocks[lane], seed, stream, step, cells[r][j]);
+            }
         }
     }
     normals
 }
 
+/// The cell entry each AVX2 lane of [`normal_pairs_avx2`] holds (the map is
+/// its own inverse; the lanes are filled by a literal swap of entries 1
+/// and 2).
+#[cfg(target_arch = "x86_64")]
+const LANE_OF_ENTRY: [usize; 4] = [0, 2, 1, 3];
+
 /// The first comparison of [`ziggurat_normal`] on four draws of 64 bits:
 /// the variates `u * x_layer` and a mask of the lanes where `|u|` fell
-/// below the layer's ratio (the others need [`ziggurat_slow`]).
+/// below the layer's ratio (the others need [`ziggurat_slow`]). Each lane's
+/// ratio and edge are read as one pair, with one 16-byte load.
 #[cfg(target_arch = "x86_64")]
+#[inline]
 #[target_feature(enable = "avx2")]
 fn ziggurat_first_try_avx2(
     z: &Ziggurat,
     bits: std::arch::x86_64::__m256i,
 ) -> (std::arch::x86_64::__m256d, i32) {
     use std::arch::x86_64::*;
-    let layer = _mm256_and_si256(bits, _mm256_set1_epi64x(LAYERS as i64 - 1));
     // (bits >> 11) as f64, exactly: its high 21 and low 32 bits are placed
     // in the mantissas of 2^84 and 2^52, which are then taken away (exact),
     // and the two summed (exact, as the sum is below 2^53).
@@ -324,16 +344,21 @@ fn ziggurat_first_try_avx2(
         ),
         _mm256_set1_pd(1.0),
     );
-    // Four loads each rather than gathers, which are slow on AMD CPUs.
+    // Four loads rather than gathers, which are slow on AMD CPUs.
     let mut layers = [0u64; 4];
     // SAFETY: four u64.
-    unsafe { _mm256_storeu_si256(layers.as_mut_ptr().cast(), layer) };
-    let layers = layers.map(|l| l as usize % LAYERS);
-    let table = |values: &[f64]| {
-        let [a, b, c, d] = layers.map(|l| values[l]);
-        _mm256_set_pd(d, c, b, a)
+    unsafe { _mm256_storeu_si256(layers.as_mut_ptr().cast(), bits) };
+    let pair = |lane: usize| {
+        let [ratio, edge] = z.ratio_and_edge[layers[lane] as usize & (LAYERS - 1)];
+        _mm_set_pd(edge, ratio)
     };
-    let (ratio, edge) = (table(&z.ratio), table(&z.edge[..LAYERS]));
+    // Lanes 0 and 2 in one register, 1 and 3 in the other: unpacking per
+    // 128-bit half then gives the ratios [r0, r1, r2, r3] and the edges in
+    // lane order.
+    let pairs_02 = _mm256_set_m128d(pair(2), pair(0));
+    let pairs_13 = _mm256_set_m128d(pair(3), pair(1));
+    let ratio = _mm256_unpacklo_pd(pairs_02, pairs_13);
+    let edge = _mm256_unpackhi_pd(pairs_02, pairs_13);
     let magnitude = _mm256_andnot_pd(_mm256_set1_pd(-0.0), u);
     let accepted = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(magnitude, ratio));
     (_mm256_mul_pd(u, edge), accepted)
