@@ -20,8 +20,8 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
 use vmsoft_geometry::{
-    parallel, prefetch, prefetch_pays, wide_lanes, CellFans, CircumcentreFrame, DisjointSlices,
-    FanSlots, FanSlotsMut, KernelBuild, PeriodicTriangulation, PARALLEL_GRAIN,
+    parallel, wide_lanes, CellFans, CircumcentreFrame, DisjointSlices, FanSlots, FanSlotsMut,
+    KernelBuild, PeriodicTriangulation, PARALLEL_GRAIN,
 };
 
 use crate::DynamicsError;
@@ -238,7 +238,6 @@ impl VoronoiModel {
         // All passes decide by the cell count: one thread or all for the
         // whole evaluation, never arrays handed between cores pass by pass.
         let threads = parallel(n);
-        let prefetching = prefetch_pays(n);
 
         // Per cell, with w_s its polygon's vertices relative to its centre:
         // A = 1/2 sum w_s x w_{s+1}, P = sum |w_{s+1} - w_s|, and
@@ -270,7 +269,6 @@ impl VoronoiModel {
                 slot_of_corner: &fans.slot_of_corner,
                 slot_values: DisjointSlices::new(values),
                 coords,
-                prefetching,
             };
             let wide = wide_lanes();
             let chunk = |c: usize| {
@@ -355,9 +353,6 @@ fn for_each_chunk<T: Send, F: Fn(usize, &mut [T]) + Sync + Send>(
         kernel(0, data);
     }
 }
-
-/// How far ahead (in triangles) the per-triangle pass prefetches.
-const PREFETCH_TRIANGLES: usize = 16;
 
 /// Cells per task of the parallel polygon pass.
 const POLYGON_CHUNK: usize = 128;
@@ -547,7 +542,6 @@ struct PullbackPass<'a> {
     /// sweep's): cheaper than storing 64 bytes per triangle in the sweep and
     /// reading them back here, at every size measured.
     coords: &'a [[[f64; 2]; 3]],
-    prefetching: bool,
 }
 
 impl PullbackPass<'_> {
@@ -569,9 +563,13 @@ impl PullbackPass<'_> {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     fn triangles_avx2(&self, start: usize, end: usize) {
+        // No software prefetch of the slots: with triangles numbered along
+        // the cells' curve, their slots lie in rows that the polygon pass
+        // has just written nearby, and prefetching them cost 32
+        // instructions per cell-step from 8192 cells with no time to show
+        // for it, on one thread or two (docs/benchmarks.md, session 14).
         let mut t = start;
         while t + 4 <= end {
-            self.prefetch_ahead(t, 4);
             wide::pullback_four(self, t);
             t += 4;
         }
@@ -603,28 +601,11 @@ impl PullbackPass<'_> {
         }
     }
 
-    /// On large systems, start loading the vertex gradients that triangles
-    /// `t + PREFETCH_TRIANGLES ..` (`count` of them) will read.
-    #[inline(always)]
-    fn prefetch_ahead(&self, t: usize, count: usize) {
-        if !self.prefetching {
-            return;
-        }
-        let ahead = t + PREFETCH_TRIANGLES;
-        let end = (ahead + count).min(self.slot_of_corner.len());
-        for slots in self.slot_of_corner.get(ahead..end).unwrap_or(&[]) {
-            for &slot in slots {
-                prefetch(self.slot_values.address_of(slot as usize));
-            }
-        }
-    }
-
     /// The corner gradients `[I - du/db - du/dc, du/db, du/dc]^T g` of
     /// triangle `t`, `g` being the sum of its vertex's three `dE/dh` (read
     /// from its slots, so before [`Self::store`] overwrites them).
     #[inline(always)]
     fn triangle(&self, t: usize) -> [[f64; 2]; 3] {
-        self.prefetch_ahead(t, 1);
         // SAFETY: `t`'s own slots.
         let [g0, g1, g2] = self.slot_of_corner[t].map(|slot| unsafe { *self.slot(slot) });
         let g = [g0[0] + g1[0] + g2[0], g0[1] + g1[1] + g2[1]];
@@ -1557,7 +1538,6 @@ mod tests {
                 slot_of_corner: &slot_of_corner,
                 slot_values: DisjointSlices::new(&mut scratch),
                 coords: &coords,
-                prefetching: true,
             };
             (0..coords.len()).map(|t| pass.triangle(t)).collect()
         };
@@ -1567,7 +1547,6 @@ mod tests {
                 slot_of_corner: &slot_of_corner,
                 slot_values: DisjointSlices::new(&mut values),
                 coords: &coords,
-                prefetching: true,
             };
             for start in (0..coords.len()).step_by(PULLBACK_CHUNK) {
                 pass.run(start, (start + PULLBACK_CHUNK).min(coords.len()), wide);
