@@ -73,6 +73,12 @@ impl PeriodicBox {
         self.grid
     }
 
+    /// `1 / grid`, exact (the grid is a power of two): [`Self::snap`]'s
+    /// scale, for kernels that snap several coordinates at once.
+    pub(crate) fn inverse_grid(&self) -> f64 {
+        self.inv_grid
+    }
+
     /// Round a coordinate to the nearest grid point (exact: `grid` is a power of two).
     #[inline]
     pub fn snap(&self, x: f64) -> f64 {

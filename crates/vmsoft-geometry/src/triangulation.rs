@@ -170,6 +170,23 @@ fn candidates_of(
     limit: f64,
     outside: &mut [bool],
 ) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if crate::wide_lanes() {
+        // SAFETY: `wide_lanes` checked for AVX2.
+        return unsafe { wide::candidates_of(b, positions, moves, candidate, limit, outside) };
+    }
+    candidates_one_by_one(b, positions, moves, candidate, limit, outside)
+}
+
+/// [`candidates_of`] one point at a time (the portable build).
+fn candidates_one_by_one(
+    b: &PeriodicBox,
+    positions: &[[f64; 2]],
+    moves: &[[f64; 2]],
+    candidate: &mut [[f64; 2]],
+    limit: f64,
+    outside: &mut [bool],
+) -> bool {
     let mut fine = true;
     let (lx, ly) = (b.lx(), b.ly());
     let blocks = candidate
@@ -2284,13 +2301,94 @@ mod wide {
     use std::arch::x86_64::*;
 
     use super::{
-        in_circle_perturbed, next, orient2d, quad_points, unpack, OrientPass, SweepPass,
-        LIFTED_ERRBOUND,
+        in_circle_perturbed, next, orient2d, quad_points, unpack, OrientPass, PeriodicBox,
+        SweepPass, LIFTED_ERRBOUND, PARALLEL_GRAIN,
     };
     use crate::lanes::avx2::{
         abs, circumcentres, lanes_of, pair, store_records, transpose, Circumcentres,
     };
     use crate::predicates::CCW_ERRBOUND_A;
+
+    /// [`super::candidates_of`], two points per register: the same
+    /// operations as [`crate::PeriodicBox::snap`] on each coordinate (a pair
+    /// with a coordinate too large for its fast path goes to `snap` itself),
+    /// and the same test of the box (a coordinate is outside if its sign bit
+    /// is set or it is not below its side, NaN included: what comparing
+    /// bit patterns decides).
+    #[target_feature(enable = "avx2")]
+    pub(super) fn candidates_of(
+        b: &PeriodicBox,
+        positions: &[[f64; 2]],
+        moves: &[[f64; 2]],
+        candidate: &mut [[f64; 2]],
+        limit: f64,
+        outside: &mut [bool],
+    ) -> bool {
+        assert!(positions.len() == candidate.len() && moves.len() == candidate.len());
+        const MAGIC: f64 = 6_755_399_441_055_744.0;
+        let (magic, fast_below) = (
+            _mm256_set1_pd(MAGIC),
+            _mm256_set1_pd(2_251_799_813_685_248.0),
+        );
+        let (grid, inverse) = (_mm256_set1_pd(b.grid()), _mm256_set1_pd(b.inverse_grid()));
+        let sides = _mm256_setr_pd(b.lx(), b.ly(), b.lx(), b.ly());
+        let limits = _mm256_set1_pd(limit);
+        let mut refused = 0;
+        let blocks = candidate
+            .chunks_mut(PARALLEL_GRAIN)
+            .zip(positions.chunks(PARALLEL_GRAIN))
+            .zip(moves.chunks(PARALLEL_GRAIN));
+        for (((candidate, positions), moves), outside) in blocks.zip(outside) {
+            let mut beyond = 0;
+            let mut pairs = candidate.chunks_exact_mut(2);
+            let mut at = 0;
+            for c in &mut pairs {
+                // SAFETY: `positions` and `moves` have two points (four
+                // f64) at `at`, as `candidate` has.
+                let (p, d) = unsafe {
+                    (
+                        _mm256_loadu_pd(positions.as_ptr().add(at).cast()),
+                        _mm256_loadu_pd(moves.as_ptr().add(at).cast()),
+                    )
+                };
+                at += 2;
+                let magnitude = _mm256_andnot_pd(_mm256_set1_pd(-0.0), d);
+                // Not below the limit (NaN included): refused.
+                refused |= _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLT_UQ>(magnitude, limits));
+                let v = _mm256_mul_pd(_mm256_add_pd(p, d), inverse);
+                let v_magnitude = _mm256_andnot_pd(_mm256_set1_pd(-0.0), v);
+                let fast = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(v_magnitude, fast_below));
+                let snapped = if fast == 0b1111 {
+                    _mm256_mul_pd(_mm256_sub_pd(_mm256_add_pd(v, magic), magic), grid)
+                } else {
+                    let (p, d) = (&positions[at - 2..at], &moves[at - 2..at]);
+                    _mm256_setr_pd(
+                        b.snap(p[0][0] + d[0][0]),
+                        b.snap(p[0][1] + d[0][1]),
+                        b.snap(p[1][0] + d[1][0]),
+                        b.snap(p[1][1] + d[1][1]),
+                    )
+                };
+                // SAFETY: `c` is two points, four f64.
+                unsafe { _mm256_storeu_pd(c.as_mut_ptr().cast(), snapped) };
+                beyond |= _mm256_movemask_pd(snapped)
+                    | _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLT_UQ>(snapped, sides));
+            }
+            let rest = pairs.into_remainder();
+            let mut odd_outside = false;
+            if let [c] = rest {
+                let (p, d) = (positions[at], moves[at]);
+                if !(d[0].abs() < limit && d[1].abs() < limit) {
+                    refused |= 1;
+                }
+                *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
+                odd_outside =
+                    c[0].to_bits() >= b.lx().to_bits() || c[1].to_bits() >= b.ly().to_bits();
+            }
+            *outside = beyond != 0 || odd_outside;
+        }
+        refused == 0
+    }
 
     /// A four-bit lane mask spread to one bit per byte: bit `j` of the
     /// index is bit 0 of byte `j`.
@@ -3094,6 +3192,95 @@ mod tests {
         }
         eprintln!("triangles with illegal edges: {illegal:?}");
         assert!(illegal[1] > 100 && illegal[4] > 100, "{illegal:?}");
+    }
+
+    #[test]
+    fn avx2_candidates_match_the_portable_ones() {
+        if !wide_lanes() {
+            eprintln!("AVX2 build not in use on this CPU: nothing to compare");
+            return;
+        }
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let b = PeriodicBox::new(12.0, 7.5).unwrap();
+        let (lx, ly) = (b.lx(), b.ly());
+        let limit = 3.0;
+        // Blocks of PARALLEL_GRAIN and an odd point at the end; moves that
+        // stay inside, leave by each side, land on 0 and on the side
+        // exactly, are at or beyond the limit, NaN or infinite, and
+        // positions far outside (the snap's slow path).
+        for n in [
+            1,
+            2,
+            7,
+            PARALLEL_GRAIN,
+            PARALLEL_GRAIN + 3,
+            3 * PARALLEL_GRAIN + 1,
+        ] {
+            for case in 0..8 {
+                let positions: Vec<[f64; 2]> = (0..n)
+                    .map(|_| {
+                        [
+                            b.snap(rng.random_range(0.0..lx)),
+                            b.snap(rng.random_range(0.0..ly)),
+                        ]
+                    })
+                    .collect();
+                let mut moves: Vec<[f64; 2]> = (0..n)
+                    .map(|_| [rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01)])
+                    .collect();
+                let mut positions = positions;
+                let i = rng.random_range(0..n);
+                match case {
+                    0 => {}
+                    1 => moves[i] = [-positions[i][0], lx - positions[i][1]],
+                    2 => moves[i] = [lx - positions[i][0], -positions[i][1] - 1e-3],
+                    3 => moves[i][1] = limit,
+                    4 => moves[i][0] = f64::NAN,
+                    5 => moves[i][1] = -f64::INFINITY,
+                    6 => positions[i] = [1e300, -1e300],
+                    _ => moves[i] = [-limit * 0.999, ly],
+                }
+                let blocks = n.div_ceil(PARALLEL_GRAIN);
+                let run = |wide: bool| {
+                    let mut candidate = vec![[0.0; 2]; n];
+                    let mut outside = vec![false; blocks];
+                    let fine = if wide {
+                        // SAFETY: `wide_lanes` checked for AVX2.
+                        unsafe {
+                            super::wide::candidates_of(
+                                &b,
+                                &positions,
+                                &moves,
+                                &mut candidate,
+                                limit,
+                                &mut outside,
+                            )
+                        }
+                    } else {
+                        candidates_one_by_one(
+                            &b,
+                            &positions,
+                            &moves,
+                            &mut candidate,
+                            limit,
+                            &mut outside,
+                        )
+                    };
+                    let bits: Vec<[u64; 2]> =
+                        candidate.iter().map(|c| c.map(f64::to_bits)).collect();
+                    (fine, outside, bits)
+                };
+                let (portable, wide) = (run(false), run(true));
+                assert_eq!(portable, wide, "n = {n}, case {case}");
+                let within = moves
+                    .iter()
+                    .all(|d| d[0].abs() < limit && d[1].abs() < limit);
+                assert_eq!(portable.0, within, "n = {n}, case {case}");
+                if matches!(case, 1 | 2 | 6) {
+                    assert!(portable.1[i / PARALLEL_GRAIN], "n = {n}, case {case}");
+                }
+            }
+        }
     }
 
     #[test]
