@@ -270,6 +270,10 @@ fn unpack(x: u32) -> (u32, usize) {
     (x >> 2, (x & 3) as usize)
 }
 
+/// [`prev`] as a table over the two bits of a packed corner, for corners
+/// read at run time (no branch; entry 3 is never used).
+const PREVIOUS_CORNER: [usize; 4] = [2, 0, 1, 0];
+
 #[inline]
 fn next(k: usize) -> usize {
     if k == 2 {
@@ -2301,8 +2305,8 @@ mod wide {
     use std::arch::x86_64::*;
 
     use super::{
-        in_circle_perturbed, next, orient2d, quad_points, unpack, OrientPass, PeriodicBox,
-        SweepPass, LIFTED_ERRBOUND, PARALLEL_GRAIN,
+        in_circle_perturbed, next, orient2d, pack, quad_points, unpack, OrientPass, PeriodicBox,
+        SweepPass, LIFTED_ERRBOUND, PARALLEL_GRAIN, PREVIOUS_CORNER,
     };
     use crate::lanes::avx2::{
         abs, circumcentres, lanes_of, pair, store_records, transpose, Circumcentres,
@@ -2390,24 +2394,6 @@ mod wide {
         refused == 0
     }
 
-    /// A four-bit lane mask spread to one bit per byte: bit `j` of the
-    /// index is bit 0 of byte `j`.
-    const BYTE_PER_LANE: [u32; 16] = {
-        let mut table = [0u32; 16];
-        let mut mask = 0;
-        while mask < 16 {
-            let mut j = 0;
-            while j < 4 {
-                if mask & (1 << j) != 0 {
-                    table[mask] |= 1 << (8 * j);
-                }
-                j += 1;
-            }
-            mask += 1;
-        }
-        table
-    };
-
     /// Triangles `t..t + 4` (`flags` has four entries): as
     /// [`SweepPass::triangle`] ([`super::CircumcentreFrame::of`] and
     /// [`super::LiftedTriangle::contains_far_apex`]), operation for
@@ -2469,152 +2455,63 @@ mod wide {
         let scale_y = add(mul(abs(bx), ee), mul(abs(ex), bb));
         let half_det_scale = add(abs(mul(bx, ey)), abs(mul(by, ex)));
         let errbound = _mm256_set1_pd(LIFTED_ERRBOUND);
+        let mut bits = [0u8; 4];
         let adjacency: &[[u32; 3]; 4] = pass.adjacency[t..t + 4].try_into().unwrap();
-        // The twelve twins in two registers: entries 0..8 and 8..12.
-        let flat = adjacency.as_ptr().cast::<u32>();
-        // SAFETY: `adjacency` is twelve contiguous u32.
-        let (first8, last4) = unsafe {
-            (
-                _mm256_loadu_si256(flat.cast()),
-                _mm_loadu_si128(flat.add(8).cast()),
-            )
-        };
-        // Unsigned comparisons as signed ones, both sides with the sign bit
-        // flipped; adding `k` to a packed `t << 2` never carries.
-        let sign = _mm_set1_epi32(i32::MIN);
-        let own = _mm_xor_si128(
-            _mm_slli_epi32::<2>(_mm_add_epi32(
-                _mm_set1_epi32(t as i32),
-                _mm_setr_epi32(0, 1, 2, 3),
-            )),
-            sign,
-        );
-        let coords_base = pass.coords.as_ptr().cast::<u8>();
-        // Bit `k` of byte `j`: edge `k` of triangle `t + j` is illegal.
-        let mut bits = 0u32;
-        // Written out for each `k`, so that the choices that depend on it
-        // (`match k`, `corners[next(k)]`, the shift of the bits) are made at
-        // compile time: as a loop it was not unrolled, and cost 34 more
-        // instructions per cell-step. A macro, not a closure: a closure does
-        // not inherit the AVX2 target feature, and its intrinsics were then
-        // not inlined.
-        macro_rules! test_edge {
-            ($k:expr) => {
-                'edge: {
-                    let k: usize = $k;
-                    // Twin `j` of edge `k` is entry `3 j + k`: lanes 0..3 from the
-                    // first eight entries, the rest from the last four.
-                    let twins = match k {
-                        0 => _mm_blend_epi32::<0b1000>(
-                            _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
-                                first8,
-                                _mm256_setr_epi32(0, 3, 6, 0, 0, 0, 0, 0),
-                            )),
-                            _mm_shuffle_epi32::<0b01_00_00_00>(last4),
-                        ),
-                        1 => _mm_blend_epi32::<0b1000>(
-                            _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
-                                first8,
-                                _mm256_setr_epi32(1, 4, 7, 0, 0, 0, 0, 0),
-                            )),
-                            _mm_shuffle_epi32::<0b10_00_00_00>(last4),
-                        ),
-                        _ => _mm_blend_epi32::<0b1100>(
-                            _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(
-                                first8,
-                                _mm256_setr_epi32(2, 5, 0, 0, 0, 0, 0, 0),
-                            )),
-                            _mm_shuffle_epi32::<0b11_00_00_00>(last4),
-                        ),
-                    };
-                    debug_assert!((0..4).all(|j| {
-                        let mut lanes = [0u32; 4];
-                        // SAFETY: four u32.
-                        unsafe { _mm_storeu_si128(lanes.as_mut_ptr().cast(), twins) };
-                        lanes[j] == adjacency[j][k]
-                    }));
-                    // Each edge is tested from its lower (triangle, corner) side.
-                    let lower = _mm_cmpgt_epi32(
-                        _mm_xor_si128(twins, sign),
-                        _mm_add_epi32(own, _mm_set1_epi32(k as i32)),
-                    );
-                    let live = _mm_movemask_ps(_mm_castsi128_ps(lower));
-                    if live == 0 {
-                        break 'edge;
-                    }
-                    // Byte offsets of the far corners: the twin `4 t2 + k2` is at
-                    // `48 t2 + 16 k2 = 12 twin + 4 k2`, the shared corner `prev(k2)`
-                    // 32 bytes after it for `k2 = 0` and 16 before it otherwise.
-                    let wide_twins = _mm256_cvtepu32_epi64(twins);
-                    let k2 = _mm256_and_si256(wide_twins, _mm256_set1_epi64x(3));
-                    let apex_at = _mm256_add_epi64(
-                        _mm256_add_epi64(
-                            _mm256_slli_epi64::<3>(wide_twins),
-                            _mm256_slli_epi64::<2>(wide_twins),
-                        ),
-                        _mm256_slli_epi64::<2>(k2),
-                    );
-                    let first_corner = _mm256_cmpeq_epi64(k2, _mm256_setzero_si256());
-                    let shared_at = _mm256_add_epi64(
-                        apex_at,
-                        _mm256_add_epi64(
-                            _mm256_set1_epi64x(-16),
-                            _mm256_and_si256(first_corner, _mm256_set1_epi64x(48)),
-                        ),
-                    );
-                    let (mut apex_offsets, mut shared_offsets) = ([0u64; 4], [0u64; 4]);
-                    // SAFETY: four u64 each.
-                    unsafe {
-                        _mm256_storeu_si256(apex_offsets.as_mut_ptr().cast(), apex_at);
-                        _mm256_storeu_si256(shared_offsets.as_mut_ptr().cast(), shared_at);
-                    }
-                    let corner_at = |offset: u64| {
-                        debug_assert!((offset as usize) < std::mem::size_of_val(pass.coords));
-                        // SAFETY: every adjacency entry names a triangle of the
-                        // triangulation and one of its three corners, which
-                        // `PeriodicTriangulation::validate` checks, so the offset
-                        // is that corner's, inside `coords`; unchecked, since the
-                        // scalar index work was half of the sweep's instructions.
-                        unsafe { _mm_loadu_pd(coords_base.add(offset as usize).cast()) }
-                    };
-                    let (ax, ay) = lanes_of(apex_offsets.map(corner_at));
-                    let (qx, qy) = lanes_of(shared_offsets.map(corner_at));
-                    let (px, py) = corners[next(k)];
-                    // The far apex in t's frame, relative to corner 0.
-                    let sx = sub(add(ax, sub(px, qx)), c0x);
-                    let sy = sub(add(ay, sub(py, qy)), c0y);
-                    let ss = add(mul(sx, sx), mul(sy, sy));
-                    let det = sub(mul(ss, half_det), add(mul(sx, nx), mul(sy, ny)));
-                    let permanent = add(
-                        add(mul(ss, half_det_scale), mul(abs(sx), scale_x)),
-                        mul(abs(sy), scale_y),
-                    );
-                    let bound = mul(errbound, permanent);
-                    let outside = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(det, bound));
-                    let minus_det = _mm256_xor_pd(det, _mm256_set1_pd(-0.0));
-                    let inside = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(minus_det, bound));
-                    // Inside for sure, and those the filter leaves undecided.
-                    let mut illegal = live & inside;
-                    let mut open = live & !outside & !inside;
-                    while open != 0 {
-                        let j = open.trailing_zeros() as usize;
-                        open &= open - 1;
-                        let (t2, k2) = unpack(adjacency[j][k]);
-                        let [r, p, q, apex] = quad_points(pass.coords, t + j, k, t2 as usize, k2);
-                        if in_circle_perturbed(r, p, q, apex) {
-                            illegal |= 1 << j;
-                        }
-                    }
-                    bits |= BYTE_PER_LANE[illegal as usize] << k;
-                }
+        for k in 0..3 {
+            let mut far = [(0usize, 0usize); 4];
+            let mut live = 0;
+            for j in 0..4 {
+                let twin = adjacency[j][k];
+                // Each edge is tested from its lower (triangle, corner) side.
+                live |= i32::from(twin > pack((t + j) as u32, k)) << j;
+                let (t2, k2) = unpack(twin);
+                far[j] = (t2 as usize, k2);
+            }
+            if live == 0 {
+                continue;
+            }
+            let corner = |j: usize, k2: usize| {
+                debug_assert!(far[j].0 < pass.coords.len() && k2 < 3);
+                // SAFETY: every adjacency entry names a triangle of the
+                // triangulation and one of its three corners, which
+                // `PeriodicTriangulation::validate` checks; unchecked, since
+                // these indices were a fifth of the sweep's instructions.
+                pair(unsafe { pass.coords.get_unchecked(far[j].0).get_unchecked(k2) })
             };
+            let apex = |j: usize| corner(j, far[j].1);
+            let shared = |j: usize| corner(j, PREVIOUS_CORNER[far[j].1]);
+            let (ax, ay) = lanes_of([apex(0), apex(1), apex(2), apex(3)]);
+            let (qx, qy) = lanes_of([shared(0), shared(1), shared(2), shared(3)]);
+            let (px, py) = corners[next(k)];
+            // The far apex in t's frame, relative to corner 0.
+            let sx = sub(add(ax, sub(px, qx)), c0x);
+            let sy = sub(add(ay, sub(py, qy)), c0y);
+            let ss = add(mul(sx, sx), mul(sy, sy));
+            let det = sub(mul(ss, half_det), add(mul(sx, nx), mul(sy, ny)));
+            let permanent = add(
+                add(mul(ss, half_det_scale), mul(abs(sx), scale_x)),
+                mul(abs(sy), scale_y),
+            );
+            let bound = mul(errbound, permanent);
+            let outside = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(det, bound));
+            let minus_det = _mm256_xor_pd(det, _mm256_set1_pd(-0.0));
+            let inside = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(minus_det, bound));
+            // Inside for sure, or undecided by the filter.
+            let mut open = live & !outside;
+            while open != 0 {
+                let j = open.trailing_zeros() as usize;
+                open &= open - 1;
+                let illegal = inside & (1 << j) != 0 || {
+                    let [r, p, q, apex] = quad_points(pass.coords, t + j, k, far[j].0, far[j].1);
+                    in_circle_perturbed(r, p, q, apex)
+                };
+                if illegal {
+                    bits[j] |= 1 << k;
+                }
+            }
         }
-        test_edge!(0);
-        test_edge!(1);
-        test_edge!(2);
-        let bytes = bits.to_le_bytes();
-        flags.copy_from_slice(&bytes);
-        bytes[0] | bytes[1] | bytes[2] | bytes[3]
+        flags.copy_from_slice(&bits);
+        bits[0] | bits[1] | bits[2] | bits[3]
     }
 
     /// Triangles `t..t + 4` of the orientation pass (`coords` and `flags`
@@ -2669,19 +2566,20 @@ mod wide {
         let positive = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(det, bound));
         let minus_det = _mm256_xor_pd(det, _mm256_set1_pd(-0.0));
         let negative = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(minus_det, bound));
-        // Inverted for sure, and those the filter leaves undecided.
-        let mut inverted = negative;
-        let mut open = !(positive | negative) & 0b1111;
-        while open != 0 {
-            let j = open.trailing_zeros() as usize;
-            open &= open - 1;
-            let [a, p, q] = coords[j];
-            if orient2d(a, p, q) <= 0.0 {
-                inverted |= 1 << j;
-            }
+        let mut any = 0;
+        for (j, flag) in flags.iter_mut().enumerate() {
+            let inverted = if positive & (1 << j) != 0 {
+                false
+            } else if negative & (1 << j) != 0 {
+                true
+            } else {
+                let [a, p, q] = coords[j];
+                orient2d(a, p, q) <= 0.0
+            };
+            *flag = u8::from(inverted);
+            any |= *flag;
         }
-        flags.copy_from_slice(&BYTE_PER_LANE[inverted as usize].to_le_bytes());
-        u8::from(inverted != 0)
+        any
     }
 }
 
