@@ -92,20 +92,9 @@ struct Ziggurat {
     ratio_and_edge: [[f64; 2]; LAYERS],
 }
 
-static ZIGGURAT: std::sync::OnceLock<Ziggurat> = std::sync::OnceLock::new();
-
-/// The ziggurat's tables, computed at the first call.
-#[inline]
 fn ziggurat() -> &'static Ziggurat {
-    // The fast path alone: with the tables' construction inlined as well,
-    // each call cost about 30 instructions.
-    ZIGGURAT.get().unwrap_or_else(|| build_ziggurat())
-}
-
-#[cold]
-#[inline(never)]
-fn build_ziggurat() -> &'static Ziggurat {
-    ZIGGURAT.get_or_init(|| {
+    static TABLES: std::sync::OnceLock<Ziggurat> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| {
         let mut edge = [0.0; LAYERS + 1];
         let mut f = libm::exp(-0.5 * TAIL_START * TAIL_START);
         edge[0] = LAYER_AREA / f;
