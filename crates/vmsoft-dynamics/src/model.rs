@@ -565,7 +565,7 @@ impl PullbackPass<'_> {
     fn triangles_avx2(&self, start: usize, end: usize) {
         // No software prefetch of the slots: with triangles numbered along
         // the cells' curve, their slots lie in rows that the polygon pass
-        // has just written nearby, and prefetching them cost 32
+        // has just written nearby, and prefetching them cost 28
         // instructions per cell-step from 8192 cells with no time to show
         // for it, on one thread or two (docs/benchmarks.md, session 14).
         let mut t = start;
