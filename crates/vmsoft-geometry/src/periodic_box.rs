@@ -73,6 +73,15 @@ impl PeriodicBox {
         self.grid
     }
 
+    /// Adding and removing 1.5 * 2^52 rounds to the nearest integer (ties
+    /// to even) in two additions, where `f64::round` is a libm call:
+    /// [`Self::snap`]'s fast path, for grid units below
+    /// [`Self::SNAP_FAST_BELOW`] (2^51) in magnitude.
+    pub(crate) const SNAP_MAGIC: f64 = 6_755_399_441_055_744.0;
+    /// The magnitude, in grid units, below which [`Self::SNAP_MAGIC`] rounds
+    /// exactly.
+    pub(crate) const SNAP_FAST_BELOW: f64 = 2_251_799_813_685_248.0;
+
     /// `1 / grid`, exact (the grid is a power of two): [`Self::snap`]'s
     /// scale, for kernels that snap several coordinates at once.
     pub(crate) fn inverse_grid(&self) -> f64 {
@@ -82,12 +91,9 @@ impl PeriodicBox {
     /// Round a coordinate to the nearest grid point (exact: `grid` is a power of two).
     #[inline]
     pub fn snap(&self, x: f64) -> f64 {
-        // Adding and removing 1.5 * 2^52 rounds to the nearest integer (ties to
-        // even) in two additions, where `f64::round` is a libm call.
-        const MAGIC: f64 = 6_755_399_441_055_744.0;
         let v = x * self.inv_grid;
-        if v.abs() < 2_251_799_813_685_248.0 {
-            ((v + MAGIC) - MAGIC) * self.grid
+        if v.abs() < Self::SNAP_FAST_BELOW {
+            ((v + Self::SNAP_MAGIC) - Self::SNAP_MAGIC) * self.grid
         } else {
             v.round() * self.grid
         }

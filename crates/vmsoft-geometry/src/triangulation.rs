@@ -2329,10 +2329,9 @@ mod wide {
         outside: &mut [bool],
     ) -> bool {
         assert!(positions.len() == candidate.len() && moves.len() == candidate.len());
-        const MAGIC: f64 = 6_755_399_441_055_744.0;
         let (magic, fast_below) = (
-            _mm256_set1_pd(MAGIC),
-            _mm256_set1_pd(2_251_799_813_685_248.0),
+            _mm256_set1_pd(PeriodicBox::SNAP_MAGIC),
+            _mm256_set1_pd(PeriodicBox::SNAP_FAST_BELOW),
         );
         let (grid, inverse) = (_mm256_set1_pd(b.grid()), _mm256_set1_pd(b.inverse_grid()));
         let sides = _mm256_setr_pd(b.lx(), b.ly(), b.lx(), b.ly());
@@ -2378,18 +2377,18 @@ mod wide {
                 beyond |= _mm256_movemask_pd(snapped)
                     | _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NLT_UQ>(snapped, sides));
             }
-            let rest = pairs.into_remainder();
-            let mut odd_outside = false;
-            if let [c] = rest {
-                let (p, d) = (positions[at], moves[at]);
-                if !(d[0].abs() < limit && d[1].abs() < limit) {
-                    refused |= 1;
-                }
-                *c = [b.snap(p[0] + d[0]), b.snap(p[1] + d[1])];
-                odd_outside =
-                    c[0].to_bits() >= b.lx().to_bits() || c[1].to_bits() >= b.ly().to_bits();
-            }
-            *outside = beyond != 0 || odd_outside;
+            // An odd point at the end of the block, by the portable build.
+            let mut odd_outside = [false];
+            let odd_fine = super::candidates_one_by_one(
+                b,
+                &positions[at..],
+                &moves[at..],
+                pairs.into_remainder(),
+                limit,
+                &mut odd_outside,
+            );
+            refused |= i32::from(!odd_fine);
+            *outside = beyond != 0 || odd_outside[0];
         }
         refused == 0
     }
