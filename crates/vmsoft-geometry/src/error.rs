@@ -13,6 +13,34 @@ pub enum GeometryError {
         /// Requested side along y.
         ly: f64,
     },
+    /// A box side is so small or so large that the exact predicates, which
+    /// square coordinate differences and square them again, would
+    /// underflow or overflow.
+    #[error(
+        "periodic box {lx} x {ly} is out of range: each side must lie between {min:e} and \
+         {max:e} (the exact predicates raise coordinate differences to the fourth power)"
+    )]
+    BoxOutOfRange {
+        /// Requested side along x.
+        lx: f64,
+        /// Requested side along y.
+        ly: f64,
+        /// The smallest side allowed ([`crate::PeriodicBox::MIN_SIDE`]).
+        min: f64,
+        /// The largest side allowed ([`crate::PeriodicBox::MAX_SIDE`]).
+        max: f64,
+    },
+    /// More points than the 32-bit indices of the triangulation can number.
+    #[error(
+        "{got} points are too many: a periodic triangulation numbers its triangles and \
+         corners in 32 bits, which allows at most {max} points"
+    )]
+    TooManyPoints {
+        /// Points given.
+        got: usize,
+        /// The most allowed ([`crate::PeriodicTriangulation::MAX_POINTS`]).
+        max: usize,
+    },
     /// The box is so elongated that its short side vanishes on the exact grid.
     #[error(
         "periodic box {lx} x {ly} is too elongated: the short side is below the exact \

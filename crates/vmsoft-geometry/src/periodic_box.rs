@@ -28,6 +28,15 @@ impl PeriodicBox {
         if !(lx.is_finite() && ly.is_finite() && lx > 0.0 && ly > 0.0) {
             return Err(GeometryError::InvalidBox { lx, ly });
         }
+        let in_range = |side: f64| (Self::MIN_SIDE..=Self::MAX_SIDE).contains(&side);
+        if !(in_range(lx) && in_range(ly)) {
+            return Err(GeometryError::BoxOutOfRange {
+                lx,
+                ly,
+                min: Self::MIN_SIDE,
+                max: Self::MAX_SIDE,
+            });
+        }
         let longest = lx.max(ly);
         let exponent = longest.log2().ceil() as i32 - GRID_BITS;
         let grid = 2f64.powi(exponent);
@@ -43,6 +52,16 @@ impl PeriodicBox {
             inv_grid: 1.0 / grid,
         })
     }
+
+    /// The smallest box side allowed. The in-circle test forms squared
+    /// lengths of squared lengths: at 1e-80 they underflow, while every
+    /// side from 1e-60 to 1e60 was measured to tessellate (random points
+    /// in a square; a margin below and above is kept).
+    pub const MIN_SIDE: f64 = 1e-50;
+
+    /// The largest box side allowed (see [`Self::MIN_SIDE`]: at 1e80 the
+    /// in-circle terms overflow).
+    pub const MAX_SIDE: f64 = 1e50;
 
     /// A square box of side `l`.
     pub fn square(l: f64) -> Result<Self, GeometryError> {

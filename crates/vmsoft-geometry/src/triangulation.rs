@@ -394,14 +394,26 @@ enum FlipOutcome {
 }
 
 impl PeriodicTriangulation {
+    /// The most points a triangulation takes: its `2N` triangles are packed
+    /// with a corner into 32 bits (`triangle << 2 | corner`), and the
+    /// image band of a build adds a quarter more points, so `N <= 2^28`
+    /// keeps every index below the sentinel `u32::MAX`.
+    pub const MAX_POINTS: usize = 1 << 28;
+
     /// Triangulate `points` (any real coordinates: they are wrapped into the box
     /// and rounded to its exact grid).
     ///
-    /// Errors: no points, a NaN or infinite coordinate, two points that coincide
-    /// on the torus.
+    /// Errors: no points, more than [`Self::MAX_POINTS`], a NaN or infinite
+    /// coordinate, two points that coincide on the torus.
     pub fn new(points: &[[f64; 2]], periodic_box: PeriodicBox) -> Result<Self, GeometryError> {
         if points.is_empty() {
             return Err(GeometryError::Empty);
+        }
+        if points.len() > Self::MAX_POINTS {
+            return Err(GeometryError::TooManyPoints {
+                got: points.len(),
+                max: Self::MAX_POINTS,
+            });
         }
         let mut positions = Vec::with_capacity(points.len());
         for (index, p) in points.iter().enumerate() {

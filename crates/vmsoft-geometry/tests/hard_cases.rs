@@ -244,6 +244,33 @@ fn bad_inputs_give_clear_errors() {
     assert!(msg.contains("coincide"), "{msg}");
 }
 
+/// Boxes at the ends of the allowed range tessellate exactly (random points
+/// scaled to them); beyond it the box is refused, where the exact
+/// predicates would have underflowed or overflowed (a hang at 1e200, a
+/// panic at 1e-80 before the range existed).
+#[test]
+fn boxes_at_the_ends_of_the_range_tessellate_and_beyond_are_refused() {
+    let (min, max) = (PeriodicBox::MIN_SIDE, PeriodicBox::MAX_SIDE);
+    for (lx, ly) in [
+        (min, 1.25 * min),
+        (1e-30, 0.75e-30),
+        (1e30, 0.75e30),
+        (0.8 * max, max),
+    ] {
+        let b = PeriodicBox::new(lx, ly).unwrap();
+        let points = random_points(64, &b, 5);
+        check_invariants(&points, b);
+    }
+    for (lx, ly) in [(1e-80, 1e-80), (1e200, 1e200), (1.0, 1e-60), (1e60, 1e40)] {
+        let err = PeriodicBox::new(lx, ly).unwrap_err();
+        assert!(
+            matches!(err, GeometryError::BoxOutOfRange { .. }),
+            "{lx} x {ly}: {err}"
+        );
+        assert!(err.to_string().contains("out of range"), "{err}");
+    }
+}
+
 #[test]
 fn moving_points_keeps_a_valid_delaunay_triangulation() {
     let b = PeriodicBox::square(16.0).unwrap();
