@@ -174,8 +174,9 @@ pub struct AnalyzeArgs {
 /// Use `threads` worker threads for the whole process.
 pub fn set_threads(threads: Option<usize>) -> Result<()> {
     if let Some(t) = threads {
-        if t == 0 {
-            bail!("--threads must be at least 1");
+        let most = vmsoft_run::MAX_THREADS;
+        if !(1..=most).contains(&t) {
+            bail!("--threads must be between 1 and {most}, got {t}");
         }
         rayon::ThreadPoolBuilder::new()
             .num_threads(t)

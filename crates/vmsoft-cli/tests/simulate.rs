@@ -66,6 +66,14 @@ record = ["positions", "energy", "shape_index", "t1"]
 every = 250
 "#;
 
+/// `MemAvailable` of /proc/meminfo in bytes, where there is one.
+fn available_bytes() -> Option<u64> {
+    let meminfo = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = meminfo.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
 fn setup(dir: &Path, scene: &str) -> PathBuf {
     let p = dir.join("scene.toml");
     std::fs::write(&p, scene).unwrap();
@@ -231,12 +239,35 @@ fn bad_scenes_and_resumes_fail_with_the_reason() {
         ("dynamics.kind=quantum", "dynamics.kind"),
         ("output.record=[\"velocity\"]", "output.record"),
         ("run.steps=-5", "run.steps"),
+        ("system.n=1000000000000", "system.n"),
+        ("system.box=1e200", "system.box"),
+        ("run.steps=1000000000000000", "output.every"),
     ] {
         let o = run(&["simulate", s, "-o", x, "--set", set]);
         assert!(!o.status.success(), "{set} was accepted");
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(needle), "{set}: {err}");
         assert!(!out.exists(), "{set}: an output file was created");
+    }
+    let o = run(&["simulate", s, "-o", x, "--threads", "100000"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--threads must be between 1 and"), "{err}");
+    // More cells than this machine has memory for (about 1 KiB each): a
+    // clear refusal before anything is allocated, not an abort or the
+    // kernel's kill part-way. Skipped on a machine with 256 GiB free.
+    let cells = 1usize << 28;
+    if available_bytes().is_some_and(|free| free < cells as u64 * 1024) {
+        let o = run(&[
+            "simulate",
+            s,
+            "-o",
+            x,
+            "--set",
+            &format!("system.n={cells}"),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("GiB of memory"), "{err}");
+        assert!(!out.exists());
     }
     let o = run(&["simulate", s, "-o", x, "--resume"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("cannot resume"));

@@ -168,6 +168,23 @@ fn a_small_study_end_to_end() {
     assert!(report["arrhenius"][0]["fit"].is_object());
     assert_eq!(report["isoconf"][0]["replicas"], 3);
     fails_with(&["analyze", a, "--model", m, "-o", r], "--force");
+    let other = dir.path().join("other.json");
+    let o = other.to_str().unwrap();
+    for (option, value, message) in [
+        ("--stride", "0", "stride must be at least 1"),
+        ("--bins", "100000000", "bins must be between 2 and"),
+        (
+            "--information-bins",
+            "1",
+            "information bins must be between 2 and",
+        ),
+    ] {
+        fails_with(
+            &["analyze", a, "--model", m, "-o", o, option, value],
+            message,
+        );
+    }
+    assert!(!other.exists(), "no report is written on failure");
 }
 
 #[test]
@@ -207,5 +224,9 @@ fn bad_input_gets_a_clear_error() {
     fails_with(
         &["isoconf", a, "--frames", "x", "-o", r.to_str().unwrap()],
         "not a frame index",
+    );
+    fails_with(
+        &["train", a, "-o", o, "--threads", "0"],
+        "--threads must be between",
     );
 }

@@ -534,7 +534,12 @@ pub fn simulate(
         ));
     }
     let pool = match threads {
-        Some(0) => return Err(PyValueError::new_err("threads must be at least 1")),
+        Some(t) if !(1..=vmsoft_run::MAX_THREADS).contains(&t) => {
+            return Err(PyValueError::new_err(format!(
+                "threads must be between 1 and {}, got {t}",
+                vmsoft_run::MAX_THREADS
+            )))
+        }
         Some(t) => Some(
             rayon::ThreadPoolBuilder::new()
                 .num_threads(t)

@@ -10,6 +10,11 @@ pub use init::{initial_state, model_of, InitialState};
 pub use run::{dynamics_of, run_scene, Progress, RunOptions, RunSummary};
 pub use scene::{example, Init, Kind, Scene, MIN_CELLS};
 
+/// The most worker threads a run may ask for (`--threads`, `threads=`):
+/// far beyond any machine's cores (results are the same for any count),
+/// and few enough that starting them is quick.
+pub const MAX_THREADS: usize = 1024;
+
 use thiserror::Error;
 
 /// Why a run could not start or stopped.

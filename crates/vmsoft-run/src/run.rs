@@ -86,6 +86,41 @@ pub fn dynamics_of(scene: &Scene) -> Dynamics {
     }
 }
 
+/// Bytes a run needs per cell, with room to spare: its peak resident
+/// memory was 753-881 bytes per cell at N = 2^20 (docs/benchmarks.md).
+const BYTES_PER_CELL: u64 = 1024;
+
+/// Refuse a run of `n` cells that would need more memory than the machine
+/// has available (`MemAvailable` of /proc/meminfo, where there is one),
+/// before anything is allocated: otherwise the allocation fails and the
+/// process aborts, or the kernel kills it part-way.
+fn check_memory(n: usize) -> Result<(), RunError> {
+    let Ok(meminfo) = std::fs::read_to_string("/proc/meminfo") else {
+        return Ok(());
+    };
+    let available_kib = meminfo.lines().find_map(|line| {
+        let rest = line.strip_prefix("MemAvailable:")?;
+        rest.trim()
+            .trim_end_matches("kB")
+            .trim()
+            .parse::<u64>()
+            .ok()
+    });
+    let needed = n as u64 * BYTES_PER_CELL;
+    match available_kib {
+        Some(kib) if needed > kib * 1024 => {
+            let gib = |bytes: u64| bytes as f64 / (1u64 << 30) as f64;
+            Err(RunError::Scene(format!(
+                "system.n: {n} cells need about {:.1} GiB of memory (about {BYTES_PER_CELL} bytes \
+                 per cell), but only {:.1} GiB are available",
+                gib(needed),
+                gib(kib * 1024)
+            )))
+        }
+        _ => Ok(()),
+    }
+}
+
 /// Run `scene`, writing its trajectory (and checkpoints) to `options.output`.
 pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, RunError> {
     let started = Instant::now();
@@ -94,6 +129,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
     let scene_text = scene.to_toml();
     let dynamics = dynamics_of(scene);
     let record = scene.output.record;
+    check_memory(scene.system.n)?;
     let init = initial_state(scene)?;
     let n = scene.system.n;
 

@@ -14,6 +14,15 @@ use crate::RunError;
 /// Smallest number of cells a scene may ask for.
 pub const MIN_CELLS: usize = 3;
 
+/// The most frames a run may write: a bound far beyond any study's, which
+/// keeps a typing slip (`output.every = 1` on 1e12 steps) from asking
+/// for the list of frame steps in memory before the run starts.
+pub const MAX_FRAMES: u64 = 10_000_000;
+
+/// The most log-spaced frames per decade (`output.per_decade`); steps are
+/// integers, so more than this can only repeat frames.
+pub const MAX_PER_DECADE: u64 = 10_000;
+
 /// How the initial positions are made.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Init {
@@ -354,6 +363,13 @@ impl Scene {
                 format!("must be >= {MIN_CELLS} (a tissue needs cells with distinct neighbours), got {n_raw}"),
             ));
         }
+        let most = vmsoft_geometry::PeriodicTriangulation::MAX_POINTS;
+        if n_raw as u64 > most as u64 {
+            return Err(bad(
+                "system.n",
+                format!("must be <= {most} (the triangulation's indices are 32-bit), got {n_raw}"),
+            ));
+        }
         let n = n_raw as usize;
         let p0 = positive("system.p0", sys.float("p0", 3.75)?)?;
         let a0 = positive("system.a0", sys.float("a0", 1.0)?)?;
@@ -377,6 +393,9 @@ impl Scene {
             Some(Value::Integer(i)) => Some([positive("system.box", *i as f64)?; 2]),
             Some(_) => return Err(bad("system.box", "expected [lx, ly] or a number")),
         };
+        if let Some([lx, ly]) = box_size {
+            vmsoft_geometry::PeriodicBox::new(lx, ly).map_err(|e| bad("system.box", e))?;
+        }
         let init_text = sys.string("init", "random")?;
         let init = match init_text.as_str() {
             "random" => Init::Random,
@@ -454,6 +473,15 @@ impl Scene {
         let mut run = Section::new(root, "run")?;
         let steps = run.uint("steps", 10_000)?;
         let equilibrate = run.uint("equilibrate", 0)?;
+        if steps
+            .checked_add(equilibrate)
+            .is_none_or(|total| total > i64::MAX as u64)
+        {
+            return Err(bad(
+                "run.steps",
+                "run.steps + run.equilibrate is beyond the largest step count (2^63 - 1)",
+            ));
+        }
         let seed = run.uint("seed", 1)?;
         run.finish()?;
 
@@ -463,9 +491,13 @@ impl Scene {
         let schedule = match (every, per_decade) {
             (0, 0) => Schedule::Every((steps / 100).max(1)),
             (e, 0) => Schedule::Every(e),
-            (0, d) => Schedule::PerDecade(
-                u32::try_from(d).map_err(|_| bad("output.per_decade", "too large"))?,
-            ),
+            (0, d) if d > MAX_PER_DECADE => {
+                return Err(bad(
+                    "output.per_decade",
+                    format!("must be <= {MAX_PER_DECADE} (steps are integers), got {d}"),
+                ))
+            }
+            (0, d) => Schedule::PerDecade(d as u32),
             _ => {
                 return Err(bad(
                     "output",
@@ -516,6 +548,18 @@ impl Scene {
             ));
         }
         out.finish()?;
+        if let Schedule::Every(every) = schedule {
+            let frames = steps / every + 1;
+            if frames > MAX_FRAMES {
+                return Err(bad(
+                    "output.every",
+                    format!(
+                        "{steps} steps every {every} would write {frames} frames, more than \
+                         {MAX_FRAMES}; raise output.every"
+                    ),
+                ));
+            }
+        }
 
         let mut ck = Section::new(root, "checkpoint")?;
         let checkpoint_every = ck.uint("every", ((steps + equilibrate) / 10).max(1000))?;
@@ -677,5 +721,51 @@ pub fn example(kind: &str) -> Option<&'static str> {
         "active" => Some(include_str!("../examples/active.toml")),
         "minimize" => Some(include_str!("../examples/minimize.toml")),
         _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The error of `text` with `overrides`, which must be one.
+    fn refusal(text: &str, overrides: &[&str]) -> String {
+        let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+        match Scene::parse(text, &overrides) {
+            Ok(_) => panic!("{overrides:?} was accepted"),
+            Err(e) => e.to_string(),
+        }
+    }
+
+    #[test]
+    fn sizes_beyond_what_a_run_can_hold_are_refused_with_the_key() {
+        let scene = "[system]\nn = 64\n[run]\nsteps = 100\n";
+        let most = vmsoft_geometry::PeriodicTriangulation::MAX_POINTS;
+        assert!(Scene::parse(scene, &[format!("system.n={most}")]).is_ok());
+        for (set, key) in [
+            (format!("system.n={}", most + 1), "system.n"),
+            ("system.n=1000000000000".into(), "system.n"),
+            ("system.box=[1e-80, 1e-80]".into(), "system.box"),
+            ("system.box=1e200".into(), "system.box"),
+            ("output.per_decade=1000000000".into(), "output.per_decade"),
+        ] {
+            let message = refusal(scene, &[&set]);
+            assert!(message.contains(key), "{set}: {message}");
+        }
+        let total = refusal(
+            scene,
+            &["run.steps=9223372036854775807", "run.equilibrate=1"],
+        );
+        assert!(total.contains("run.steps"), "{total}");
+        let frames = refusal(scene, &["run.steps=1000000000000", "output.every=1"]);
+        assert!(frames.contains("output.every"), "{frames}");
+        // At the limits they are accepted, and so are their frame lists.
+        for set in ["system.box=[1e-50, 1e-50]", "system.box=[1e50, 1e50]"] {
+            assert!(Scene::parse(scene, &[set.into()]).is_ok(), "{set}");
+        }
+        let decades = Scene::parse(scene, &[format!("output.per_decade={MAX_PER_DECADE}")]);
+        let offsets = decades.unwrap().frame_offsets();
+        assert_eq!((offsets[0], *offsets.last().unwrap()), (0, 100));
+        assert_eq!(offsets.len(), 101, "every step up to 100 is a frame");
     }
 }
