@@ -106,7 +106,7 @@ impl SoftnessModel {
     }
 
     /// Softness `S = w . z + b` of each row of the row-major raw (not
-    /// standardised) feature matrix `x`.
+    /// standardised) feature matrix `x`; an error if one is not finite.
     pub fn softness(&self, x: &[f64]) -> Result<Vec<f64>, AnalysisError> {
         let d = self.n_features();
         if d == 0 || !x.len().is_multiple_of(d) {
@@ -116,7 +116,8 @@ impl SoftnessModel {
             )));
         }
         let (mean, std) = (&self.standardizer.mean, &self.standardizer.std);
-        Ok(x.chunks_exact(d)
+        let softness: Vec<f64> = x
+            .chunks_exact(d)
             .map(|row| {
                 row.iter()
                     .zip(mean.iter().zip(std))
@@ -125,7 +126,19 @@ impl SoftnessModel {
                     .sum::<f64>()
                     + self.bias
             })
-            .collect())
+            .collect();
+        // A NaN or infinite softness would fall out of every bin later, and
+        // the analysis would then report too few samples for a reason it
+        // cannot name.
+        if let Some(i) = softness.iter().position(|s| !s.is_finite()) {
+            return Err(AnalysisError::InvalidInput(format!(
+                "the model gives a non-finite softness ({}) for sample {i}, features {:?}: \
+                 its weights are too large for these data, or a feature is not finite",
+                softness[i],
+                &x[i * d..(i + 1) * d]
+            )));
+        }
+        Ok(softness)
     }
 
     /// The model as pretty-printed JSON.

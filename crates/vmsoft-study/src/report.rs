@@ -55,6 +55,11 @@ pub const QUANTITY_NAMES: [&str; 5] = [
     "inverse_min_edge_length",
 ];
 
+/// The most bins of any histogram of the analysis: far more than the
+/// samples of a study can fill, and few enough that the tables it
+/// allocates and scans per bin stay small.
+pub const MAX_BINS: usize = 10_000;
+
 /// What `vmsoft analyze` computes, with its defaults (missing keys take
 /// them when read from JSON).
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
@@ -863,12 +868,20 @@ pub fn analyze(
             "the P_R window [{a}, {b}) is empty"
         )));
     }
-    if options.bins < 2
-        || options.percentile_bins < 2
-        || options.information_bins < 2
-        || options.hop_bins < 2
-    {
-        return Err(StudyError::Input("bins must be at least 2".to_string()));
+    for (name, bins) in [
+        ("bins", options.bins),
+        ("percentile bins", options.percentile_bins),
+        ("information bins", options.information_bins),
+        ("hop bins", options.hop_bins),
+    ] {
+        if !(2..=MAX_BINS).contains(&bins) {
+            return Err(StudyError::Input(format!(
+                "{name} must be between 2 and {MAX_BINS}, got {bins}"
+            )));
+        }
+    }
+    if options.stride == 0 {
+        return Err(StudyError::Input("stride must be at least 1".to_string()));
     }
     let families: Vec<String> = runs
         .iter()
