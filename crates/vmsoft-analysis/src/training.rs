@@ -149,6 +149,19 @@ impl LabelRule {
                         _ => {}
                     }
                 }
+                // Thresholds of one kind must leave a gap between the two
+                // classes, or a cell could be labelled both ways.
+                let ordered = match (active, inactive) {
+                    (HopThreshold::Quantile(a), HopThreshold::Quantile(b))
+                    | (HopThreshold::Value(a), HopThreshold::Value(b)) => a > b,
+                    _ => true,
+                };
+                if !ordered {
+                    return Err(invalid(format!(
+                        "labels: the active threshold ({active:?}) must lie above the \
+                         inactive one ({inactive:?})"
+                    )));
+                }
             }
         }
         Ok(())

@@ -53,13 +53,13 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 5.0)]
     hop_window: f64,
     /// Hop labels: active above this quantile of P_h...
-    #[arg(long, default_value_t = 0.95)]
+    #[arg(long, default_value_t = 0.95, conflicts_with = "active_threshold")]
     active_quantile: f64,
     /// ...or above this value of P_h (of P_h / T with --scale-by-temperature).
     #[arg(long)]
     active_threshold: Option<f64>,
     /// Hop labels: quiet below this quantile of P_h...
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = 0.25, conflicts_with = "inactive_threshold")]
     inactive_quantile: f64,
     /// ...or below this value.
     #[arg(long)]
