@@ -204,3 +204,68 @@ impl SoftnessModel {
         Ok(model)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::svm::{CvScores, Standardizer};
+
+    /// A model of two features with `weights`, standardised by (0, 1).
+    fn model(weights: Vec<f64>) -> SoftnessModel {
+        SoftnessModel {
+            format: "vmsoft-softness-model".into(),
+            format_version: 1,
+            vmsoft_version: String::new(),
+            feature_set: "test".into(),
+            feature_names: vec!["a".into(), "b".into()],
+            standardizer: Standardizer {
+                mean: vec![0.0; 2],
+                std: vec![1.0; 2],
+            },
+            weights,
+            bias: 0.5,
+            c: 1.0,
+            labels: LabelRule::T1 {
+                positive_window: (4.0, 8.0),
+                quiet_window: 160.0,
+                min_lifetime: 0.0,
+            },
+            per_class: 1,
+            seed: 0,
+            cross_validation: CvScores {
+                c: 1.0,
+                folds: Vec::new(),
+                accuracy: 0.0,
+                accuracy_std: 0.0,
+                balanced_accuracy: 0.0,
+                balanced_accuracy_std: 0.0,
+                recall_rearranging: 0.0,
+                recall_rearranging_std: 0.0,
+            },
+            c_selection: None,
+            converged: true,
+            training_runs: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn a_softness_that_overflows_is_an_error_naming_the_sample() {
+        let x = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(model(vec![1.0, -1.0]).softness(&x).unwrap(), [-0.5, -0.5]);
+        let err = model(vec![1e308, 1e308])
+            .softness(&x)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("non-finite softness (inf) for sample 0"),
+            "{err}"
+        );
+        let mut nan = x;
+        nan[3] = f64::NAN;
+        let err = model(vec![1.0, 1.0])
+            .softness(&nan)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("for sample 1"), "{err}");
+    }
+}
