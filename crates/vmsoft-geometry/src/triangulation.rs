@@ -30,6 +30,10 @@ use crate::{GeometryError, PeriodicBox};
 /// coordinates of the neighbours it will read.
 const PREFETCH_TRIANGLES: usize = 16;
 
+/// The offset of the last byte of a triangle's corner record
+/// (`[[f64; 2]; 3]`), for prefetching the line it ends in.
+const RECORD_LAST_BYTE: usize = std::mem::size_of::<[[f64; 2]; 3]>() - 1;
+
 /// A pair of cells whose Delaunay edge changed in one update.
 ///
 /// A flip is a T1 neighbour exchange: the edge `lost[0]-lost[1]` disappears and
@@ -2277,7 +2281,14 @@ impl SweepPass<'_> {
             .filter(|_| self.prefetching)
         {
             for &twin in ahead {
-                prefetch(self.coords.as_ptr().wrapping_add(unpack(twin).0 as usize));
+                // A record is 48 bytes, so every other one straddles two
+                // cache lines, and the corners the in-circle test reads may
+                // lie in the second: fetch both (the same line twice for
+                // the others). With the first line only, the sweep waited
+                // on these loads (docs/benchmarks.md, session 16).
+                let record = self.coords.as_ptr().wrapping_add(unpack(twin).0 as usize);
+                prefetch(record);
+                prefetch(record.cast::<u8>().wrapping_add(RECORD_LAST_BYTE));
             }
             // And the fan slots its vertices will be written to.
             for &slot in &self.slot_of_corner[t + PREFETCH_TRIANGLES] {
