@@ -5,7 +5,10 @@
 //!
 //! `cargo run --release --example step_timing -- N [iterations] [part]`,
 //! part = all (default) | step | forces: run only that part and exit (for
-//! profilers).
+//! profilers); part = threads: whole steps on one thread and on two,
+//! alternated round by round on the same state (`ROUNDS`, default 20), so
+//! that the host's slow and fast spells fall on both alike (`POOLS=1,1`
+//! compares a pool with itself, as a control).
 
 #![allow(missing_docs)]
 
@@ -16,8 +19,14 @@ mod thermal_state;
 use thermal_state::ThermalState;
 
 fn main() {
-    // On a worker of the pool, as `Simulation::advance` steps.
-    vmsoft::geometry::on_pool_worker(run);
+    if std::env::args().nth(3).as_deref() == Some("threads") {
+        // From the main thread, which sleeps while a pool steps: a waiting
+        // worker of the global pool would spin against the pools compared.
+        run();
+    } else {
+        // On a worker of the pool, as `Simulation::advance` steps.
+        vmsoft::geometry::on_pool_worker(run);
+    }
 }
 
 fn run() {
@@ -45,6 +54,11 @@ fn run() {
         model.compute(tri, ws, forces).unwrap();
         t0.elapsed()
     };
+    if part == "threads" {
+        let rounds = std::env::var("ROUNDS").map_or(20, |r| r.parse().unwrap());
+        compare_thread_counts(&mut state, iterations, rounds);
+        return;
+    }
     if part != "all" {
         for _ in 0..iterations {
             if part == "forces" {
@@ -78,5 +92,76 @@ fn run() {
         per_cell(whole),
         per_cell(forces),
         per_cell(whole - forces),
+    );
+}
+
+/// Whole steps of `state` on two pools (of one thread and two, or the sizes
+/// in `POOLS`), `iterations` steps per pool per round, the order swapped
+/// every round. Prints each pool's minimum and quartiles in ns per cell and
+/// the spread of the rounds' speed-ups (the first pool's time over the
+/// second's).
+fn compare_thread_counts(state: &mut ThermalState, iterations: usize, rounds: usize) {
+    let n = state.tri.n_cells();
+    let sizes: [usize; 2] = std::env::var("POOLS").map_or([1, 2], |p| {
+        let sizes: Vec<usize> = p.split(',').map(|x| x.parse().unwrap()).collect();
+        [sizes[0], sizes[1]]
+    });
+    let pools: Vec<rayon::ThreadPool> = sizes
+        .map(|threads| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap()
+        })
+        .into();
+    let mut per_cell = [Vec::new(), Vec::new()];
+    for round in 0..rounds {
+        let order = if round % 2 == 0 { [0, 1] } else { [1, 0] };
+        for p in order {
+            // Let the other pool's workers stop spinning and fall asleep.
+            std::thread::sleep(Duration::from_millis(2));
+            let elapsed = pools[p].install(|| {
+                vmsoft::geometry::on_pool_worker(|| {
+                    // Untimed: the first step after the pause warms the
+                    // caches and the clock again.
+                    state.step();
+                    let t0 = Instant::now();
+                    for _ in 0..iterations {
+                        state.step();
+                    }
+                    t0.elapsed()
+                })
+            });
+            per_cell[p].push(elapsed.as_secs_f64() / (iterations * n) as f64 * 1e9);
+        }
+    }
+    let quantile = |v: &[f64], q: f64| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q).round() as usize]
+    };
+    let median = |v: &[f64]| quantile(v, 0.5);
+    let speedups: Vec<f64> = per_cell[0]
+        .iter()
+        .zip(&per_cell[1])
+        .map(|(one, two)| one / two)
+        .collect();
+    for (threads, times) in sizes.iter().zip(&per_cell) {
+        println!(
+            "N={n} threads={threads}: whole step min {:.1} quartiles {:.1} / {:.1} / {:.1} ns/cell \
+             ({rounds} rounds of {iterations} steps)",
+            quantile(times, 0.0),
+            quantile(times, 0.25),
+            median(times),
+            quantile(times, 0.75),
+        );
+    }
+    println!(
+        "N={n}: speed-up, per round: min {:.2} quartiles {:.2} / {:.2} / {:.2} max {:.2}",
+        quantile(&speedups, 0.0),
+        quantile(&speedups, 0.25),
+        median(&speedups),
+        quantile(&speedups, 0.75),
+        quantile(&speedups, 1.0),
     );
 }
