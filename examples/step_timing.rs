@@ -8,7 +8,9 @@
 //! profilers); part = threads: whole steps on one thread and on two,
 //! alternated round by round on the same state (`ROUNDS`, default 20), so
 //! that the host's slow and fast spells fall on both alike (`POOLS=1,1`
-//! compares a pool with itself, as a control).
+//! compares a pool with itself, as a control); part = growth: whole steps
+//! of N cells and of 1024, alternated round by round, for the growth of the
+//! cost per cell with N.
 
 #![allow(missing_docs)]
 
@@ -54,6 +56,16 @@ fn run() {
         model.compute(tri, ws, forces).unwrap();
         t0.elapsed()
     };
+    if part == "growth" {
+        let rounds = std::env::var("ROUNDS").map_or(20, |r| r.parse().unwrap());
+        let mut small = ThermalState::new(1024);
+        compare_sizes(
+            [&mut small, &mut state],
+            [4_000_000 / 1024, iterations],
+            rounds,
+        );
+        return;
+    }
     if part == "threads" {
         let rounds = std::env::var("ROUNDS").map_or(20, |r| r.parse().unwrap());
         compare_thread_counts(&mut state, iterations, rounds);
@@ -135,12 +147,6 @@ fn compare_thread_counts(state: &mut ThermalState, iterations: usize, rounds: us
             per_cell[p].push(elapsed.as_secs_f64() / (iterations * n) as f64 * 1e9);
         }
     }
-    let quantile = |v: &[f64], q: f64| {
-        let mut v = v.to_vec();
-        v.sort_by(f64::total_cmp);
-        v[((v.len() - 1) as f64 * q).round() as usize]
-    };
-    let median = |v: &[f64]| quantile(v, 0.5);
     let speedups: Vec<f64> = per_cell[0]
         .iter()
         .zip(&per_cell[1])
@@ -164,4 +170,67 @@ fn compare_thread_counts(state: &mut ThermalState, iterations: usize, rounds: us
         quantile(&speedups, 0.75),
         quantile(&speedups, 1.0),
     );
+}
+
+/// Whole steps of two states, `iterations[k]` steps of state `k` per round,
+/// the order swapped every round (on the calling worker's pool). Prints
+/// each state's minimum and quartiles in ns per cell and the spread of the
+/// rounds' ratios (the second state's cost per cell over the first's).
+fn compare_sizes(states: [&mut ThermalState; 2], iterations: [usize; 2], rounds: usize) {
+    let n = states.each_ref().map(|s| s.tri.n_cells());
+    let mut per_cell = [Vec::new(), Vec::new()];
+    for round in 0..rounds {
+        let order = if round % 2 == 0 { [0, 1] } else { [1, 0] };
+        for k in order {
+            let state = &mut *states[k];
+            // Untimed: the first step brings this state's data back into
+            // the caches the other state's steps took.
+            state.step();
+            let t0 = Instant::now();
+            for _ in 0..iterations[k] {
+                state.step();
+            }
+            let seconds = t0.elapsed().as_secs_f64();
+            per_cell[k].push(seconds / (iterations[k] * n[k]) as f64 * 1e9);
+        }
+    }
+    let ratios: Vec<f64> = per_cell[1]
+        .iter()
+        .zip(&per_cell[0])
+        .map(|(large, small)| large / small)
+        .collect();
+    for (k, times) in per_cell.iter().enumerate() {
+        println!(
+            "N={} threads={}: whole step min {:.1} quartiles {:.1} / {:.1} / {:.1} ns/cell \
+             ({rounds} rounds of {} steps)",
+            n[k],
+            rayon::current_num_threads(),
+            quantile(times, 0.0),
+            quantile(times, 0.25),
+            quantile(times, 0.5),
+            quantile(times, 0.75),
+            iterations[k],
+        );
+    }
+    println!(
+        "N={} against N={}: cost per cell, per round: min {:.2} quartiles {:.2} / {:.2} / {:.2} max {:.2}",
+        n[1],
+        n[0],
+        quantile(&ratios, 0.0),
+        quantile(&ratios, 0.25),
+        quantile(&ratios, 0.5),
+        quantile(&ratios, 0.75),
+        quantile(&ratios, 1.0),
+    );
+}
+
+/// The `q`-quantile of `values` (the nearest rank).
+fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn median(values: &[f64]) -> f64 {
+    quantile(values, 0.5)
 }
