@@ -150,6 +150,51 @@ pub struct Scene {
     pub checkpoint_every: u64,
 }
 
+/// A value that `kind`'s motion would ignore is refused, naming its key:
+/// self-propulsion (`v0`, `dr`) outside active runs, a temperature in a
+/// minimisation, the Leimkuhler-Matthews integrator outside thermal runs
+/// (active runs step by Euler-Maruyama). The defaults pass, so a resolved
+/// scene of any kind reads back.
+fn refuse_unused_motion(
+    kind: Kind,
+    temperature: f64,
+    v0: f64,
+    dr: f64,
+    integrator: vmsoft_dynamics::Integrator,
+) -> Result<(), RunError> {
+    let run = match kind {
+        Kind::Thermal => "a thermal run",
+        Kind::Active => "an active run",
+        Kind::Minimize => "a minimisation",
+    };
+    let unused = |key: &str, value: String, applies: &str| {
+        Err(bad(
+            key,
+            format!(
+                "{value} has no effect in {run} (it applies to {applies}); \
+                 drop it or change dynamics.kind"
+            ),
+        ))
+    };
+    if kind != Kind::Active && v0 != 0.0 {
+        return unused("dynamics.v0", v0.to_string(), "active runs");
+    }
+    if kind != Kind::Active && dr != 1.0 {
+        return unused("dynamics.dr", dr.to_string(), "active runs");
+    }
+    if kind == Kind::Minimize && temperature != 0.0 {
+        return unused(
+            "dynamics.temperature",
+            temperature.to_string(),
+            "thermal and active runs",
+        );
+    }
+    if kind != Kind::Thermal && integrator == vmsoft_dynamics::Integrator::LeimkuhlerMatthews {
+        return unused("dynamics.integrator", "\"lm\"".into(), "thermal runs");
+    }
+    Ok(())
+}
+
 fn bad(key: &str, message: impl std::fmt::Display) -> RunError {
     RunError::Scene(format!("{key}: {message}"))
 }
@@ -469,6 +514,7 @@ impl Scene {
         };
         let tolerance = positive("dynamics.tolerance", dy.float("tolerance", 1e-10)?)?;
         dy.finish()?;
+        refuse_unused_motion(kind, temperature, v0, dr, integrator)?;
 
         let mut run = Section::new(root, "run")?;
         let steps = run.uint("steps", 10_000)?;
@@ -767,5 +813,49 @@ mod tests {
         let offsets = decades.unwrap().frame_offsets();
         assert_eq!((offsets[0], *offsets.last().unwrap()), (0, 100));
         assert_eq!(offsets.len(), 101, "every step up to 100 is a frame");
+    }
+
+    #[test]
+    fn motion_keys_that_the_kind_would_ignore_are_refused_with_the_key() {
+        let scene = "[system]\nn = 64\n[run]\nsteps = 100\n";
+        for (set, key) in [
+            (&["dynamics.v0=0.5"][..], "dynamics.v0"),
+            (
+                &["dynamics.kind=minimize", "dynamics.v0=0.5"],
+                "dynamics.v0",
+            ),
+            (&["dynamics.dr=3.0"], "dynamics.dr"),
+            (
+                &["dynamics.kind=minimize", "dynamics.temperature=0.01"],
+                "dynamics.temperature",
+            ),
+            (
+                &["dynamics.kind=active", "dynamics.integrator=lm"],
+                "dynamics.integrator",
+            ),
+            (
+                &["dynamics.kind=minimize", "dynamics.integrator=lm"],
+                "dynamics.integrator",
+            ),
+        ] {
+            let message = refusal(scene, set);
+            assert!(
+                message.contains(key) && message.contains("no effect"),
+                "{set:?}: {message}"
+            );
+        }
+        // Where they apply they are taken, and every kind's resolved scene,
+        // which spells out all of them, reads back.
+        for set in [
+            &["dynamics.kind=active", "dynamics.v0=0.5", "dynamics.dr=3.0"][..],
+            &["dynamics.integrator=lm", "dynamics.temperature=0.01"],
+            &["dynamics.kind=active", "dynamics.temperature=0.01"],
+            &["dynamics.kind=minimize"],
+        ] {
+            let overrides: Vec<String> = set.iter().map(|s| s.to_string()).collect();
+            let parsed = Scene::parse(scene, &overrides).unwrap();
+            let again = Scene::parse(&parsed.to_toml(), &[]).unwrap();
+            assert_eq!(again.to_toml(), parsed.to_toml(), "{set:?}");
+        }
     }
 }
