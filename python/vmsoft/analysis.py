@@ -556,44 +556,68 @@ def _window(name: str, window: Sequence[float]) -> list[float]:
     return values
 
 
-def _label_rule(
-    labels: str,
-    positive_window: Sequence[float],
-    quiet_window: float,
-    min_lifetime: float,
-    hop_window: float,
-    active_quantile: float,
-    active_threshold: float | None,
-    inactive_quantile: float,
-    inactive_threshold: float | None,
-    inactive_duration: float,
-    scale_by_temperature: bool,
-) -> str:
-    """The JSON of a ``LabelRule`` (validated by the Rust side)."""
+# The paper's rules (Sec. II and IV): the defaults of each kind's options.
+_T1_DEFAULTS: dict[str, Any] = {
+    "positive_window": (4.0, 8.0),
+    "quiet_window": 160.0,
+    "min_lifetime": 0.0,
+}
+_HOP_DEFAULTS: dict[str, Any] = {
+    "hop_window": 5.0,
+    "active_quantile": 0.95,
+    "active_threshold": None,
+    "inactive_quantile": 0.25,
+    "inactive_threshold": None,
+    "inactive_duration": 200.0,
+    "scale_by_temperature": False,
+}
+
+
+def _label_rule(labels: str, **options: Any) -> str:
+    """The JSON of a ``LabelRule`` (validated by the Rust side).
+
+    ``options`` are the keyword arguments of :func:`train`; those left at
+    ``None`` (or ``False``) take the paper's values. An option of the other
+    kind of labels is refused, as ``vmsoft train`` refuses it, rather than
+    ignored.
+    """
+    if labels not in ("t1", "hop"):
+        raise ValueError(f"labels must be 't1' or 'hop', got {labels!r}")
+    own, other, other_kind = (
+        (_T1_DEFAULTS, _HOP_DEFAULTS, "hop")
+        if labels == "t1"
+        else (_HOP_DEFAULTS, _T1_DEFAULTS, "t1")
+    )
+    for key in other:
+        if options[key] not in (None, False):
+            raise ValueError(f"{key} applies to labels={other_kind!r}, not to labels={labels!r}")
+    for name in ("active", "inactive"):
+        if options[f"{name}_quantile"] is not None and options[f"{name}_threshold"] is not None:
+            raise ValueError(f"give {name}_quantile or {name}_threshold, not both")
+    o = {key: default if options[key] is None else options[key] for key, default in own.items()}
     if labels == "t1":
         rule: dict[str, Any] = {
             "kind": "t1",
-            "positive_window": _window("positive_window", positive_window),
-            "quiet_window": float(quiet_window),
-            "min_lifetime": float(min_lifetime),
+            "positive_window": _window("positive_window", o["positive_window"]),
+            "quiet_window": float(o["quiet_window"]),
+            "min_lifetime": float(o["min_lifetime"]),
         }
-    elif labels == "hop":
+    else:
 
-        def threshold(quantile: float, value: float | None) -> dict[str, Any]:
+        def threshold(name: str) -> dict[str, Any]:
+            value = o[f"{name}_threshold"]
             if value is None:
-                return {"kind": "quantile", "value": float(quantile)}
+                return {"kind": "quantile", "value": float(o[f"{name}_quantile"])}
             return {"kind": "value", "value": float(value)}
 
         rule = {
             "kind": "hop",
-            "window": float(hop_window),
-            "active": threshold(active_quantile, active_threshold),
-            "inactive": threshold(inactive_quantile, inactive_threshold),
-            "inactive_duration": float(inactive_duration),
-            "scale_by_temperature": bool(scale_by_temperature),
+            "window": float(o["hop_window"]),
+            "active": threshold("active"),
+            "inactive": threshold("inactive"),
+            "inactive_duration": float(o["inactive_duration"]),
+            "scale_by_temperature": bool(o["scale_by_temperature"]),
         }
-    else:
-        raise ValueError(f"labels must be 't1' or 'hop', got {labels!r}")
     for key, v in rule.items():
         if isinstance(v, float) and not math.isfinite(v):
             raise ValueError(f"labels: {key} must be finite, got {v}")
@@ -656,15 +680,15 @@ def train(
     C: float | str = "auto",
     folds: int = 10,
     seed: int = 0,
-    positive_window: Sequence[float] = (4.0, 8.0),
-    quiet_window: float = 160.0,
-    min_lifetime: float = 0.0,
-    hop_window: float = 5.0,
-    active_quantile: float = 0.95,
+    positive_window: Sequence[float] | None = None,
+    quiet_window: float | None = None,
+    min_lifetime: float | None = None,
+    hop_window: float | None = None,
+    active_quantile: float | None = None,
     active_threshold: float | None = None,
-    inactive_quantile: float = 0.25,
+    inactive_quantile: float | None = None,
     inactive_threshold: float | None = None,
-    inactive_duration: float = 200.0,
+    inactive_duration: float | None = None,
     scale_by_temperature: bool = False,
     force: bool = False,
 ) -> Softness:
@@ -702,10 +726,14 @@ def train(
     quiet_window : float, default 160.0
     min_lifetime : float, default 0.0
         Drop T1 flip-backs shorter than this first (0 keeps every flip).
+        These three apply to ``labels="t1"`` only, the rest to
+        ``labels="hop"`` only: an option of the other kind raises
+        ``ValueError`` rather than being ignored.
     hop_window : float, default 5.0
         Half-width ``w`` of the ``P_h`` windows.
     active_quantile, active_threshold, inactive_quantile, inactive_threshold : float
-        Hop thresholds: a threshold value, when given, replaces the quantile.
+        Hop thresholds: a quantile (defaults 0.95 and 0.25) or a value, not
+        both.
     inactive_duration : float, default 200.0
     scale_by_temperature : bool, default False
         Read threshold values in units of ``T`` (``P_h / T``).
@@ -740,16 +768,16 @@ def train(
     """
     rule = _label_rule(
         labels,
-        positive_window,
-        quiet_window,
-        min_lifetime,
-        hop_window,
-        active_quantile,
-        active_threshold,
-        inactive_quantile,
-        inactive_threshold,
-        inactive_duration,
-        scale_by_temperature,
+        positive_window=positive_window,
+        quiet_window=quiet_window,
+        min_lifetime=min_lifetime,
+        hop_window=hop_window,
+        active_quantile=active_quantile,
+        active_threshold=active_threshold,
+        inactive_quantile=inactive_quantile,
+        inactive_threshold=inactive_threshold,
+        inactive_duration=inactive_duration,
+        scale_by_temperature=scale_by_temperature,
     )
     if isinstance(C, str):
         if C != "auto":
@@ -777,15 +805,15 @@ def build_training_set(
     labels: str = "t1",
     per_class: int = 4000,
     seed: int = 0,
-    positive_window: Sequence[float] = (4.0, 8.0),
-    quiet_window: float = 160.0,
-    min_lifetime: float = 0.0,
-    hop_window: float = 5.0,
-    active_quantile: float = 0.95,
+    positive_window: Sequence[float] | None = None,
+    quiet_window: float | None = None,
+    min_lifetime: float | None = None,
+    hop_window: float | None = None,
+    active_quantile: float | None = None,
     active_threshold: float | None = None,
-    inactive_quantile: float = 0.25,
+    inactive_quantile: float | None = None,
     inactive_threshold: float | None = None,
-    inactive_duration: float = 200.0,
+    inactive_duration: float | None = None,
     scale_by_temperature: bool = False,
 ) -> TrainingSet:
     """The balanced training set :func:`train` fits (steps 1-3 there), with
@@ -815,16 +843,16 @@ inactive_threshold, inactive_duration, scale_by_temperature
     """
     rule = _label_rule(
         labels,
-        positive_window,
-        quiet_window,
-        min_lifetime,
-        hop_window,
-        active_quantile,
-        active_threshold,
-        inactive_quantile,
-        inactive_threshold,
-        inactive_duration,
-        scale_by_temperature,
+        positive_window=positive_window,
+        quiet_window=quiet_window,
+        min_lifetime=min_lifetime,
+        hop_window=hop_window,
+        active_quantile=active_quantile,
+        active_threshold=active_threshold,
+        inactive_quantile=inactive_quantile,
+        inactive_threshold=inactive_threshold,
+        inactive_duration=inactive_duration,
+        scale_by_temperature=scale_by_temperature,
     )
     paths = _paths("runs", runs)
     d = _vmsoft._build_training_set(

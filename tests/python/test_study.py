@@ -422,3 +422,15 @@ def test_windows_longer_than_the_run(run: Path, trained) -> None:
         vmsoft.train(run, positive_window=(4.0, 30.0), **TRAIN)
     with pytest.raises(ValueError, match="labels must be"):
         vmsoft.train(run, labels="t2")
+
+
+def test_options_of_the_other_labelling_rule_are_refused(run: Path) -> None:
+    # Refused before any trajectory is read, naming the option and its rule.
+    with pytest.raises(ValueError, match="positive_window applies to labels='t1'"):
+        vmsoft.train(run, labels="hop", positive_window=(1.0, 2.0))
+    with pytest.raises(ValueError, match="hop_window applies to labels='hop'"):
+        vmsoft.build_training_set(run, hop_window=3.0)
+    with pytest.raises(ValueError, match="scale_by_temperature applies to labels='hop'"):
+        vmsoft.train(run, scale_by_temperature=True)
+    with pytest.raises(ValueError, match="active_quantile or active_threshold, not both"):
+        vmsoft.train(run, labels="hop", active_quantile=0.9, active_threshold=1.0)

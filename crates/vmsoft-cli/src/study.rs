@@ -40,33 +40,37 @@ pub struct TrainArgs {
     /// Seed of the sampling, folds and solver.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// T1 labels: positives rearrange during [t + A, t + B) (time units).
-    #[arg(long, value_name = "A,B", default_value = "4,8")]
-    positive_window: String,
-    /// T1 labels: negatives have no T1 during a window this wide centred on t.
-    #[arg(long, default_value_t = 160.0)]
-    quiet_window: f64,
-    /// Drop T1 flip-backs shorter than this (time units; 0 keeps all).
-    #[arg(long, default_value_t = 0.0)]
-    min_lifetime: f64,
-    /// Hop labels: half-width w of the P_h windows.
-    #[arg(long, default_value_t = 5.0)]
-    hop_window: f64,
-    /// Hop labels: active above this quantile of P_h...
-    #[arg(long, default_value_t = 0.95, conflicts_with = "active_threshold")]
-    active_quantile: f64,
+    /// T1 labels: positives rearrange during [t + A, t + B) (time units;
+    /// default 4,8).
+    #[arg(long, value_name = "A,B")]
+    positive_window: Option<String>,
+    /// T1 labels: negatives have no T1 during a window this wide centred on
+    /// t (default 160).
+    #[arg(long)]
+    quiet_window: Option<f64>,
+    /// T1 labels: drop T1 flip-backs shorter than this (time units; default
+    /// 0, which keeps all).
+    #[arg(long)]
+    min_lifetime: Option<f64>,
+    /// Hop labels: half-width w of the P_h windows (default 5).
+    #[arg(long)]
+    hop_window: Option<f64>,
+    /// Hop labels: active above this quantile of P_h (default 0.95)...
+    #[arg(long, conflicts_with = "active_threshold")]
+    active_quantile: Option<f64>,
     /// ...or above this value of P_h (of P_h / T with --scale-by-temperature).
     #[arg(long)]
     active_threshold: Option<f64>,
-    /// Hop labels: quiet below this quantile of P_h...
-    #[arg(long, default_value_t = 0.25, conflicts_with = "inactive_threshold")]
-    inactive_quantile: f64,
+    /// Hop labels: quiet below this quantile of P_h (default 0.25)...
+    #[arg(long, conflicts_with = "inactive_threshold")]
+    inactive_quantile: Option<f64>,
     /// ...or below this value.
     #[arg(long)]
     inactive_threshold: Option<f64>,
-    /// Hop labels: how long a quiet cell stays below the threshold.
-    #[arg(long, default_value_t = 200.0)]
-    inactive_duration: f64,
+    /// Hop labels: how long a quiet cell stays below the threshold (default
+    /// 200).
+    #[arg(long)]
+    inactive_duration: Option<f64>,
     /// Hop labels: read fixed thresholds in units of T.
     #[arg(long)]
     scale_by_temperature: bool,
@@ -278,31 +282,77 @@ fn parse_pair(text: &str, what: &str) -> Result<(f64, f64)> {
     Ok((a, b))
 }
 
+/// The labelling rule `args` ask for: the paper's rule of the chosen kind
+/// ([`LabelRule::paper_t1`], [`LabelRule::paper_hop`]) with the options
+/// given. An option of the other kind is refused rather than ignored.
+fn label_rule(args: &TrainArgs) -> Result<LabelRule> {
+    let t1_options = [
+        ("--positive-window", args.positive_window.is_some()),
+        ("--quiet-window", args.quiet_window.is_some()),
+        ("--min-lifetime", args.min_lifetime.is_some()),
+    ];
+    let hop_options = [
+        ("--hop-window", args.hop_window.is_some()),
+        ("--active-quantile", args.active_quantile.is_some()),
+        ("--active-threshold", args.active_threshold.is_some()),
+        ("--inactive-quantile", args.inactive_quantile.is_some()),
+        ("--inactive-threshold", args.inactive_threshold.is_some()),
+        ("--inactive-duration", args.inactive_duration.is_some()),
+        ("--scale-by-temperature", args.scale_by_temperature),
+    ];
+    let (rule, others, other_kind) = match args.labels.as_str() {
+        "t1" => (LabelRule::paper_t1(), &hop_options[..], "hop"),
+        "hop" => (LabelRule::paper_hop(), &t1_options[..], "t1"),
+        other => bail!("--labels: unknown kind {other:?}: choose t1 or hop"),
+    };
+    if let Some((flag, _)) = others.iter().find(|(_, given)| *given) {
+        bail!(
+            "{flag} applies to --labels {other_kind}, not to --labels {}",
+            args.labels
+        );
+    }
+    Ok(match rule {
+        LabelRule::T1 {
+            positive_window,
+            quiet_window,
+            min_lifetime,
+        } => LabelRule::T1 {
+            positive_window: match &args.positive_window {
+                Some(text) => parse_pair(text, "--positive-window")?,
+                None => positive_window,
+            },
+            quiet_window: args.quiet_window.unwrap_or(quiet_window),
+            min_lifetime: args.min_lifetime.unwrap_or(min_lifetime),
+        },
+        LabelRule::Hop {
+            window,
+            active,
+            inactive,
+            inactive_duration,
+            scale_by_temperature: _,
+        } => {
+            let threshold =
+                |value: Option<f64>, quantile: Option<f64>, default| match (value, quantile) {
+                    (Some(v), _) => HopThreshold::Value(v),
+                    (None, Some(q)) => HopThreshold::Quantile(q),
+                    (None, None) => default,
+                };
+            LabelRule::Hop {
+                window: args.hop_window.unwrap_or(window),
+                active: threshold(args.active_threshold, args.active_quantile, active),
+                inactive: threshold(args.inactive_threshold, args.inactive_quantile, inactive),
+                inactive_duration: args.inactive_duration.unwrap_or(inactive_duration),
+                scale_by_temperature: args.scale_by_temperature,
+            }
+        }
+    })
+}
+
 /// `vmsoft train`.
 pub fn run_train(args: TrainArgs) -> Result<()> {
     set_threads(args.threads)?;
     check_output(&args.output, args.force)?;
-    let labels = match args.labels.as_str() {
-        "t1" => LabelRule::T1 {
-            positive_window: parse_pair(&args.positive_window, "--positive-window")?,
-            quiet_window: args.quiet_window,
-            min_lifetime: args.min_lifetime,
-        },
-        "hop" => LabelRule::Hop {
-            window: args.hop_window,
-            active: args.active_threshold.map_or(
-                HopThreshold::Quantile(args.active_quantile),
-                HopThreshold::Value,
-            ),
-            inactive: args.inactive_threshold.map_or(
-                HopThreshold::Quantile(args.inactive_quantile),
-                HopThreshold::Value,
-            ),
-            inactive_duration: args.inactive_duration,
-            scale_by_temperature: args.scale_by_temperature,
-        },
-        other => bail!("--labels: unknown kind {other:?}: choose t1 or hop"),
-    };
+    let labels = label_rule(&args)?;
     let c = match args.c.as_str() {
         "auto" => None,
         v => {

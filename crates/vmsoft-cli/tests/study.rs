@@ -210,6 +210,43 @@ fn bad_input_gets_a_clear_error() {
         &["train", a, "-o", o, "--positive-window", "4"],
         "expected A,B",
     );
+    // An option of the other labelling rule is refused, not ignored.
+    fails_with(
+        &[
+            "train",
+            a,
+            "-o",
+            o,
+            "--labels",
+            "hop",
+            "--positive-window",
+            "1,2",
+        ],
+        "--positive-window applies to --labels t1",
+    );
+    fails_with(
+        &["train", a, "-o", o, "--hop-window", "3"],
+        "--hop-window applies to --labels hop",
+    );
+    fails_with(
+        &["train", a, "-o", o, "--scale-by-temperature"],
+        "--scale-by-temperature applies to --labels hop",
+    );
+    fails_with(
+        &[
+            "train",
+            a,
+            "-o",
+            o,
+            "--labels",
+            "hop",
+            "--active-quantile",
+            "0.9",
+            "--active-threshold",
+            "1",
+        ],
+        "cannot be used with",
+    );
     fails_with(&["train", "missing.h5", "-o", o], "missing.h5");
     assert!(!out.exists(), "no model is written on failure");
 
