@@ -116,7 +116,9 @@ fn compare_thread_counts(state: &mut ThermalState, iterations: usize, rounds: us
     let n = state.tri.n_cells();
     let sizes: [usize; 2] = std::env::var("POOLS").map_or([1, 2], |p| {
         let sizes: Vec<usize> = p.split(',').map(|x| x.parse().unwrap()).collect();
-        [sizes[0], sizes[1]]
+        sizes
+            .try_into()
+            .expect("POOLS takes two thread counts, e.g. POOLS=1,1")
     });
     let pools: Vec<rayon::ThreadPool> = sizes
         .map(|threads| {
@@ -207,7 +209,7 @@ fn compare_sizes(states: [&mut ThermalState; 2], iterations: [usize; 2], rounds:
             rayon::current_num_threads(),
             quantile(times, 0.0),
             quantile(times, 0.25),
-            quantile(times, 0.5),
+            median(times),
             quantile(times, 0.75),
             iterations[k],
         );
@@ -218,7 +220,7 @@ fn compare_sizes(states: [&mut ThermalState; 2], iterations: [usize; 2], rounds:
         n[0],
         quantile(&ratios, 0.0),
         quantile(&ratios, 0.25),
-        quantile(&ratios, 0.5),
+        median(&ratios),
         quantile(&ratios, 0.75),
         quantile(&ratios, 1.0),
     );
@@ -226,6 +228,10 @@ fn compare_sizes(states: [&mut ThermalState; 2], iterations: [usize; 2], rounds:
 
 /// The `q`-quantile of `values` (the nearest rank).
 fn quantile(values: &[f64], q: f64) -> f64 {
+    assert!(
+        !values.is_empty(),
+        "no rounds were timed (ROUNDS must be at least 1)"
+    );
     let mut v = values.to_vec();
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * q).round() as usize]

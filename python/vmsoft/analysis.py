@@ -577,9 +577,10 @@ def _label_rule(labels: str, **options: Any) -> str:
     """The JSON of a ``LabelRule`` (validated by the Rust side).
 
     ``options`` are the keyword arguments of :func:`train`; those left at
-    ``None`` (or ``False``) take the paper's values. An option of the other
-    kind of labels is refused, as ``vmsoft train`` refuses it, rather than
-    ignored.
+    ``None`` take the paper's values (``_T1_DEFAULTS``, ``_HOP_DEFAULTS``,
+    the same as ``LabelRule::paper_t1`` and ``paper_hop`` in Rust). An option
+    of the other kind of labels is refused, as ``vmsoft train`` refuses it,
+    rather than ignored.
     """
     if labels not in ("t1", "hop"):
         raise ValueError(f"labels must be 't1' or 'hop', got {labels!r}")
@@ -589,7 +590,11 @@ def _label_rule(labels: str, **options: Any) -> str:
         else (_HOP_DEFAULTS, _T1_DEFAULTS, "t1")
     )
     for key in other:
-        if options[key] not in (None, False):
+        # Given means not None (so a 0 counts, as on the command line); the
+        # one flag is given when true.
+        value = options[key]
+        given = bool(value) if key == "scale_by_temperature" else value is not None
+        if given:
             raise ValueError(f"{key} applies to labels={other_kind!r}, not to labels={labels!r}")
     for name in ("active", "inactive"):
         if options[f"{name}_quantile"] is not None and options[f"{name}_threshold"] is not None:

@@ -432,5 +432,12 @@ def test_options_of_the_other_labelling_rule_are_refused(run: Path) -> None:
         vmsoft.build_training_set(run, hop_window=3.0)
     with pytest.raises(ValueError, match="scale_by_temperature applies to labels='hop'"):
         vmsoft.train(run, scale_by_temperature=True)
+    # A zero is given too (as on the command line), and an array is fine.
+    with pytest.raises(ValueError, match="min_lifetime applies to labels='t1'"):
+        vmsoft.train(run, labels="hop", min_lifetime=0.0)
+    with pytest.raises(ValueError, match="active_threshold applies to labels='hop'"):
+        vmsoft.train(run, active_threshold=0)
+    with pytest.raises(ValueError, match="positive_window applies to labels='t1'"):
+        vmsoft.train(run, labels="hop", positive_window=np.array([4.0, 8.0]))
     with pytest.raises(ValueError, match="active_quantile or active_threshold, not both"):
         vmsoft.train(run, labels="hop", active_quantile=0.9, active_threshold=1.0)

@@ -130,9 +130,17 @@ impl LabelRule {
                 active,
                 inactive,
                 inactive_duration,
-                ..
+                scale_by_temperature,
             } => {
                 positive("hop window", window)?;
+                let quantiles = |th| matches!(th, HopThreshold::Quantile(_));
+                if scale_by_temperature && quantiles(active) && quantiles(inactive) {
+                    return Err(invalid(
+                        "labels: scale_by_temperature scales threshold values, and both \
+                         thresholds are quantiles: give a value, or drop it"
+                            .to_string(),
+                    ));
+                }
                 positive("inactive_duration", inactive_duration)?;
                 for (name, th) in [("active", active), ("inactive", inactive)] {
                     match th {

@@ -140,4 +140,19 @@ fn label_rules_are_validated() {
         scale_by_temperature: false,
     };
     assert!(bad_q.validate().is_err());
+    // Scaling by T scales threshold values: with two quantiles it would do
+    // nothing, so it is refused; with one value it applies.
+    let scaled = |active| LabelRule::Hop {
+        window: 5.0,
+        active,
+        inactive: HopThreshold::Quantile(0.25),
+        inactive_duration: 10.0,
+        scale_by_temperature: true,
+    };
+    let message = scaled(HopThreshold::Quantile(0.95))
+        .validate()
+        .unwrap_err()
+        .to_string();
+    assert!(message.contains("scale_by_temperature"), "{message}");
+    scaled(HopThreshold::Value(0.1)).validate().unwrap();
 }

@@ -2281,7 +2281,7 @@ impl SweepPass<'_> {
             .filter(|_| self.prefetching)
         {
             for &twin in ahead {
-                // A record is 48 bytes, so every other one straddles two
+                // A record is 48 bytes, so about half of them straddle two
                 // cache lines, and the corners the in-circle test reads may
                 // lie in the second: fetch both (the same line twice for
                 // the others). With the first line only, the sweep waited

@@ -141,7 +141,10 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
             )));
         }
         let c = read_checkpoint(&ckpt_path).map_err(|e| RunError::Resume(e.to_string()))?;
-        if c.scene != scene_text {
+        // As the run ran: a checkpoint of an earlier version may spell out a
+        // motion value its kind ignored (see `Scene::parse_stored`).
+        let checkpointed = Scene::parse_stored(&c.scene).map(|s| s.to_toml());
+        if c.scene != scene_text && checkpointed.ok().as_deref() != Some(scene_text.as_str()) {
             return Err(RunError::Resume(format!(
                 "{} belongs to another scene (resume with the same scene and --set values)",
                 ckpt_path.display()

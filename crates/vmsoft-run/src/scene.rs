@@ -150,24 +150,43 @@ pub struct Scene {
     pub checkpoint_every: u64,
 }
 
-/// A value that `kind`'s motion would ignore is refused, naming its key:
-/// self-propulsion (`v0`, `dr`) outside active runs, a temperature in a
-/// minimisation, the Leimkuhler-Matthews integrator outside thermal runs
-/// (active runs step by Euler-Maruyama). The defaults pass, so a resolved
-/// scene of any kind reads back.
-fn refuse_unused_motion(
+/// Where a scene's text comes from, which decides what happens to a value
+/// its kind would ignore ([`settle_unused_motion`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Source {
+    /// A scene file, `--set` values or a Python dict: such a value is
+    /// refused, naming its key.
+    User,
+    /// A resolved scene read back from a trajectory or checkpoint: earlier
+    /// versions accepted (and stored) such values, so they are reset to
+    /// the inert default, which is what those runs used.
+    Stored,
+}
+
+/// The motion keys of the other kinds: self-propulsion (`v0`, `dr`) outside
+/// active runs, a temperature in a minimisation, the Leimkuhler-Matthews
+/// integrator outside thermal runs (active runs step by Euler-Maruyama),
+/// the force tolerance outside minimisations. Each must hold its inert
+/// default (0, 1, 0, Euler-Maruyama, 1e-10); from a [`Source::User`] another
+/// value is refused, from a [`Source::Stored`] scene it is reset to it. So
+/// every resolved scene reads back, whichever version wrote it.
+#[allow(clippy::too_many_arguments)]
+fn settle_unused_motion(
     kind: Kind,
-    temperature: f64,
-    v0: f64,
-    dr: f64,
-    integrator: vmsoft_dynamics::Integrator,
+    source: Source,
+    temperature: &mut f64,
+    v0: &mut f64,
+    dr: &mut f64,
+    integrator: &mut vmsoft_dynamics::Integrator,
+    tolerance: &mut f64,
 ) -> Result<(), RunError> {
+    use vmsoft_dynamics::Integrator::{EulerMaruyama, LeimkuhlerMatthews};
     let run = match kind {
         Kind::Thermal => "a thermal run",
         Kind::Active => "an active run",
         Kind::Minimize => "a minimisation",
     };
-    let unused = |key: &str, value: String, applies: &str| {
+    let refuse = |key: &str, value: String, applies: &str| {
         Err(bad(
             key,
             format!(
@@ -176,24 +195,63 @@ fn refuse_unused_motion(
             ),
         ))
     };
-    if kind != Kind::Active && v0 != 0.0 {
-        return unused("dynamics.v0", v0.to_string(), "active runs");
-    }
-    if kind != Kind::Active && dr != 1.0 {
-        return unused("dynamics.dr", dr.to_string(), "active runs");
-    }
-    if kind == Kind::Minimize && temperature != 0.0 {
-        return unused(
+    let active = kind == Kind::Active;
+    let minimize = kind == Kind::Minimize;
+    let checks: [(bool, &str, &str, String); 5] = [
+        (
+            !active && *v0 != 0.0,
+            "dynamics.v0",
+            "active runs",
+            v0.to_string(),
+        ),
+        (
+            !active && *dr != 1.0,
+            "dynamics.dr",
+            "active runs",
+            dr.to_string(),
+        ),
+        (
+            minimize && *temperature != 0.0,
             "dynamics.temperature",
-            temperature.to_string(),
             "thermal and active runs",
-        );
+            temperature.to_string(),
+        ),
+        (
+            kind != Kind::Thermal && *integrator == LeimkuhlerMatthews,
+            "dynamics.integrator",
+            "thermal runs",
+            "\"lm\"".into(),
+        ),
+        (
+            !minimize && *tolerance != DEFAULT_TOLERANCE,
+            "dynamics.tolerance",
+            "minimisations",
+            tolerance.to_string(),
+        ),
+    ];
+    if source == Source::User {
+        if let Some((_, key, applies, value)) = checks.into_iter().find(|check| check.0) {
+            return refuse(key, value, applies);
+        }
+        return Ok(());
     }
-    if kind != Kind::Thermal && integrator == vmsoft_dynamics::Integrator::LeimkuhlerMatthews {
-        return unused("dynamics.integrator", "\"lm\"".into(), "thermal runs");
+    if !active {
+        (*v0, *dr) = (0.0, 1.0);
+    }
+    if minimize {
+        *temperature = 0.0;
+    }
+    if kind != Kind::Thermal {
+        *integrator = EulerMaruyama;
+    }
+    if !minimize {
+        *tolerance = DEFAULT_TOLERANCE;
     }
     Ok(())
 }
+
+/// `dynamics.tolerance` when the scene does not set it.
+const DEFAULT_TOLERANCE: f64 = 1e-10;
 
 fn bad(key: &str, message: impl std::fmt::Display) -> RunError {
     RunError::Scene(format!("{key}: {message}"))
@@ -390,8 +448,25 @@ impl Scene {
         Self::from_table(&root)
     }
 
-    /// Validate a parsed table.
+    /// Parse a resolved scene read back from a trajectory or checkpoint (its
+    /// `scene` attribute). As [`Self::parse`], except that a motion value the
+    /// run's kind ignored, which earlier versions accepted and stored, is
+    /// reset to its inert default instead of refused (see
+    /// [`settle_unused_motion`]): the scene of the run as it ran.
+    pub fn parse_stored(text: &str) -> Result<Self, RunError> {
+        let root: Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| RunError::Scene(format!("malformed TOML: {e}")))?;
+        Self::from_table_of(&root, Source::Stored)
+    }
+
+    /// Validate a parsed table of user input (a scene file with its `--set`
+    /// values, or a Python dict).
     pub fn from_table(root: &Table) -> Result<Self, RunError> {
+        Self::from_table_of(root, Source::User)
+    }
+
+    fn from_table_of(root: &Table, source: Source) -> Result<Self, RunError> {
         for key in root.keys() {
             if !["system", "dynamics", "run", "output", "checkpoint"].contains(&key.as_str()) {
                 return Err(bad(
@@ -512,9 +587,22 @@ impl Scene {
                 ))
             }
         };
-        let tolerance = positive("dynamics.tolerance", dy.float("tolerance", 1e-10)?)?;
+        let tolerance = positive(
+            "dynamics.tolerance",
+            dy.float("tolerance", DEFAULT_TOLERANCE)?,
+        )?;
         dy.finish()?;
-        refuse_unused_motion(kind, temperature, v0, dr, integrator)?;
+        let (mut temperature, mut v0, mut dr, mut integrator, mut tolerance) =
+            (temperature, v0, dr, integrator, tolerance);
+        settle_unused_motion(
+            kind,
+            source,
+            &mut temperature,
+            &mut v0,
+            &mut dr,
+            &mut integrator,
+            &mut tolerance,
+        )?;
 
         let mut run = Section::new(root, "run")?;
         let steps = run.uint("steps", 10_000)?;
@@ -837,6 +925,7 @@ mod tests {
                 &["dynamics.kind=minimize", "dynamics.integrator=lm"],
                 "dynamics.integrator",
             ),
+            (&["dynamics.tolerance=1e-6"], "dynamics.tolerance"),
         ] {
             let message = refusal(scene, set);
             assert!(
@@ -857,5 +946,30 @@ mod tests {
             let again = Scene::parse(&parsed.to_toml(), &[]).unwrap();
             assert_eq!(again.to_toml(), parsed.to_toml(), "{set:?}");
         }
+        // A resolved scene an earlier version stored with such values reads
+        // back as the run ran (the values its kind ignored at their inert
+        // defaults), so resuming it and studying it still work.
+        for (kind, ignored) in [
+            ("thermal", "v0 = 0.1\ndr = 3.0\ntolerance = 1e-6\n"),
+            ("active", "integrator = \"lm\"\ntolerance = 1e-6\n"),
+            (
+                "minimize",
+                "temperature = 0.01\nv0 = 0.1\nintegrator = \"lm\"\n",
+            ),
+        ] {
+            let plain = format!("{scene}[dynamics]\nkind = \"{kind}\"\n");
+            let old = format!("{plain}{ignored}");
+            assert!(Scene::parse(&old, &[]).is_err(), "{kind}: refused as input");
+            let stored = Scene::parse_stored(&old).unwrap();
+            let as_ran = Scene::parse(&plain, &[]).unwrap();
+            assert_eq!(stored.to_toml(), as_ran.to_toml(), "{kind}");
+        }
+        // The values its kind uses are kept.
+        let active = Scene::parse_stored(&format!(
+            "{scene}[dynamics]\nkind = \"active\"\nv0 = 0.3\ndr = 2.0\ntemperature = 0.01\n"
+        ))
+        .unwrap();
+        let d = &active.dynamics;
+        assert_eq!((d.v0, d.dr, d.temperature), (0.3, 2.0, 0.01));
     }
 }

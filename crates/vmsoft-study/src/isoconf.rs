@@ -147,7 +147,7 @@ pub fn isoconf(
         }
         planned.push(g);
     }
-    let scene = Scene::parse(&traj.scene, &[])?;
+    let scene = Scene::parse_stored(&traj.scene)?;
     let base = dynamics_of(&scene);
     if matches!(scene.dynamics.kind, vmsoft_run::Kind::Minimize) {
         return Err(StudyError::Input(format!(

@@ -606,7 +606,7 @@ fn rate_at(rate: &BinnedRate, s: f64) -> Option<f64> {
 /// time step, which the paper adapts to `T`) and what does not change the
 /// physics (seeds, lengths, output).
 pub fn family_of(scene: &str) -> Result<String, StudyError> {
-    match vmsoft_run::Scene::parse(scene, &[]) {
+    match vmsoft_run::Scene::parse_stored(scene) {
         Ok(s) => {
             let sys = &s.system;
             let d = &s.dynamics;
