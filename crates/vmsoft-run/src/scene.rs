@@ -563,21 +563,21 @@ impl Scene {
                 ))
             }
         };
-        let temperature = non_negative(
+        let mut temperature = non_negative(
             "dynamics.temperature",
             dy.float(
                 "temperature",
                 if kind == Kind::Thermal { 0.002 } else { 0.0 },
             )?,
         )?;
-        let v0 = non_negative(
+        let mut v0 = non_negative(
             "dynamics.v0",
             dy.float("v0", if kind == Kind::Active { 0.1 } else { 0.0 })?,
         )?;
-        let dr = positive("dynamics.dr", dy.float("dr", 1.0)?)?;
+        let mut dr = positive("dynamics.dr", dy.float("dr", 1.0)?)?;
         let mu = positive("dynamics.mu", dy.float("mu", 1.0)?)?;
         let dt = positive("dynamics.dt", dy.float("dt", 0.01)?)?;
-        let integrator = match dy.string("integrator", "euler")?.as_str() {
+        let mut integrator = match dy.string("integrator", "euler")?.as_str() {
             "euler" | "em" => vmsoft_dynamics::Integrator::EulerMaruyama,
             "lm" | "leimkuhler-matthews" => vmsoft_dynamics::Integrator::LeimkuhlerMatthews,
             other => {
@@ -587,13 +587,11 @@ impl Scene {
                 ))
             }
         };
-        let tolerance = positive(
+        let mut tolerance = positive(
             "dynamics.tolerance",
             dy.float("tolerance", DEFAULT_TOLERANCE)?,
         )?;
         dy.finish()?;
-        let (mut temperature, mut v0, mut dr, mut integrator, mut tolerance) =
-            (temperature, v0, dr, integrator, tolerance);
         settle_unused_motion(
             kind,
             source,
