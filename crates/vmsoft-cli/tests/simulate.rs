@@ -421,3 +421,39 @@ fn a_checkpoint_from_another_noise_stream_is_not_resumed() {
         "the trajectory was touched"
     );
 }
+
+#[test]
+fn a_checkpoint_whose_scene_spells_out_an_ignored_value_is_resumed() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(
+        dir.path(),
+        &SCENE
+            .replace("steps = 3000", "steps = 300")
+            .replace("every = 250", "every = 100"),
+    );
+    let s = scene.to_str().unwrap();
+    let out = dir.path().join("r.h5");
+    let o = run(&["simulate", s, "-o", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ckpt = dir.path().join("r.h5.ckpt");
+    let edit = |from: &str, to: &str| {
+        with_files(|| {
+            let mut c = vmsoft_io::read_checkpoint(&ckpt).unwrap();
+            assert!(c.scene.contains(from), "{}", c.scene);
+            c.scene = c.scene.replacen(from, to, 1);
+            vmsoft_io::write_checkpoint(&ckpt, &c).unwrap();
+        })
+    };
+    let resume = || run(&["simulate", s, "-o", out.to_str().unwrap(), "--resume"]);
+    // As an earlier build stored a thermal scene given a self-propulsion
+    // speed, which it ignored: the run as it ran is this scene's.
+    edit("v0 = 0.0", "v0 = 0.1");
+    let o = resume();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A value the run used is another scene.
+    edit("temperature = ", "temperature = 1");
+    let o = resume();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("another scene"), "{err}");
+}
