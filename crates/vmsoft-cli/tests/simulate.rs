@@ -386,20 +386,32 @@ fn init_paths_in_a_scene_file_are_relative_to_that_file() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("start.txt"));
 }
 
-#[test]
-fn a_checkpoint_from_another_noise_stream_is_not_resumed() {
-    let dir = tempfile::tempdir().unwrap();
+/// A finished 300-step run in `dir`: its scene file, trajectory and
+/// checkpoint, for tests that edit the checkpoint and resume.
+fn finished_short_run(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
     let scene = setup(
-        dir.path(),
+        dir,
         &SCENE
             .replace("steps = 3000", "steps = 300")
             .replace("every = 250", "every = 100"),
     );
-    let s = scene.to_str().unwrap();
-    let out = dir.path().join("r.h5");
-    let o = run(&["simulate", s, "-o", out.to_str().unwrap(), "--quiet"]);
+    let out = dir.join("r.h5");
+    let o = run(&[
+        "simulate",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ckpt = dir.path().join("r.h5.ckpt");
+    (scene, out, dir.join("r.h5.ckpt"))
+}
+
+#[test]
+fn a_checkpoint_from_another_noise_stream_is_not_resumed() {
+    let dir = tempfile::tempdir().unwrap();
+    let (scene, out, ckpt) = finished_short_run(dir.path());
+    let s = scene.to_str().unwrap();
     with_files(|| {
         let mut c = vmsoft_io::read_checkpoint(&ckpt).unwrap();
         assert_eq!(c.noise_stream, vmsoft_dynamics::rng::NOISE_STREAM);
@@ -425,17 +437,8 @@ fn a_checkpoint_from_another_noise_stream_is_not_resumed() {
 #[test]
 fn a_checkpoint_whose_scene_spells_out_an_ignored_value_is_resumed() {
     let dir = tempfile::tempdir().unwrap();
-    let scene = setup(
-        dir.path(),
-        &SCENE
-            .replace("steps = 3000", "steps = 300")
-            .replace("every = 250", "every = 100"),
-    );
+    let (scene, out, ckpt) = finished_short_run(dir.path());
     let s = scene.to_str().unwrap();
-    let out = dir.path().join("r.h5");
-    let o = run(&["simulate", s, "-o", out.to_str().unwrap(), "--quiet"]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let ckpt = dir.path().join("r.h5.ckpt");
     let edit = |from: &str, to: &str| {
         with_files(|| {
             let mut c = vmsoft_io::read_checkpoint(&ckpt).unwrap();
