@@ -578,9 +578,9 @@ def _label_rule(labels: str, **options: Any) -> str:
 
     ``options`` are the keyword arguments of :func:`train`; those left at
     ``None`` take the paper's values (``_T1_DEFAULTS``, ``_HOP_DEFAULTS``,
-    the same as ``LabelRule::paper_t1`` and ``paper_hop`` in Rust). An option
-    of the other kind of labels is refused, as ``vmsoft train`` refuses it,
-    rather than ignored.
+    the same as ``LabelRule::paper_t1`` and ``paper_hop`` in Rust, as a test
+    checks). An option of the other kind of labels is refused, as
+    ``vmsoft train`` refuses it, rather than ignored.
     """
     if labels not in ("t1", "hop"):
         raise ValueError(f"labels must be 't1' or 'hop', got {labels!r}")

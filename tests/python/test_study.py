@@ -441,3 +441,16 @@ def test_options_of_the_other_labelling_rule_are_refused(run: Path) -> None:
         vmsoft.train(run, labels="hop", positive_window=np.array([4.0, 8.0]))
     with pytest.raises(ValueError, match="active_quantile or active_threshold, not both"):
         vmsoft.train(run, labels="hop", active_quantile=0.9, active_threshold=1.0)
+
+
+@pytest.mark.parametrize("labels", ["t1", "hop"])
+def test_python_defaults_are_the_papers_rules_of_the_rust_side(labels: str) -> None:
+    # The keyword defaults of train/build_training_set are restated in
+    # Python; they must give exactly LabelRule::paper_t1 / paper_hop.
+    from vmsoft import _vmsoft
+    from vmsoft.analysis import _HOP_DEFAULTS, _T1_DEFAULTS, _label_rule
+
+    unset = dict.fromkeys({**_T1_DEFAULTS, **_HOP_DEFAULTS})
+    unset["scale_by_temperature"] = False
+    given = json.loads(_label_rule(labels, **unset))
+    assert given == json.loads(_vmsoft._paper_label_rule(labels))

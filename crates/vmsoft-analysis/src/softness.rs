@@ -22,6 +22,7 @@ pub const MODEL_FORMAT_VERSION: u32 = 1;
 
 /// One run a model was trained on.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TrainingRun {
     /// The trajectory path as given to `vmsoft train`.
     pub path: String,
@@ -38,7 +39,10 @@ pub struct TrainingRun {
 }
 
 /// A trained softness model (the contents of `MODEL.json`).
+/// Unknown fields are refused: a misspelt or foreign key is named rather
+/// than silently dropped.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SoftnessModel {
     /// Always [`MODEL_FORMAT`].
     pub format: String,
@@ -267,5 +271,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("for sample 1"), "{err}");
+    }
+
+    #[test]
+    fn a_model_file_with_a_key_this_build_does_not_know_is_refused_naming_it() {
+        let good = model(vec![1.0, -1.0]).to_json();
+        assert!(SoftnessModel::from_json(&good).is_ok());
+        let mut value: serde_json::Value = serde_json::from_str(&good).unwrap();
+        value["weigths"] = serde_json::json!([1.0, -1.0]);
+        let err = SoftnessModel::from_json(&value.to_string())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown field `weigths`"), "{err}");
+        // Nested tables too: a misspelt window of the label rule.
+        let mut value: serde_json::Value = serde_json::from_str(&good).unwrap();
+        value["labels"]["quiet_windw"] = serde_json::json!(10.0);
+        let err = SoftnessModel::from_json(&value.to_string())
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("unknown field `quiet_windw`"), "{err}");
     }
 }

@@ -77,6 +77,7 @@ const FOLD_STREAM: u64 = 0x5EED_F01D_5EED_F01D;
 /// `mean` = that value and `std = 1`, so it standardises to exactly 0 instead
 /// of dividing by zero.
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Standardizer {
     /// Training mean of each feature.
     pub mean: Vec<f64>,
@@ -659,6 +660,7 @@ pub fn stratified_folds(y: &[bool], folds: usize, seed: u64) -> Result<Vec<usize
 
 /// Scores of the machine trained on all folds but one, on that fold.
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct FoldScore {
     /// Fraction of test samples classified correctly.
     pub accuracy: f64,
@@ -678,6 +680,7 @@ pub struct FoldScore {
 /// accuracy"): per-fold scores and their means and population standard
 /// deviations (`ddof = 0`) over folds.
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct CvScores {
     /// The penalty `C`.
     pub c: f64,
@@ -835,6 +838,7 @@ pub fn default_c_grid() -> Vec<f64> {
 /// The cross-validated choice of `C` (paper, Methods; `docs/physics.md`
 /// sec. 6: "parameter C chosen by cross-validation").
 #[derive(Debug, Clone, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct CSelection {
     /// The `C` of highest mean CV accuracy (the smallest such `C` on ties).
     pub best_c: f64,

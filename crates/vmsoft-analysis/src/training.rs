@@ -18,7 +18,12 @@ use crate::AnalysisError;
 
 /// A threshold on the hop indicator.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", content = "value", rename_all = "snake_case")]
+#[serde(
+    tag = "kind",
+    content = "value",
+    rename_all = "snake_case",
+    deny_unknown_fields
+)]
 pub enum HopThreshold {
     /// The given quantile of all `P_h` values of the run (e.g. 0.95 marks the
     /// top 5% as active). Quantiles scale with temperature by construction.
@@ -30,7 +35,7 @@ pub enum HopThreshold {
 
 /// How (cell, frame) pairs are labelled.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum LabelRule {
     /// T1 labels (paper Sec. II, Appendix): rearranging when the cell takes
     /// part in a T1 during `[t + positive_window.0, t + positive_window.1)`

@@ -536,6 +536,22 @@ impl PySoftness {
 // Training, analysis, isoconfigurational ensembles
 // ---------------------------------------------------------------------------
 
+/// The JSON of the paper's label rule of `kind` (`LabelRule::paper_t1` or
+/// `paper_hop`): what the Python defaults of `vmsoft.train` must give.
+#[pyfunction]
+fn _paper_label_rule(kind: &str) -> PyResult<String> {
+    let rule = match kind {
+        "t1" => LabelRule::paper_t1(),
+        "hop" => LabelRule::paper_hop(),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "labels must be 't1' or 'hop', got {kind:?}"
+            )))
+        }
+    };
+    Ok(serde_json::to_string(&rule).expect("a label rule always serialises"))
+}
+
 /// Fit a softness model (`vmsoft train`); writes `output` when given.
 #[pyfunction]
 #[pyo3(signature = (runs, labels, per_class, c, folds, seed, output, force))]
@@ -1132,6 +1148,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         "FeatureMismatchError",
         py.get_type::<FeatureMismatchError>(),
     )?;
+    m.add_function(wrap_pyfunction!(_paper_label_rule, m)?)?;
     m.add_function(wrap_pyfunction!(_train, m)?)?;
     m.add_function(wrap_pyfunction!(_build_training_set, m)?)?;
     m.add_function(wrap_pyfunction!(_analyze, m)?)?;
