@@ -500,8 +500,17 @@ def _paths(name: str, runs: PathLike | Iterable[PathLike]) -> list[str]:
     return [os.fspath(r) for r in runs]
 
 
+def _real(name: str, x: npt.ArrayLike) -> np.ndarray:
+    """``x`` as a contiguous float64 array; complex values raise ``TypeError``
+    (NumPy would drop their imaginary parts with only a warning)."""
+    array = np.asarray(x)
+    if array.dtype.kind == "c":
+        raise TypeError(f"{name} must be real, got complex values (dtype {array.dtype})")
+    return np.ascontiguousarray(array, dtype=np.float64)
+
+
 def _vector(name: str, x: npt.ArrayLike) -> np.ndarray:
-    array = np.ascontiguousarray(x, dtype=np.float64)
+    array = _real(name, x)
     if array.ndim != 1:
         raise ValueError(f"{name} must be 1-d, got shape {array.shape}")
     return array
@@ -526,7 +535,7 @@ def _flags(name: str, r: npt.ArrayLike, n: int) -> np.ndarray:
 
 
 def _frames(name: str, frames: npt.ArrayLike) -> np.ndarray:
-    array = np.ascontiguousarray(frames, dtype=np.float64)
+    array = _real(name, frames)
     if array.ndim != 3 or array.shape[2] != 2:
         raise ValueError(f"{name} must have shape (F, N, 2), got {array.shape}")
     return array
@@ -543,7 +552,7 @@ def _lags(lags: Sequence[int] | None) -> list[int] | None:
 
 def _edges(x: np.ndarray, bins: int, edges: npt.ArrayLike | None, binning: str) -> list[float]:
     if edges is not None:
-        return [float(e) for e in np.asarray(edges, dtype=np.float64).ravel()]
+        return [float(e) for e in _real("edges", edges).ravel()]
     if int(bins) < 1:
         raise ValueError(f"bins must be at least 1, got {bins}")
     return _vmsoft._binning(x, int(bins), binning)
@@ -1385,7 +1394,7 @@ def binary_entropy(p: npt.ArrayLike) -> np.ndarray | float:
     float or numpy.ndarray of float64
         The shape of ``p``.
     """
-    q = np.asarray(p, dtype=np.float64)
+    q = _real("p", p)
     inside = (q > 0) & (q < 1)
     safe = np.where(inside, q, 0.5)
     h = -(safe * np.log(safe) + (1 - safe) * np.log1p(-safe)) / math.log(2)

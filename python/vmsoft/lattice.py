@@ -3,12 +3,24 @@
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
 from ._vmsoft import Box
 
 __all__ = ["hexagonal", "square"]
+
+
+def _integer(name: str, value: int) -> int:
+    # operator.index accepts ints and NumPy integers but not 2.5 (or 2.0),
+    # which would otherwise give a box that is not a whole number of cells.
+    if isinstance(value, bool):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    try:
+        return operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name} must be an integer, got {value!r}") from None
 
 
 def hexagonal(nx: int, ny: int, cell_area: float = 1.0) -> tuple[np.ndarray, Box]:
@@ -34,6 +46,7 @@ def hexagonal(nx: int, ny: int, cell_area: float = 1.0) -> tuple[np.ndarray, Box
     points : (nx * ny, 2) numpy.ndarray of float64
     box : Box
     """
+    nx, ny = _integer("nx", nx), _integer("ny", ny)
     if nx < 1 or ny < 2 or ny % 2:
         raise ValueError(f"need nx >= 1 and an even ny >= 2, got nx={nx}, ny={ny}")
     if not (math.isfinite(cell_area) and cell_area > 0.0):
@@ -66,6 +79,7 @@ def square(nx: int, ny: int, spacing: float = 1.0) -> tuple[np.ndarray, Box]:
     points : (nx * ny, 2) numpy.ndarray of float64
     box : Box
     """
+    nx, ny = _integer("nx", nx), _integer("ny", ny)
     if nx < 1 or ny < 1:
         raise ValueError(f"need nx, ny >= 1, got nx={nx}, ny={ny}")
     box = Box(nx * spacing, ny * spacing)

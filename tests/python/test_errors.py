@@ -95,6 +95,8 @@ def test_wrong_shape_message() -> None:
         ({"a0": [1.0, -1.0, 1.0]}, r"a0\[1\]"),
         ({"a0": np.ones(3), "p0": np.full(4, 3.7)}, "3 entries but p0 has 4"),
         ({"p0": np.ones((2, 2))}, "scalar or have shape"),
+        ({"ka": np.ones(4)}, "ka must be a single number"),
+        ({"kp": [1.0] * 4}, "kp must be a single number"),
     ],
 )
 def test_bad_model_parameters(kwargs, message: str) -> None:
@@ -113,3 +115,64 @@ def test_polygon_index() -> None:
 def test_box_type_checked() -> None:
     with pytest.raises(TypeError):
         vmsoft.Tessellation(GOOD, (4.0, 4.0))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_box_wrap_refuses_non_finite_points(bad: float) -> None:
+    points = GOOD.copy()
+    points[3, 0] = bad
+    with pytest.raises(vmsoft.GeometryError, match="point 3 has a non-finite"):
+        BOX.wrap(points)
+
+
+@pytest.mark.parametrize("far", [1e12, -1e300, 1e308, np.finfo(float).max])
+def test_points_beyond_the_image_counts_are_refused_not_hung_on(far: float) -> None:
+    # 1e308 once looped for ever: k * side overflowed and the shift by a
+    # side never brought the coordinate back into the box.
+    points = GOOD.copy()
+    points[1, 1] = far
+    for call in (
+        lambda: vmsoft.Tessellation(points, BOX),
+        lambda: BOX.wrap(points),
+        lambda: vmsoft.VoronoiModel(BOX).forces(points),
+        lambda: vmsoft.features(points, BOX),
+    ):
+        with pytest.raises(vmsoft.GeometryError, match=r"point 1 .* more than 2\^31 box lengths"):
+            call()
+
+
+def test_complex_values_are_refused_not_truncated() -> None:
+    points = GOOD.astype(complex)
+    points[0, 0] += 5j
+    with pytest.raises(TypeError, match="points must be real"):
+        vmsoft.Tessellation(points, BOX)
+    with pytest.raises(TypeError, match="p0 must be real"):
+        vmsoft.VoronoiModel(BOX, p0=3.7 + 1j)
+    with pytest.raises(TypeError, match="must be real"):
+        vmsoft.binary_entropy(np.array([0.5 + 0.1j]))
+
+
+def test_count_edges_refuses_nan() -> None:
+    t = vmsoft.Tessellation(GOOD, BOX)
+    with pytest.raises(ValueError, match="min_length must be a number"):
+        t.count_edges(np.nan)
+    assert t.count_edges(-1.0).sum() == 6 * len(GOOD)
+
+
+@pytest.mark.parametrize("builder", [vmsoft.lattice.square, vmsoft.lattice.hexagonal])
+@pytest.mark.parametrize("nx", [2.5, 4.0, "4", True])
+def test_lattice_sizes_must_be_integers(builder, nx) -> None:
+    with pytest.raises(TypeError, match="nx must be an integer"):
+        builder(nx, 4)
+    points, _ = builder(np.int64(4), 4)
+    assert points.shape == (16, 2)
+
+
+def test_box_messages_name_the_problem_readably() -> None:
+    with pytest.raises(vmsoft.GeometryError, match=r"box 1e-320 x 1\.0 is out of range"):
+        vmsoft.Box(1e-320, 1.0)
+    # Snapping 1e-12 to the grid that the side 1 sets would cut it by 0.5%.
+    with pytest.raises(vmsoft.GeometryError, match=r"too elongated.*change a side by 5\.2"):
+        vmsoft.Box(1.0, 1e-12)
+    b = vmsoft.Box(100.0, 1.0 / 3.0)
+    assert abs(b.ly - 1.0 / 3.0) * 3.0 < 300 * 2.0**-46  # aspect ratio 300

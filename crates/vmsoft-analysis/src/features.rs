@@ -26,7 +26,7 @@
 //! softness against them, and never trains on the minimum edge length.
 
 use rayon::prelude::*;
-use vmsoft_geometry::{GeometryError, PeriodicBox, PeriodicTriangulation, Tessellation};
+use vmsoft_geometry::{PeriodicBox, PeriodicTriangulation, Tessellation};
 
 use crate::error::invalid;
 use crate::AnalysisError;
@@ -148,19 +148,21 @@ fn go_parallel(n: usize) -> bool {
 /// same for any number of rayon threads.
 ///
 /// Errors: fewer than 2 (or more than `u32::MAX`) points
-/// ([`AnalysisError::InvalidInput`]), a NaN or infinite coordinate
-/// ([`AnalysisError::Geometry`] with [`GeometryError::NonFinite`], naming the
+/// ([`AnalysisError::InvalidInput`]), a NaN or infinite coordinate or a
+/// point more than 2^31 box lengths out ([`AnalysisError::Geometry`] with
+/// [`vmsoft_geometry::GeometryError::NonFinite`] or `FarOutside`, naming the
 /// index).
 pub fn radial_features(
     points: &[[f64; 2]],
     periodic_box: &PeriodicBox,
 ) -> Result<Vec<[f64; N_RADIAL]>, AnalysisError> {
-    check_points(points)?;
+    check_points(points, periodic_box)?;
     Ok(radial_kernel(points, periodic_box))
 }
 
-/// At least 2 points, all finite, at most `u32::MAX` of them.
-fn check_points(points: &[[f64; 2]]) -> Result<(), AnalysisError> {
+/// At least 2 points, at most `u32::MAX` of them, each finite and within
+/// reach of the box ([`PeriodicBox::check_point`]).
+fn check_points(points: &[[f64; 2]], periodic_box: &PeriodicBox) -> Result<(), AnalysisError> {
     if points.len() < 2 {
         return Err(invalid(format!(
             "structure features need at least 2 points, got {}",
@@ -174,17 +176,8 @@ fn check_points(points: &[[f64; 2]]) -> Result<(), AnalysisError> {
             points.len()
         )));
     }
-    if let Some((index, p)) = points
-        .iter()
-        .enumerate()
-        .find(|(_, p)| !(p[0].is_finite() && p[1].is_finite()))
-    {
-        return Err(GeometryError::NonFinite {
-            index,
-            x: p[0],
-            y: p[1],
-        }
-        .into());
+    for (index, &p) in points.iter().enumerate() {
+        periodic_box.check_point(index, p)?;
     }
     Ok(())
 }
@@ -698,7 +691,7 @@ pub fn features_of_points(
     points: &[[f64; 2]],
     periodic_box: &PeriodicBox,
 ) -> Result<Vec<[f64; N_FEATURES]>, AnalysisError> {
-    check_points(points)?;
+    check_points(points, periodic_box)?;
     let tessellation = Tessellation::new(points, *periodic_box)?;
     Ok(features(&tessellation))
 }

@@ -211,15 +211,8 @@ impl Simulation {
                 points.len()
             )));
         }
-        for (index, p) in points.iter().enumerate() {
-            if !(p[0].is_finite() && p[1].is_finite()) {
-                return Err(vmsoft_geometry::GeometryError::NonFinite {
-                    index,
-                    x: p[0],
-                    y: p[1],
-                }
-                .into());
-            }
+        for (index, &p) in points.iter().enumerate() {
+            periodic_box.check_point(index, p)?;
         }
         let wrapped: Vec<[f64; 2]> = points.iter().map(|&p| periodic_box.wrap(p).0).collect();
         let order = hilbert_order(&wrapped);

@@ -6,7 +6,7 @@ use thiserror::Error;
 #[derive(Debug, Clone, PartialEq, Error)]
 pub enum GeometryError {
     /// The box sides must be finite and strictly positive.
-    #[error("invalid periodic box {lx} x {ly}: both sides must be finite and > 0")]
+    #[error("invalid periodic box {lx:?} x {ly:?}: both sides must be finite and > 0")]
     InvalidBox {
         /// Requested side along x.
         lx: f64,
@@ -17,7 +17,7 @@ pub enum GeometryError {
     /// square coordinate differences and square them again, would
     /// underflow or overflow.
     #[error(
-        "periodic box {lx} x {ly} is out of range: each side must lie between {min:e} and \
+        "periodic box {lx:?} x {ly:?} is out of range: each side must lie between {min:e} and \
          {max:e} (the exact predicates raise coordinate differences to the fourth power)"
     )]
     BoxOutOfRange {
@@ -41,10 +41,12 @@ pub enum GeometryError {
         /// The most allowed ([`crate::PeriodicTriangulation::MAX_POINTS`]).
         max: usize,
     },
-    /// The box is so elongated that its short side vanishes on the exact grid.
+    /// The box is so elongated that rounding its short side to the exact
+    /// grid, which the long side sets, would change its length.
     #[error(
-        "periodic box {lx} x {ly} is too elongated: the short side is below the exact \
-         coordinate grid ({grid:e}) set by the long side"
+        "periodic box {lx:?} x {ly:?} is too elongated: the exact coordinate grid \
+         ({grid:e}) that the long side sets would change a side by {change:.2e} of its \
+         length (at most {max_change:e} allowed)"
     )]
     DegenerateBox {
         /// Requested side along x.
@@ -53,10 +55,28 @@ pub enum GeometryError {
         ly: f64,
         /// Grid spacing of exact coordinates.
         grid: f64,
+        /// The larger relative change of a side that rounding would make.
+        change: f64,
+        /// The most allowed ([`crate::PeriodicBox::MAX_SNAP_CHANGE`]).
+        max_change: f64,
     },
     /// A point coordinate is NaN or infinite.
     #[error("point {index} has a non-finite coordinate ({x}, {y})")]
     NonFinite {
+        /// Index of the point in the caller's order.
+        index: usize,
+        /// Its x coordinate.
+        x: f64,
+        /// Its y coordinate.
+        y: f64,
+    },
+    /// A point lies more than [`crate::PeriodicBox::MAX_IMAGES`] box lengths
+    /// from the box.
+    #[error(
+        "point {index} at ({x:?}, {y:?}) lies more than 2^31 box lengths from the box: \
+         its periodic image count does not fit (are the positions in the box's units?)"
+    )]
+    FarOutside {
         /// Index of the point in the caller's order.
         index: usize,
         /// Its x coordinate.

@@ -22,8 +22,13 @@ pub struct PeriodicBox {
 }
 
 impl PeriodicBox {
-    /// A box of sides `lx` x `ly`. Both sides are rounded to the exact grid
-    /// (relative change below 2e-14); [`PeriodicBox::lx`] returns the value used.
+    /// A box of sides `lx` x `ly`. Both sides are rounded to the exact grid,
+    /// which the longer side sets: the longer one changes by less than
+    /// `2^-46` relative, the shorter one by less than `2^-46` times the
+    /// aspect ratio (1.4e-12 at 100:1); [`PeriodicBox::lx`] returns the value
+    /// used. A box so elongated that a side would change by more than
+    /// [`Self::MAX_SNAP_CHANGE`] is refused
+    /// ([`GeometryError::DegenerateBox`]).
     pub fn new(lx: f64, ly: f64) -> Result<Self, GeometryError> {
         if !(lx.is_finite() && ly.is_finite() && lx > 0.0 && ly > 0.0) {
             return Err(GeometryError::InvalidBox { lx, ly });
@@ -42,8 +47,16 @@ impl PeriodicBox {
         let grid = 2f64.powi(exponent);
         let snapped_x = (lx / grid).round() * grid;
         let snapped_y = (ly / grid).round() * grid;
-        if snapped_x < 64.0 * grid || snapped_y < 64.0 * grid {
-            return Err(GeometryError::DegenerateBox { lx, ly, grid });
+        let change = |side: f64, snapped: f64| (snapped - side).abs() / side;
+        let largest_change = change(lx, snapped_x).max(change(ly, snapped_y));
+        if largest_change > Self::MAX_SNAP_CHANGE {
+            return Err(GeometryError::DegenerateBox {
+                lx,
+                ly,
+                grid,
+                change: largest_change,
+                max_change: Self::MAX_SNAP_CHANGE,
+            });
         }
         Ok(Self {
             lx: snapped_x,
@@ -52,6 +65,11 @@ impl PeriodicBox {
             inv_grid: 1.0 / grid,
         })
     }
+
+    /// The largest relative change of a side that rounding it to the grid
+    /// may make. A box of aspect ratio up to about 70,000 passes; beyond,
+    /// the short side would hold too few grid steps to keep its length.
+    pub const MAX_SNAP_CHANGE: f64 = 1e-9;
 
     /// The smallest box side allowed. The in-circle test forms squared
     /// lengths of squared lengths: at 1e-80 they underflow, while every
@@ -118,11 +136,34 @@ impl PeriodicBox {
         }
     }
 
+    /// The most box lengths a point may lie from the box: its image count
+    /// must fit in an `i32` ([`Self::wrap`]).
+    pub const MAX_IMAGES: f64 = i32::MAX as f64;
+
+    /// Check a point given from outside before it is wrapped: its
+    /// coordinates must be finite, and at most [`Self::MAX_IMAGES`] box
+    /// lengths from the box (farther, its image count would not fit, and
+    /// its wrapped position would keep hardly a digit).
+    pub fn check_point(&self, index: usize, p: [f64; 2]) -> Result<(), GeometryError> {
+        let [x, y] = p;
+        if !(x.is_finite() && y.is_finite()) {
+            return Err(GeometryError::NonFinite { index, x, y });
+        }
+        let reach = |v: f64, side: f64| (v / side).floor().abs() <= Self::MAX_IMAGES;
+        if !(reach(x, self.lx) && reach(y, self.ly)) {
+            return Err(GeometryError::FarOutside { index, x, y });
+        }
+        Ok(())
+    }
+
     /// Wrap one coordinate into `[0, side)` and round it to the grid; returns the
     /// wrapped value and the number of box lengths `k` removed (`x ~ wrapped + k side`).
     #[inline]
     fn wrap_axis(&self, x: f64, side: f64) -> (f64, i32) {
         let mut k = (x / side).floor();
+        if k.is_nan() || k.abs() > Self::MAX_IMAGES {
+            return self.wrap_far(x, side);
+        }
         let mut wrapped = self.snap(x - k * side);
         // Rounding can land on `side` or just below 0: fix by exact grid shifts.
         while wrapped >= side {
@@ -134,6 +175,21 @@ impl PeriodicBox {
             k -= 1.0;
         }
         (wrapped, k as i32)
+    }
+
+    /// [`Self::wrap_axis`] for a coordinate beyond [`Self::MAX_IMAGES`] box
+    /// lengths, or not finite, which [`Self::check_point`] refuses: the exact
+    /// remainder and a saturated count (NaN for a coordinate that is not
+    /// finite), never the endless loop that shifting by the side would be
+    /// once `k * side` loses the side's digits.
+    #[cold]
+    #[inline(never)]
+    fn wrap_far(&self, x: f64, side: f64) -> (f64, i32) {
+        let mut wrapped = self.snap(x.rem_euclid(side));
+        if wrapped >= side {
+            wrapped -= side;
+        }
+        (wrapped, if x > 0.0 { i32::MAX } else { i32::MIN })
     }
 
     /// Wrap a point into the box and onto the grid: returns `([x, y], [kx, ky])`
@@ -202,6 +258,26 @@ mod tests {
             PeriodicBox::new(1.0, 1e-14),
             Err(GeometryError::DegenerateBox { .. })
         ));
+    }
+
+    #[test]
+    fn an_elongated_box_keeps_its_sides_or_is_refused() {
+        // The short side's change grows with the aspect ratio, up to the
+        // refusal; a square box's sides change by less than 2^-46.
+        let unit = 2f64.powi(-46);
+        for (lx, ly) in [(1000f64.sqrt(), 7.3), (100.0, 1.0 / 3.0), (1e4, 0.1)] {
+            let b = PeriodicBox::new(lx, ly).unwrap();
+            let aspect = lx.max(ly) / lx.min(ly);
+            assert!((b.lx() - lx).abs() / lx <= unit * aspect);
+            assert!((b.ly() - ly).abs() / ly <= unit * aspect);
+            assert!((b.ly() - ly).abs() / ly <= PeriodicBox::MAX_SNAP_CHANGE);
+        }
+        let b = PeriodicBox::square(0.1).unwrap();
+        assert!((b.lx() - 0.1).abs() / 0.1 < unit);
+        // 1 x 1e-12 would have its short side cut by 0.5%.
+        let err = PeriodicBox::new(1.0, 1e-12).unwrap_err().to_string();
+        assert!(err.contains("too elongated"), "{err}");
+        assert!(err.contains("would change a side by 5.2"), "{err}");
     }
 
     #[test]
@@ -279,5 +355,37 @@ mod tests {
         let b = PeriodicBox::new(1000f64.sqrt(), 2.0).unwrap();
         assert!((b.lx() - 1000f64.sqrt()).abs() <= b.grid());
         assert_eq!(b.ly(), 2.0);
+    }
+
+    #[test]
+    fn far_and_non_finite_points_are_refused_and_wrap_without_hanging() {
+        let b = PeriodicBox::new(4.0, 0.1).unwrap();
+        // Beyond 2^31 box lengths, and where `x / side` or `k * side`
+        // overflows (an endless loop once).
+        for x in [1e12, -1e12, 1e300, -1e300, 1e308, f64::MAX, f64::MIN] {
+            let err = b.check_point(3, [1.0, x]).unwrap_err();
+            assert_eq!(
+                err,
+                GeometryError::FarOutside {
+                    index: 3,
+                    x: 1.0,
+                    y: x
+                }
+            );
+            let ([wx, wy], [kx, ky]) = b.wrap([x, x]);
+            assert!((0.0..b.lx()).contains(&wx) && (0.0..b.ly()).contains(&wy));
+            assert_eq!([kx, ky].map(i32::signum), [x.signum() as i32; 2]);
+        }
+        for x in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert!(matches!(
+                b.check_point(0, [x, 1.0]),
+                Err(GeometryError::NonFinite { .. })
+            ));
+            assert!(b.wrap([x, 1.0]).0[0].is_nan());
+        }
+        // Just inside the reach: accepted, and its count exact.
+        let x = 1e9 * b.ly() + 0.05;
+        assert!(b.check_point(0, [0.0, x]).is_ok());
+        assert_eq!(b.wrap([0.0, x]).1[1], 1_000_000_000);
     }
 }

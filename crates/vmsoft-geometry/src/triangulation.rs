@@ -420,15 +420,9 @@ impl PeriodicTriangulation {
             });
         }
         let mut positions = Vec::with_capacity(points.len());
-        for (index, p) in points.iter().enumerate() {
-            if !(p[0].is_finite() && p[1].is_finite()) {
-                return Err(GeometryError::NonFinite {
-                    index,
-                    x: p[0],
-                    y: p[1],
-                });
-            }
-            positions.push(periodic_box.wrap(*p).0);
+        for (index, &p) in points.iter().enumerate() {
+            periodic_box.check_point(index, p)?;
+            positions.push(periodic_box.wrap(p).0);
         }
         let mut tri = Self {
             positions,

@@ -5,7 +5,7 @@ use numpy::{
     Element, IntoPyArray, PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{
-    PyFileExistsError, PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyValueError,
+    PyFileExistsError, PyKeyboardInterrupt, PyOSError, PyRuntimeError, PyTypeError, PyValueError,
 };
 use pyo3::prelude::*;
 use vmsoft_analysis::AnalysisError;
@@ -99,13 +99,25 @@ pub fn study_error(e: StudyError) -> PyErr {
     }
 }
 
-/// `numpy.asarray(obj, dtype=float64)` without a copy when `obj` already is one.
-fn as_float_array<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+/// `numpy.asarray(obj, dtype=float64)` without a copy when `obj` already is
+/// one. Complex values raise `TypeError` (NumPy would drop their imaginary
+/// parts with only a warning).
+fn as_float_array<'py>(
+    name: &str,
+    obj: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
     if let Ok(array) = obj.cast::<PyArrayDyn<f64>>() {
         return Ok(array.clone());
     }
     let numpy = obj.py().import("numpy")?;
-    let converted = numpy.call_method1("asarray", (obj, "float64"))?;
+    let array = numpy.call_method1("asarray", (obj,))?;
+    let dtype = array.getattr("dtype")?;
+    if dtype.getattr("kind")?.extract::<String>()? == "c" {
+        return Err(PyTypeError::new_err(format!(
+            "{name} must be real, got complex values (dtype {dtype})"
+        )));
+    }
+    let converted = numpy.call_method1("asarray", (array, "float64"))?;
     Ok(converted.cast_into::<PyArrayDyn<f64>>()?)
 }
 
@@ -123,7 +135,7 @@ fn shape_repr(shape: &[usize]) -> String {
 /// An `(N, 2)` array-like of coordinates as owned points (any strides, any
 /// real dtype; copied). Other shapes raise `ValueError`.
 pub fn points_arg(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<Vec<[f64; 2]>> {
-    let array = as_float_array(obj)?;
+    let array = as_float_array(name, obj)?;
     let shape = array.shape().to_vec();
     if shape.len() != 2 || shape[1] != 2 {
         return Err(PyValueError::new_err(format!(
@@ -178,7 +190,7 @@ impl PerCell {
 
 /// A float or a 1-d array-like as a [`PerCell`] value; other shapes raise `ValueError`.
 pub fn per_cell_arg(name: &str, obj: &Bound<'_, PyAny>) -> PyResult<PerCell> {
-    let array = as_float_array(obj)?;
+    let array = as_float_array(name, obj)?;
     let readonly = array
         .try_readonly()
         .map_err(|e| PyValueError::new_err(format!("cannot read {name}: {e}")))?;

@@ -30,7 +30,7 @@ use crate::periodic_box::PyBox;
 /// a0 : float or (N,) array_like of float, default 1.0
 ///     Target area ``A0_i`` (>= 0).
 /// ka, kp : float, default 1.0
-///     Area and perimeter stiffness (>= 0).
+///     Area and perimeter stiffness (>= 0), the same for every cell.
 ///
 /// With scalar ``p0`` and ``a0`` the model applies to any number of points;
 /// if either is an array its length fixes ``N`` (:attr:`n_cells`) and calls
@@ -39,8 +39,8 @@ use crate::periodic_box::PyBox;
 /// Raises
 /// ------
 /// ValueError
-///     for a negative or non-finite parameter, or ``a0``/``p0`` arrays of
-///     different lengths.
+///     for a negative or non-finite parameter, ``a0``/``p0`` arrays of
+///     different lengths, or an array ``ka`` or ``kp``.
 #[pyclass(name = "VoronoiModel", module = "vmsoft", frozen)]
 pub struct PyVoronoiModel {
     pub(crate) periodic_box: PyBox,
@@ -111,20 +111,35 @@ fn build_model(n: usize, a0: &PerCell, p0: &PerCell, ka: f64, kp: f64) -> PyResu
     VoronoiModel::new(ka, kp, areas, perimeters).map_err(dynamics_error)
 }
 
+/// A stiffness: one number for every cell (1 when not given). An array is
+/// refused by name, rather than by NumPy's message about 0-d arrays.
+fn stiffness_arg(name: &str, obj: Option<&Bound<'_, PyAny>>) -> PyResult<f64> {
+    match obj.map(|obj| per_cell_arg(name, obj)).transpose()? {
+        None => Ok(1.0),
+        Some(PerCell::Scalar(k)) => Ok(k),
+        Some(PerCell::Array(_)) => Err(PyValueError::new_err(format!(
+            "{name} must be a single number: the stiffnesses are the same for every cell \
+             (p0 and a0 may be per cell)"
+        ))),
+    }
+}
+
 #[pymethods]
 impl PyVoronoiModel {
     #[new]
     #[pyo3(
-        signature = (r#box, p0 = None, a0 = None, ka = 1.0, kp = 1.0),
+        signature = (r#box, p0 = None, a0 = None, ka = None, kp = None),
         text_signature = "(box, p0=3.75, a0=1.0, ka=1.0, kp=1.0)"
     )]
     pub(crate) fn new(
         r#box: PyBox,
         p0: Option<&Bound<'_, PyAny>>,
         a0: Option<&Bound<'_, PyAny>>,
-        ka: f64,
-        kp: f64,
+        ka: Option<&Bound<'_, PyAny>>,
+        kp: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let ka = stiffness_arg("ka", ka)?;
+        let kp = stiffness_arg("kp", kp)?;
         let p0 = match p0 {
             Some(obj) => per_cell_arg("p0", obj)?,
             None => PerCell::Scalar(3.75),

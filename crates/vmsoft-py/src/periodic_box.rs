@@ -13,9 +13,10 @@ use crate::convert::{geometry_error, points_arg, rows_to_array};
 /// Exact predicates on a torus need every point and each of its periodic images
 /// ``r + (sx lx, sy ly)`` to be exactly representable, so coordinates live on a grid
 /// of spacing ``grid = 2**(ceil(log2(max(lx, ly))) - GRID_BITS)`` (``GRID_BITS = 46``).
-/// Both sides are rounded ("snapped") to that grid on construction, a relative
-/// change below 2e-14: :attr:`lx`, :attr:`ly` and :attr:`area` report the snapped
-/// values actually used.
+/// Both sides are rounded ("snapped") to that grid on construction: the longer
+/// side changes by less than ``2**-46`` (1.4e-14) relative, the shorter by less
+/// than that times the aspect ratio (1.4e-12 at 100:1). :attr:`lx`, :attr:`ly`
+/// and :attr:`area` report the snapped values actually used.
 ///
 /// Parameters
 /// ----------
@@ -26,7 +27,8 @@ use crate::convert::{geometry_error, points_arg, rows_to_array};
 /// ------
 /// GeometryError
 ///     (a ``ValueError``) if a side is not finite and positive, or the box is so
-///     elongated that its short side vanishes on the grid set by the long one.
+///     elongated (beyond about 70,000:1) that snapping would change a side by
+///     more than 1e-9 of its length.
 #[pyclass(name = "Box", module = "vmsoft", frozen, eq, from_py_object)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PyBox {
@@ -84,6 +86,12 @@ impl PyBox {
     /// Returns
     /// -------
     /// (N, 2) numpy.ndarray of float64
+    ///
+    /// Raises
+    /// ------
+    /// GeometryError
+    ///     for a coordinate that is not finite, or a point more than 2**31 box
+    ///     lengths away (as :class:`Tessellation` refuses them).
     fn wrap<'py>(
         &self,
         py: Python<'py>,
@@ -91,6 +99,9 @@ impl PyBox {
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let points = points_arg("points", points)?;
         let b = self.inner;
+        for (index, &p) in points.iter().enumerate() {
+            b.check_point(index, p).map_err(geometry_error)?;
+        }
         let wrapped = py.detach(move || points.iter().map(|&p| b.wrap(p).0).collect());
         rows_to_array(py, wrapped)
     }

@@ -167,7 +167,7 @@ impl PySimulation {
         let points = points_arg("points", points)?;
         let model = match model {
             Some(m) => m.unbind(),
-            None => Py::new(py, PyVoronoiModel::new(r#box, None, None, 1.0, 1.0)?)?,
+            None => Py::new(py, PyVoronoiModel::new(r#box, None, None, None, None)?)?,
         };
         let py_model = model.get();
         if py_model.periodic_box != r#box {

@@ -1,7 +1,7 @@
 //! `vmsoft.Tessellation`: the exact periodic Voronoi tessellation of a point set.
 
 use numpy::{PyArray1, PyArray2};
-use pyo3::exceptions::PyIndexError;
+use pyo3::exceptions::{PyIndexError, PyValueError};
 use pyo3::prelude::*;
 use vmsoft_geometry::Tessellation;
 
@@ -162,6 +162,7 @@ impl PyTessellation {
     #[getter]
     fn edge_counts<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<i64>> {
         self.count_edges(py, 0.0)
+            .expect("a zero minimum length is a number")
     }
 
     /// Number of Voronoi edges of each cell longer than ``min_length``.
@@ -174,14 +175,28 @@ impl PyTessellation {
     /// Returns
     /// -------
     /// (N,) numpy.ndarray of int64
-    fn count_edges<'py>(&self, py: Python<'py>, min_length: f64) -> Bound<'py, PyArray1<i64>> {
+    ///
+    /// Raises
+    /// ------
+    /// ValueError
+    ///     if ``min_length`` is NaN (no edge would compare longer).
+    fn count_edges<'py>(
+        &self,
+        py: Python<'py>,
+        min_length: f64,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        if min_length.is_nan() {
+            return Err(PyValueError::new_err(
+                "min_length must be a number, got NaN",
+            ));
+        }
         let counts: Vec<i64> = self
             .inner
             .edge_counts(min_length)
             .into_iter()
             .map(i64::from)
             .collect();
-        PyArray1::from_vec(py, counts)
+        Ok(PyArray1::from_vec(py, counts))
     }
 
     /// Cell ``i``'s polygon: its Voronoi vertices counter-clockwise, in absolute
