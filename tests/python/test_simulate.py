@@ -376,7 +376,9 @@ def test_resolve_scene_round_trip() -> None:
         system={"species": {"p0": 3.9}},
     )
     assert "[system.species]" in bi and "a0 = 1.4" in bi and "p0 = 3.9" in bi
-    assert 'init = "pos.npy"' in vmsoft.resolve_scene({"system": {"init": Path("pos.npy")}})
+    # A start file's path is made absolute, so the scene names it from anywhere.
+    resolved = vmsoft.resolve_scene({"system": {"init": Path("pos.npy")}})
+    assert f'init = "{Path("pos.npy").absolute()}"' in resolved
     assert vmsoft.resolve_scene(None) == vmsoft.resolve_scene({}) == vmsoft.resolve_scene("")
 
 

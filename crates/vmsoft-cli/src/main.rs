@@ -6,8 +6,10 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use indicatif::ProgressBar;
-use vmsoft_run::{example, run_scene, Progress, RunOptions, Scene};
+use vmsoft_run::{example, run_scene, Progress, RunError, RunOptions, Scene};
+use vmsoft_study::StudyError;
 
+mod interrupt;
 mod study;
 
 #[derive(Parser)]
@@ -46,8 +48,8 @@ struct SimulateArgs {
     /// Worker threads (default: all cores). Results are identical for any count.
     #[arg(long)]
     threads: Option<usize>,
-    /// Continue a killed run from its checkpoint.
-    #[arg(long)]
+    /// Continue a killed or interrupted run from its checkpoint.
+    #[arg(long, conflicts_with = "force")]
     resume: bool,
     /// Overwrite an existing output file.
     #[arg(long)]
@@ -62,6 +64,7 @@ struct SimulateArgs {
 
 fn main() {
     let cli = Cli::parse();
+    interrupt::install();
     let result = match cli.command {
         Command::Simulate(args) => simulate(args),
         Command::Train(args) => study::run_train(args),
@@ -69,6 +72,12 @@ fn main() {
         Command::Isoconf(args) => study::run_isoconf(args),
     };
     if let Err(e) = result {
+        let stopped = matches!(e.downcast_ref(), Some(RunError::Interrupted(_)))
+            || matches!(e.downcast_ref(), Some(StudyError::Interrupted(_)));
+        if stopped {
+            eprintln!("vmsoft: {e:#}");
+            std::process::exit(interrupt::EXIT_STATUS);
+        }
         eprintln!("vmsoft: error: {e:#}");
         std::process::exit(1);
     }
@@ -100,7 +109,7 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     let mut display = ProgressDisplay::new(args.quiet);
     let mut callback = |p: &Progress| {
         display.update(p);
-        true
+        !interrupt::requested()
     };
     let summary = run_scene(
         &scene,
@@ -150,9 +159,11 @@ fn simulate(args: SimulateArgs) -> Result<()> {
 struct ProgressDisplay {
     bar: Option<ProgressBar>,
     plain: bool,
-    started: Instant,
     last_line: Instant,
     last_step: u64,
+    // The step of the first report, and when it came: rates count the
+    // steps since (a resumed run starts far from step 0).
+    first: Option<(u64, Instant)>,
 }
 
 impl ProgressDisplay {
@@ -164,15 +175,16 @@ impl ProgressDisplay {
         Self {
             bar,
             plain,
-            started: Instant::now(),
             last_line: Instant::now(),
             last_step: 0,
+            first: None,
         }
     }
 
     fn update(&mut self, p: &Progress) {
-        let elapsed = self.started.elapsed().as_secs_f64().max(1e-9);
-        let rate = p.step as f64 / elapsed;
+        let (first_step, since) = *self.first.get_or_insert((p.step, Instant::now()));
+        let elapsed = since.elapsed().as_secs_f64().max(1e-9);
+        let rate = p.step.saturating_sub(first_step) as f64 / elapsed;
         let cell_rate = rate * p.n_cells as f64;
         if let Some(bar) = &self.bar {
             bar.set_length(p.total);

@@ -238,7 +238,7 @@ impl StageDisplay {
                 *last = (Instant::now(), p.stage.to_string());
             }
         }
-        true
+        !crate::interrupt::requested()
     }
 
     fn finish(&self) {

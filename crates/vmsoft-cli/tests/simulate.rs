@@ -225,6 +225,145 @@ fn killed_runs_resume_bit_identically() {
 }
 
 #[test]
+fn force_leaves_alone_a_file_that_another_run_is_writing() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(
+        dir.path(),
+        &SCENE.replace("steps = 3000", "steps = 2000000"),
+    );
+    let s = scene.to_str().unwrap();
+    let out = dir.path().join("busy.h5");
+    let x = out.to_str().unwrap();
+    let mut child = start(
+        vmsoft()
+            .args(["simulate", s, "-o", x, "--quiet"])
+            .stderr(Stdio::null()),
+    );
+    // Until the first checkpoint: the file then holds frames.
+    let ckpt = dir.path().join("busy.h5.ckpt");
+    for _ in 0..200 {
+        if ckpt.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(ckpt.exists(), "the background run wrote no checkpoint");
+    let o = run(&["simulate", s, "-o", x, "--quiet", "--force"]);
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !o.status.success(),
+        "a --force over a running run's file was accepted"
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("open in another program"), "{err}");
+    // HDF5 would have truncated it before finding the lock.
+    let frames = with_files(|| Trajectory::open(&out).map(|t| t.n_frames()));
+    assert!(frames.unwrap() > 0);
+}
+
+#[test]
+fn ctrl_c_checkpoints_and_stops_and_force_excludes_resume() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(
+        dir.path(),
+        &SCENE.replace("steps = 3000", "steps = 2000000"),
+    );
+    let s = scene.to_str().unwrap();
+    let out = dir.path().join("int.h5");
+    let x = out.to_str().unwrap();
+    let o = run(&["simulate", s, "-o", x, "--resume", "--force"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("cannot be used with"),
+        "{err}"
+    );
+    let child = start(
+        vmsoft()
+            .args(["simulate", s, "-o", x, "--quiet"])
+            .stderr(Stdio::piped()),
+    );
+    let ckpt = dir.path().join("int.h5.ckpt");
+    for _ in 0..200 {
+        if ckpt.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted at step"), "{err}");
+    // The checkpoint of the step it names, which a resume continues from.
+    let step: u64 = err
+        .split("interrupted at step ")
+        .nth(1)
+        .and_then(|rest| rest.split(';').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no step in {err}"));
+    let stored = with_files(|| vmsoft_io::read_checkpoint(&ckpt).unwrap().state.step);
+    assert_eq!(stored, step);
+}
+
+#[test]
+fn a_file_start_resumes_however_the_scene_path_is_spelt() {
+    let dir = tempfile::tempdir().unwrap();
+    let sub = dir.path().join("sub");
+    std::fs::create_dir(&sub).unwrap();
+    // A jittered 20 x 20 square lattice, next to the scene that names it.
+    let mut text = String::new();
+    for k in 0..400 {
+        let (i, j) = ((k % 20) as f64, (k / 20) as f64);
+        let jitter = 0.01 * ((k * 37 % 11) as f64 - 5.0);
+        text += &format!("{} {}\n", i + 0.5 + jitter, j + 0.5 - jitter);
+    }
+    std::fs::write(sub.join("start.txt"), text).unwrap();
+    let scene = SCENE
+        .replace("p0 = 3.75", "p0 = 3.75\ninit = \"start.txt\"\nbox = 20.0")
+        .replace("steps = 3000", "steps = 40000");
+    std::fs::write(sub.join("f.toml"), scene).unwrap();
+    let in_dir = |args: &[&str]| {
+        let mut c = vmsoft();
+        c.current_dir(dir.path()).args(args);
+        c
+    };
+    let mut child =
+        start(in_dir(&["simulate", "sub/f.toml", "-o", "r.h5", "--quiet"]).stderr(Stdio::null()));
+    let ckpt = dir.path().join("r.h5.ckpt");
+    for _ in 0..200 {
+        if ckpt.exists() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(ckpt.exists(), "the run wrote no checkpoint");
+    // Spelt another way: the same scene, resumed to the end. From another
+    // directory: the same scene again (a finished run, so nothing to do).
+    let o = output(&mut in_dir(&[
+        "simulate",
+        "./sub/../sub/f.toml",
+        "-o",
+        "r.h5",
+        "--quiet",
+        "--resume",
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = output(
+        vmsoft()
+            .current_dir(&sub)
+            .args(["simulate", "f.toml", "-o", "../r.h5", "--quiet", "--resume"]),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
 fn bad_scenes_and_resumes_fail_with_the_reason() {
     let dir = tempfile::tempdir().unwrap();
     let scene = setup(dir.path(), SCENE);
@@ -327,7 +466,12 @@ fn examples_parse_and_lattice_starts_run() {
             "--set",
             "run.steps=300",
             "--set",
-            "run.equilibrate=10",
+            // A minimisation refuses an equilibration.
+            if kind == "minimize" {
+                "run.equilibrate=0"
+            } else {
+                "run.equilibrate=10"
+            },
             "--set",
             "system.init=hexagonal",
         ]);

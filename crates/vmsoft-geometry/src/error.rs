@@ -60,6 +60,28 @@ pub enum GeometryError {
         /// The most allowed ([`crate::PeriodicBox::MAX_SNAP_CHANGE`]).
         max_change: f64,
     },
+    /// The box's short side is far below the spacing of the points: each
+    /// cell would wrap around the box, and the image band that certifies
+    /// the triangulation would need vastly more images (a 0.01 x 6400 box
+    /// of 64 points once ran for minutes and took half a gigabyte).
+    #[error(
+        "periodic box {lx:?} x {ly:?} is too narrow for {n} points: its short side is below \
+         {min_fraction} of the mean point spacing sqrt(area / N) = {spacing:.4e}, so every \
+         cell would wrap around the box; use sides closer to each other, or more points"
+    )]
+    BoxTooNarrow {
+        /// Side along x.
+        lx: f64,
+        /// Side along y.
+        ly: f64,
+        /// Number of points.
+        n: usize,
+        /// Mean point spacing `sqrt(lx ly / n)`.
+        spacing: f64,
+        /// The least short side allowed, in spacings
+        /// ([`crate::PeriodicTriangulation::MIN_SIDE_IN_SPACINGS`]).
+        min_fraction: f64,
+    },
     /// A point coordinate is NaN or infinite.
     #[error("point {index} has a non-finite coordinate ({x}, {y})")]
     NonFinite {

@@ -404,11 +404,37 @@ impl PeriodicTriangulation {
     /// keeps every index below the sentinel `u32::MAX`.
     pub const MAX_POINTS: usize = 1 << 28;
 
+    /// The shortest box side allowed, in mean point spacings
+    /// `sqrt(lx ly / n)`. Below it the build's cost grows steeply: 1024
+    /// random points took 0.01 s with a side of one spacing, 0.12 s at a
+    /// quarter and 6 s at a tenth (Zen 5 VM, session 17). A tissue box is
+    /// many cells across; a quarter of a cell is already none.
+    pub const MIN_SIDE_IN_SPACINGS: f64 = 0.25;
+
+    /// Whether `n` points may be triangulated in `periodic_box`: an error
+    /// if its short side is below [`Self::MIN_SIDE_IN_SPACINGS`].
+    pub fn check_box(periodic_box: &PeriodicBox, n: usize) -> Result<(), GeometryError> {
+        let spacing = spacing_of(periodic_box, n.max(1));
+        let (lx, ly) = (periodic_box.lx(), periodic_box.ly());
+        if lx.min(ly) < Self::MIN_SIDE_IN_SPACINGS * spacing {
+            return Err(GeometryError::BoxTooNarrow {
+                lx,
+                ly,
+                n,
+                spacing,
+                min_fraction: Self::MIN_SIDE_IN_SPACINGS,
+            });
+        }
+        Ok(())
+    }
+
     /// Triangulate `points` (any real coordinates: they are wrapped into the box
     /// and rounded to its exact grid).
     ///
-    /// Errors: no points, more than [`Self::MAX_POINTS`], a NaN or infinite
-    /// coordinate, two points that coincide on the torus.
+    /// Errors: no points, more than [`Self::MAX_POINTS`], a box side below
+    /// [`Self::MIN_SIDE_IN_SPACINGS`], a NaN or infinite coordinate or one
+    /// too far from the box ([`PeriodicBox::check_point`]), two points that
+    /// coincide on the torus.
     pub fn new(points: &[[f64; 2]], periodic_box: PeriodicBox) -> Result<Self, GeometryError> {
         if points.is_empty() {
             return Err(GeometryError::Empty);
@@ -419,6 +445,7 @@ impl PeriodicTriangulation {
                 max: Self::MAX_POINTS,
             });
         }
+        Self::check_box(&periodic_box, points.len())?;
         let mut positions = Vec::with_capacity(points.len());
         for (index, &p) in points.iter().enumerate() {
             periodic_box.check_point(index, p)?;

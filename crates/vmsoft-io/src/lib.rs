@@ -12,7 +12,9 @@ mod trajectory;
 
 pub use checkpoint::{read_checkpoint, write_checkpoint, Checkpoint};
 pub use isoconf::{read_isoconf, write_isoconf, Isoconf, ISOCONF_FORMAT};
-pub use trajectory::{Frame, Header, Record, T1Table, Trajectory, TrajectoryWriter};
+pub use trajectory::{
+    refuse_if_open_elsewhere, Frame, Header, Record, T1Table, Trajectory, TrajectoryWriter,
+};
 
 use thiserror::Error;
 

@@ -97,10 +97,37 @@ pub(crate) fn write_text_attr(
         .map_err(h5err(path, &format!("attribute {name}")))
 }
 
+/// Refuse to replace a file that another process holds open through HDF5
+/// (another run still writing it, or a reader): HDF5 truncates the file
+/// before it finds the other process's lock, which would leave that run
+/// writing into a file nobody can read. HDF5 takes an `flock` on the files
+/// it opens (unless `HDF5_USE_FILE_LOCKING=FALSE`), which this lock
+/// attempt meets.
+pub fn refuse_if_open_elsewhere(path: &Path) -> Result<(), IoError> {
+    let Ok(existing) = std::fs::File::open(path) else {
+        // Absent (or unreadable, which creating it will report).
+        return Ok(());
+    };
+    match existing.try_lock() {
+        Ok(()) => Ok(()),
+        Err(std::fs::TryLockError::WouldBlock) => Err(IoError::File {
+            path: path.display().to_string(),
+            source: std::io::Error::new(
+                std::io::ErrorKind::ResourceBusy,
+                "the file is open in another program (a run still writing it, or a \
+                 reader): it was left as it is",
+            ),
+        }),
+        // A file system without locks: nothing to learn from it.
+        Err(std::fs::TryLockError::Error(_)) => Ok(()),
+    }
+}
+
 impl TrajectoryWriter {
     /// Create a new trajectory (the caller has checked it may overwrite `path`).
     pub fn create(path: &Path, header: &Header, record: Record) -> Result<Self, IoError> {
         let e = |what: &str| h5err(path, what);
+        refuse_if_open_elsewhere(path)?;
         let file = File::create(path).map_err(|x| {
             let hint = if x.to_string().contains("lock") {
                 " (is the file open in another program?)"

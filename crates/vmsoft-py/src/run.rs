@@ -586,6 +586,13 @@ pub fn simulate(
                     "{path}: {message} (close the vmsoft.Trajectory or h5py.File reading it first)"
                 ))
             }
+            vmsoft_run::RunError::Io(vmsoft_io::IoError::File { path, source })
+                if source.kind() == std::io::ErrorKind::ResourceBusy =>
+            {
+                pyo3::exceptions::PyOSError::new_err(format!(
+                    "{path}: {source} (close the vmsoft.Trajectory or h5py.File reading it first)"
+                ))
+            }
             vmsoft_run::RunError::Interrupted(step) => pyo3::exceptions::PyKeyboardInterrupt::new_err(
                 format!("interrupted at step {step}; a checkpoint was written: call simulate(..., resume=True) to continue"),
             ),

@@ -143,7 +143,9 @@ pub fn initial_state(scene: &Scene) -> Result<InitialState, RunError> {
             }
             let b = match (s.box_size, file_box) {
                 (Some(b), _) => box_of(b)?,
-                (None, Some(b)) => box_of(b)?,
+                // The file's box: an error in it is the file's.
+                (None, Some(b)) => PeriodicBox::new(b[0], b[1])
+                    .map_err(|e| init_err(path, format!("its box attribute: {e}")))?,
                 (None, None) => box_of([square_side; 2])?,
             };
             (b, pts, false)

@@ -143,7 +143,12 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         let c = read_checkpoint(&ckpt_path).map_err(|e| RunError::Resume(e.to_string()))?;
         // As the run ran: a checkpoint of an earlier version may spell out a
         // motion value its kind ignored (see `Scene::parse_stored`).
-        let checkpointed = Scene::parse_stored(&c.scene).map(|s| s.to_toml());
+        // An earlier version stored a file start's path as spelt, relative
+        // to the directory the run began in.
+        let checkpointed = Scene::parse_stored(&c.scene).map(|mut s| {
+            s.system.init = s.system.init.resolved();
+            s.to_toml()
+        });
         if c.scene != scene_text && checkpointed.ok().as_deref() != Some(scene_text.as_str()) {
             return Err(RunError::Resume(format!(
                 "{} belongs to another scene (resume with the same scene and --set values)",
@@ -174,6 +179,9 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         if output.exists() && !options.force {
             return Err(RunError::OutputExists(output.display().to_string()));
         }
+        // Before anything is removed: the checkpoint of a run still writing
+        // the output is that run's too.
+        vmsoft_io::refuse_if_open_elsewhere(&output)?;
         let mut sim = Simulation::new(&init.positions, init.periodic_box, &init.model, dynamics)?;
         if init.needs_relaxing && scene.dynamics.kind != Kind::Minimize {
             if let Some(cb) = options.progress.as_deref_mut() {
@@ -190,13 +198,24 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
             let spacing = (init.periodic_box.area() / n as f64).sqrt();
             let drift = sim.relax(0.1 * spacing, 20_000)?;
             if drift > 0.5 * spacing {
+                // A lattice start sets its own box: suggest it only when the
+                // scene does not set one, and name the box when it does.
+                let remedy = match scene.system.box_size {
+                    None => "use a smaller dynamics.dt or a lattice start".to_string(),
+                    Some(_) => format!(
+                        "use a smaller dynamics.dt, or a system.box nearer the cells' total \
+                         target area (it gives each cell {:.3e}, against a mean a0 of {:.3e})",
+                        init.periodic_box.area() / n as f64,
+                        init.model.a0.iter().sum::<f64>() / n as f64
+                    ),
+                };
                 return Err(RunError::Dynamics(vmsoft_dynamics::DynamicsError::BlowUp(
                     format!(
-                    "the random start could not be relaxed: after 20000 steepest-descent moves \
-                     the largest drift per step is {drift:.3e}, above half the cell spacing \
-                     {:.3e}; use a smaller dynamics.dt or a lattice start",
-                    0.5 * spacing
-                ),
+                        "the random start could not be relaxed: after 20000 steepest-descent \
+                         moves the largest drift per step is {drift:.3e}, above half the cell \
+                         spacing {:.3e}; {remedy}",
+                        0.5 * spacing
+                    ),
                 )));
             }
             sim.restart_clock();

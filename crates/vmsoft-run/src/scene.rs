@@ -34,8 +34,28 @@ pub enum Init {
     /// A square lattice (needs a square number of cells).
     Square,
     /// Positions from a file: `.npy` (float64, shape (N, 2)), text with two
-    /// columns, or a frame of an earlier vmsoft trajectory (`.h5`).
+    /// columns, or a frame of an earlier vmsoft trajectory (`.h5`). A scene
+    /// given by a user holds the path made absolute (and canonical where
+    /// the file exists), so that its resolved text names the same file from
+    /// any directory, and a resume matches however the path was spelt.
     File(PathBuf),
+}
+
+impl Init {
+    /// This start with a file's path made absolute and canonical
+    /// ([`Init::File`]); keywords as they are. A path that cannot be
+    /// resolved (a missing file) is made absolute against the working
+    /// directory; reading it will name it.
+    pub fn resolved(&self) -> Self {
+        match self {
+            Init::File(path) => Init::File(
+                std::fs::canonicalize(path)
+                    .or_else(|_| std::path::absolute(path))
+                    .unwrap_or_else(|_| path.clone()),
+            ),
+            other => other.clone(),
+        }
+    }
 }
 
 /// The optional second cell type of a bidisperse tissue.
@@ -514,7 +534,9 @@ impl Scene {
             Some(_) => return Err(bad("system.box", "expected [lx, ly] or a number")),
         };
         if let Some([lx, ly]) = box_size {
-            vmsoft_geometry::PeriodicBox::new(lx, ly).map_err(|e| bad("system.box", e))?;
+            let b = vmsoft_geometry::PeriodicBox::new(lx, ly).map_err(|e| bad("system.box", e))?;
+            vmsoft_geometry::PeriodicTriangulation::check_box(&b, n)
+                .map_err(|e| bad("system.box", e))?;
         }
         let init_text = sys.string("init", "random")?;
         let init = match init_text.as_str() {
@@ -522,9 +544,25 @@ impl Scene {
             "hexagonal" => Init::Hexagonal,
             "square" => Init::Square,
             "" => return Err(bad("system.init", "must not be empty")),
-            path => Init::File(PathBuf::from(path)),
+            path => match source {
+                Source::User => Init::File(PathBuf::from(path)).resolved(),
+                // As the run ran: no file-system lookup.
+                Source::Stored => Init::File(PathBuf::from(path)),
+            },
         };
-        let init_frame = sys.int("init_frame", -1)?;
+        let mut init_frame = sys.int("init_frame", -1)?;
+        if init_frame != -1 && !matches!(init, Init::File(_)) {
+            if source == Source::User {
+                return Err(bad(
+                    "system.init_frame",
+                    format!(
+                        "{init_frame} has no effect with init = \"{init_text}\" (it picks the \
+                         frame of an .h5 start); drop it or give system.init a trajectory"
+                    ),
+                ));
+            }
+            init_frame = -1;
+        }
         let jitter = non_negative("system.jitter", sys.float("jitter", 0.0)?)?;
         let species = match sys.get("species") {
             None => None,
@@ -604,7 +642,22 @@ impl Scene {
 
         let mut run = Section::new(root, "run")?;
         let steps = run.uint("steps", 10_000)?;
-        let equilibrate = run.uint("equilibrate", 0)?;
+        let mut equilibrate = run.uint("equilibrate", 0)?;
+        // A minimisation's frames are its start and its minimum: no
+        // equilibration before them, no schedule between them.
+        let minimize = kind == Kind::Minimize;
+        if minimize && equilibrate != 0 {
+            if source == Source::User {
+                return Err(bad(
+                    "run.equilibrate",
+                    format!(
+                        "{equilibrate} has no effect in a minimisation (its frames are the \
+                         start and the minimum); drop it or change dynamics.kind"
+                    ),
+                ));
+            }
+            equilibrate = 0;
+        }
         if steps
             .checked_add(equilibrate)
             .is_none_or(|total| total > i64::MAX as u64)
@@ -618,6 +671,18 @@ impl Scene {
         run.finish()?;
 
         let mut out = Section::new(root, "output")?;
+        if minimize && source == Source::User {
+            if let Some(key) = ["every", "per_decade"]
+                .into_iter()
+                .find(|key| out.get(key).is_some())
+            {
+                return Err(bad(
+                    &format!("output.{key}"),
+                    "has no effect in a minimisation (its frames are the start and the \
+                     minimum); drop it or change dynamics.kind",
+                ));
+            }
+        }
         let every = out.uint("every", 0)?;
         let per_decade = out.uint("per_decade", 0)?;
         let schedule = match (every, per_decade) {
@@ -790,10 +855,15 @@ impl Scene {
         );
         run.insert("seed".into(), Value::Integer(self.run.seed as i64));
         let mut output = Table::new();
-        match self.output.schedule {
-            Schedule::Every(k) => output.insert("every".into(), Value::Integer(k as i64)),
-            Schedule::PerDecade(k) => output.insert("per_decade".into(), Value::Integer(k as i64)),
-        };
+        // A minimisation has no schedule (and refuses one).
+        if d.kind != Kind::Minimize {
+            match self.output.schedule {
+                Schedule::Every(k) => output.insert("every".into(), Value::Integer(k as i64)),
+                Schedule::PerDecade(k) => {
+                    output.insert("per_decade".into(), Value::Integer(k as i64))
+                }
+            };
+        }
         let r = self.output.record;
         let names: Vec<Value> = [
             (r.positions, "positions"),
@@ -879,6 +949,9 @@ mod tests {
             ("system.n=1000000000000".into(), "system.n"),
             ("system.box=[1e-80, 1e-80]".into(), "system.box"),
             ("system.box=1e200".into(), "system.box"),
+            // 64 cells in a strip a hundredth of a cell wide: the build
+            // once ran for minutes.
+            ("system.box=[0.01, 6400]".into(), "system.box: periodic box"),
             ("output.per_decade=1000000000".into(), "output.per_decade"),
         ] {
             let message = refusal(scene, &[&set]);
@@ -892,7 +965,11 @@ mod tests {
         let frames = refusal(scene, &["run.steps=1000000000000", "output.every=1"]);
         assert!(frames.contains("output.every"), "{frames}");
         // At the limits they are accepted, and so are their frame lists.
-        for set in ["system.box=[1e-50, 1e-50]", "system.box=[1e50, 1e50]"] {
+        for set in [
+            "system.box=[1e-50, 1e-50]",
+            "system.box=[1e50, 1e50]",
+            "system.box=[2, 128]",
+        ] {
             assert!(Scene::parse(scene, &[set.into()]).is_ok(), "{set}");
         }
         let decades = Scene::parse(scene, &[format!("output.per_decade={MAX_PER_DECADE}")]);
@@ -924,6 +1001,23 @@ mod tests {
                 "dynamics.integrator",
             ),
             (&["dynamics.tolerance=1e-6"], "dynamics.tolerance"),
+            (
+                &["dynamics.kind=minimize", "run.equilibrate=500"],
+                "run.equilibrate",
+            ),
+            (
+                &["dynamics.kind=minimize", "output.every=10"],
+                "output.every",
+            ),
+            (
+                &["dynamics.kind=minimize", "output.per_decade=5"],
+                "output.per_decade",
+            ),
+            (&["system.init_frame=99"], "system.init_frame"),
+            (
+                &["system.init=hexagonal", "system.init_frame=0"],
+                "system.init_frame",
+            ),
         ] {
             let message = refusal(scene, set);
             assert!(
@@ -957,6 +1051,13 @@ mod tests {
         ] {
             let plain = format!("{scene}[dynamics]\nkind = \"{kind}\"\n");
             let old = format!("{plain}{ignored}");
+            // Also the keys of other tables its kind ignored.
+            let old = if kind == "minimize" {
+                old.replace("steps = 100\n", "steps = 100\nequilibrate = 7\n")
+                    + "[output]\nevery = 10\n"
+            } else {
+                old.replace("n = 64\n", "n = 64\ninit_frame = 3\n")
+            };
             assert!(Scene::parse(&old, &[]).is_err(), "{kind}: refused as input");
             let stored = Scene::parse_stored(&old).unwrap();
             let as_ran = Scene::parse(&plain, &[]).unwrap();
