@@ -582,6 +582,13 @@ _HOP_DEFAULTS: dict[str, Any] = {
 }
 
 
+def _label_options(arguments: dict[str, Any]) -> dict[str, Any]:
+    """The label-rule keyword arguments of :func:`train` or
+    :func:`build_training_set`, picked from its ``locals()`` (both take the
+    same ones, under the names of ``_T1_DEFAULTS`` and ``_HOP_DEFAULTS``)."""
+    return {key: arguments[key] for key in (*_T1_DEFAULTS, *_HOP_DEFAULTS)}
+
+
 def _label_rule(labels: str, **options: Any) -> str:
     """The JSON of a ``LabelRule`` (validated by the Rust side).
 
@@ -780,19 +787,7 @@ def train(
     >>> model.cross_validation["accuracy"]  # doctest: +SKIP
     0.83
     """
-    rule = _label_rule(
-        labels,
-        positive_window=positive_window,
-        quiet_window=quiet_window,
-        min_lifetime=min_lifetime,
-        hop_window=hop_window,
-        active_quantile=active_quantile,
-        active_threshold=active_threshold,
-        inactive_quantile=inactive_quantile,
-        inactive_threshold=inactive_threshold,
-        inactive_duration=inactive_duration,
-        scale_by_temperature=scale_by_temperature,
-    )
+    rule = _label_rule(labels, **_label_options(locals()))
     if isinstance(C, str):
         if C != "auto":
             raise ValueError(f"C must be 'auto' or a number > 0, got {C!r}")
@@ -855,19 +850,7 @@ inactive_threshold, inactive_duration, scale_by_temperature
     FileNotFoundError, ValueError
         As for :func:`train`.
     """
-    rule = _label_rule(
-        labels,
-        positive_window=positive_window,
-        quiet_window=quiet_window,
-        min_lifetime=min_lifetime,
-        hop_window=hop_window,
-        active_quantile=active_quantile,
-        active_threshold=active_threshold,
-        inactive_quantile=inactive_quantile,
-        inactive_threshold=inactive_threshold,
-        inactive_duration=inactive_duration,
-        scale_by_temperature=scale_by_temperature,
-    )
+    rule = _label_rule(labels, **_label_options(locals()))
     paths = _paths("runs", runs)
     d = _vmsoft._build_training_set(
         paths, rule, _count("per_class", per_class, 1), _count("seed", seed, 0)
