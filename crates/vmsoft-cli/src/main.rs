@@ -109,6 +109,10 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     let mut display = ProgressDisplay::new(args.quiet);
     let mut callback = |p: &Progress| {
         display.update(p);
+        if p.phase == "minimize" {
+            // Reported once, before FIRE runs to its end.
+            interrupt::restore_default();
+        }
         !interrupt::requested()
     };
     let summary = run_scene(
