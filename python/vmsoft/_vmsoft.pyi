@@ -166,6 +166,11 @@ class MinimizeResult(TypedDict):
     energy: float
     converged: bool
 
+class MinimizationRecord(TypedDict):
+    converged: bool
+    max_force: float
+    iterations: int
+
 class Topology(TypedDict):
     flips: int
     substeps: int
@@ -204,6 +209,8 @@ class Trajectory:
     def effective_temperature(self) -> float: ...
     @property
     def vmsoft_version(self) -> str: ...
+    @property
+    def minimization(self) -> MinimizationRecord | None: ...
     @property
     def steps(self) -> npt.NDArray[np.int64]: ...
     @property

@@ -423,6 +423,11 @@ def test_minimize_example_run(tmp_path: Path) -> None:
     assert summary.steps_taken == report["iterations"] > 0
     t = vmsoft.Trajectory(out)
     assert len(t) == 2 and t.record == {"positions", "images", "energy", "shape_index"}
+    assert t.minimization == {
+        "converged": True,
+        "max_force": report["max_force"],
+        "iterations": report["iterations"],
+    }
     assert t.energy[1] < t.energy[0]
     assert t.energy[1] == pytest.approx(report["energy"], rel=1e-12)
     # Shape indices of the minimum agree with a fresh tessellation of its positions.
@@ -432,6 +437,22 @@ def test_minimize_example_run(tmp_path: Path) -> None:
     assert t.shape_index(0).shape == (64,)
     with pytest.raises(ValueError, match="does not record t1"):
         _ = t.t1
+
+
+def test_a_minimisation_out_of_budget_warns_and_the_file_says_so(tmp_path: Path) -> None:
+    out = tmp_path / "short.h5"
+    scene = vmsoft.example_scene("minimize")
+    with pytest.warns(RuntimeWarning, match="did not converge: after 5 iterations"):
+        summary = vmsoft.simulate(scene, out, system={"n": 64}, run={"steps": 5})
+    assert summary.minimize is not None and not summary.minimize["converged"]
+    with vmsoft.Trajectory(out) as t:
+        assert t.minimization is not None
+        assert t.minimization["converged"] is False and t.minimization["iterations"] == 5
+    # Other runs record none.
+    thermal = tmp_path / "thermal.h5"
+    vmsoft.simulate({"system": {"n": 64}, "run": {"steps": 10}}, thermal)
+    with vmsoft.Trajectory(thermal) as t:
+        assert t.minimization is None
 
 
 def test_init_path_in_scene_file_is_relative_to_the_file(

@@ -92,10 +92,13 @@ def test_close(small_run: Path, tmp_path: Path) -> None:
     shutil.copy(small_run, copy)
     t = vmsoft.Trajectory(copy)
     assert not t.closed
+    metadata = (t.n, t.box, t.dt, t.scene, t.record, t.effective_temperature, t.vmsoft_version)
     t.close()
     assert t.closed
-    # Metadata stay available; data access raises.
+    # Metadata stay available, every attribute of them; data access raises.
     assert t.n == 64 and len(t) == 11 and "n=64" in repr(t)
+    after = (t.n, t.box, t.dt, t.scene, t.record, t.effective_temperature, t.vmsoft_version)
+    assert after == metadata
     with pytest.raises(ValueError, match="closed"):
         t.positions(0)
     with pytest.raises(ValueError, match="closed"):

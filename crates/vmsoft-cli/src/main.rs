@@ -126,6 +126,7 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     );
     display.finish();
     let summary = summary?;
+    let unconverged = summary.minimize.filter(|m| !m.converged);
     if !args.quiet {
         if let Some(m) = summary.minimize {
             eprintln!(
@@ -153,6 +154,18 @@ fn simulate(args: SimulateArgs) -> Result<()> {
             summary.topology.flips,
             summary.topology.substeps,
             summary.topology.rebuilds
+        );
+    }
+    if let Some(m) = unconverged {
+        // A failed job for a script, though the file holds the state reached.
+        bail!(
+            "{}: the minimisation did not converge: after {} iterations the largest force is \
+             {:.3e}, above dynamics.tolerance {:e} (the file records minimize_converged = 0); \
+             raise run.steps (FIRE can also stall where edges vanish, most above p0 = 4)",
+            output.display(),
+            m.iterations,
+            m.max_force,
+            scene.dynamics.tolerance
         );
     }
     Ok(())

@@ -226,40 +226,45 @@ fn killed_runs_resume_bit_identically() {
 
 #[test]
 fn force_leaves_alone_a_file_that_another_run_is_writing() {
-    let dir = tempfile::tempdir().unwrap();
-    let scene = setup(
-        dir.path(),
-        &SCENE.replace("steps = 3000", "steps = 2000000"),
-    );
-    let s = scene.to_str().unwrap();
-    let out = dir.path().join("busy.h5");
-    let x = out.to_str().unwrap();
-    let mut child = start(
-        vmsoft()
-            .args(["simulate", s, "-o", x, "--quiet"])
-            .stderr(Stdio::null()),
-    );
-    // Until the first checkpoint: the file then holds frames.
-    let ckpt = dir.path().join("busy.h5.ckpt");
-    for _ in 0..200 {
-        if ckpt.exists() {
-            break;
+    // Also when the writer runs without HDF5's own file lock, as clusters
+    // often set: it then holds a lock of its own.
+    for hdf5_locking in ["TRUE", "FALSE"] {
+        let dir = tempfile::tempdir().unwrap();
+        let scene = setup(
+            dir.path(),
+            &SCENE.replace("steps = 3000", "steps = 2000000"),
+        );
+        let s = scene.to_str().unwrap();
+        let out = dir.path().join("busy.h5");
+        let x = out.to_str().unwrap();
+        let mut child = start(
+            vmsoft()
+                .env("HDF5_USE_FILE_LOCKING", hdf5_locking)
+                .args(["simulate", s, "-o", x, "--quiet"])
+                .stderr(Stdio::null()),
+        );
+        // Until the first checkpoint: the file then holds frames.
+        let ckpt = dir.path().join("busy.h5.ckpt");
+        for _ in 0..200 {
+            if ckpt.exists() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(50));
         }
-        std::thread::sleep(Duration::from_millis(50));
+        assert!(ckpt.exists(), "the background run wrote no checkpoint");
+        let o = run(&["simulate", s, "-o", x, "--quiet", "--force"]);
+        child.kill().unwrap();
+        child.wait().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success(),
+            "locking {hdf5_locking}: a --force over a running run's file was accepted"
+        );
+        assert_eq!(err.matches("open in another program").count(), 1, "{err}");
+        // HDF5 would have truncated it before finding the lock.
+        let frames = with_files(|| Trajectory::open(&out).map(|t| t.n_frames()));
+        assert!(frames.unwrap() > 0, "locking {hdf5_locking}");
     }
-    assert!(ckpt.exists(), "the background run wrote no checkpoint");
-    let o = run(&["simulate", s, "-o", x, "--quiet", "--force"]);
-    child.kill().unwrap();
-    child.wait().unwrap();
-    assert!(
-        !o.status.success(),
-        "a --force over a running run's file was accepted"
-    );
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("open in another program"), "{err}");
-    // HDF5 would have truncated it before finding the lock.
-    let frames = with_files(|| Trajectory::open(&out).map(|t| t.n_frames()));
-    assert!(frames.unwrap() > 0);
 }
 
 #[test]
@@ -486,8 +491,45 @@ fn examples_parse_and_lattice_starts_run() {
             if kind == "active" {
                 assert_eq!(t.polarization(-1).unwrap().len(), 64);
             }
+            // The lattice is a minimum already: converged, and recorded so.
+            let m = t.minimization.map(|m| m.converged);
+            assert_eq!(m, (kind == "minimize").then_some(true), "{kind}");
         });
     }
+}
+
+#[test]
+fn a_minimisation_out_of_budget_exits_nonzero_and_the_file_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = run(&["simulate", "--example", "minimize"]);
+    let scene = setup(dir.path(), &String::from_utf8(o.stdout).unwrap());
+    let out = dir.path().join("m.h5");
+    let o = run(&[
+        "simulate",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "system.n=64",
+        "--set",
+        "run.steps=5",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("did not converge: after 5 iterations"),
+        "{err}"
+    );
+    with_files(|| {
+        let t = Trajectory::open(&out).unwrap();
+        assert_eq!(t.n_frames(), 2, "the start and the state reached");
+        let m = t.minimization.unwrap();
+        assert!(
+            !m.converged && m.iterations == 5 && m.max_force > 1e-10,
+            "{m:?}"
+        );
+    });
 }
 
 #[test]

@@ -643,8 +643,9 @@ impl Simulation {
             let f = self.forces[i];
             return Err(DynamicsError::BlowUp(format!(
                 "step {}: the drift mu*F*dt of cell {} is ({:.3e}, {:.3e}), more than the cell \
-                 spacing {:.3}; the time step is too large or the forces diverged (a random \
-                 start needs relaxing first, e.g. by minimisation)",
+                 spacing {:.3}; the time step is too large or the forces diverged (a start \
+                 far from balance, such as raw random points, needs relaxing first, e.g. by \
+                 minimisation)",
                 self.step,
                 self.order[i],
                 scale * f[0],

@@ -100,9 +100,9 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
         put(&file, &tmp, "pending_t1_cells", &pending_cells)?;
         file.flush().map_err(e("flush"))?;
     }
-    std::fs::rename(&tmp, path).map_err(|source| IoError::File {
+    std::fs::rename(&tmp, path).map_err(|cause| IoError::File {
         path: path.display().to_string(),
-        source,
+        cause,
     })
 }
 

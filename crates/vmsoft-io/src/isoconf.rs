@@ -127,9 +127,9 @@ pub fn write_isoconf(path: &Path, iso: &Isoconf) -> Result<(), IoError> {
             .map_err(e("rearranged"))?;
         file.flush().map_err(e("flush"))?;
     }
-    std::fs::rename(&tmp, path).map_err(|source| IoError::File {
+    std::fs::rename(&tmp, path).map_err(|cause| IoError::File {
         path: path.display().to_string(),
-        source,
+        cause,
     })
 }
 

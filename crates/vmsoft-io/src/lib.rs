@@ -13,7 +13,8 @@ mod trajectory;
 pub use checkpoint::{read_checkpoint, write_checkpoint, Checkpoint};
 pub use isoconf::{read_isoconf, write_isoconf, Isoconf, ISOCONF_FORMAT};
 pub use trajectory::{
-    refuse_if_open_elsewhere, Frame, Header, Record, T1Table, Trajectory, TrajectoryWriter,
+    refuse_if_open_elsewhere, Frame, Header, MinimizationOutcome, Record, T1Table, Trajectory,
+    TrajectoryWriter,
 };
 
 use thiserror::Error;
@@ -37,13 +38,24 @@ pub enum IoError {
         /// What is missing or inconsistent.
         message: String,
     },
+    /// The file is open in another process (a run still writing it, or a
+    /// reader), so it is not replaced.
+    #[error(
+        "{path}: the file is open in another program (a run still writing it, or a reader): \
+         it was left as it is"
+    )]
+    Busy {
+        /// The file concerned.
+        path: String,
+    },
     /// A file-system operation failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     File {
         /// The file concerned.
         path: String,
-        /// The operating-system error.
-        source: std::io::Error,
+        /// The operating-system error. Not the error's `source()`: the
+        /// message already shows it, and a chain printer would show it twice.
+        cause: std::io::Error,
     },
 }
 

@@ -69,6 +69,8 @@ pub struct TrajectoryWriter {
     dt: f64,
     pending: Vec<T1Event>,
     t1_complete: Option<u64>,
+    // Held, never read: see `guard_of`.
+    _guard: Option<std::fs::File>,
 }
 
 const CHUNK_FRAMES: usize = 1;
@@ -97,6 +99,24 @@ pub(crate) fn write_text_attr(
         .map_err(h5err(path, &format!("attribute {name}")))
 }
 
+/// Write the scalar root attribute `name`, creating it if absent.
+fn set_scalar_attr<T: hdf5::H5Type>(
+    file: &File,
+    path: &Path,
+    name: &str,
+    value: T,
+) -> Result<(), IoError> {
+    let attr = match file.attr(name) {
+        Ok(attr) => attr,
+        Err(_) => file
+            .new_attr::<T>()
+            .create(name)
+            .map_err(h5err(path, &format!("create attribute {name}")))?,
+    };
+    attr.write_scalar(&value)
+        .map_err(h5err(path, &format!("write attribute {name}")))
+}
+
 /// Refuse to replace a file that another process holds open through HDF5
 /// (another run still writing it, or a reader): HDF5 truncates the file
 /// before it finds the other process's lock, which would leave that run
@@ -110,17 +130,23 @@ pub fn refuse_if_open_elsewhere(path: &Path) -> Result<(), IoError> {
     };
     match existing.try_lock() {
         Ok(()) => Ok(()),
-        Err(std::fs::TryLockError::WouldBlock) => Err(IoError::File {
+        Err(std::fs::TryLockError::WouldBlock) => Err(IoError::Busy {
             path: path.display().to_string(),
-            source: std::io::Error::new(
-                std::io::ErrorKind::ResourceBusy,
-                "the file is open in another program (a run still writing it, or a \
-                 reader): it was left as it is",
-            ),
         }),
         // A file system without locks: nothing to learn from it.
         Err(std::fs::TryLockError::Error(_)) => Ok(()),
     }
+}
+
+/// A shared lock on the trajectory a writer holds open, for as long as it
+/// does, where HDF5 takes none of its own (`HDF5_USE_FILE_LOCKING=FALSE`,
+/// as clusters often set): then [`refuse_if_open_elsewhere`] in another
+/// process still finds the file in use. Where HDF5 locks the file, its
+/// lock already does this, and this one is not taken (`None`).
+fn guard_of(path: &Path) -> Option<std::fs::File> {
+    let file = std::fs::File::open(path).ok()?;
+    file.try_lock_shared().ok()?;
+    Some(file)
 }
 
 impl TrajectoryWriter {
@@ -231,6 +257,7 @@ impl TrajectoryWriter {
             dt: header.dt,
             pending: Vec::new(),
             t1_complete: None,
+            _guard: guard_of(path),
         })
     }
 
@@ -271,6 +298,7 @@ impl TrajectoryWriter {
             dt,
             pending,
             t1_complete: None,
+            _guard: guard_of(path),
         };
         writer.truncate()?;
         if record.t1 {
@@ -518,6 +546,23 @@ impl TrajectoryWriter {
 
     /// Record that the log holds every flip of the steps before `steps`
     /// (written after the events themselves, so it never claims more).
+    /// Record a minimisation's outcome as root attributes (docs/format.md):
+    /// `minimize_converged` (1 or 0), `minimize_max_force` (the largest
+    /// force left) and `minimize_iterations`, so that a script reading the
+    /// file can tell a minimum from a budget that ran out.
+    pub fn record_minimization(
+        &mut self,
+        converged: bool,
+        max_force: f64,
+        iterations: u64,
+    ) -> Result<(), IoError> {
+        let path = &self.path;
+        set_scalar_attr(&self.file, path, "minimize_converged", u8::from(converged))?;
+        set_scalar_attr(&self.file, path, "minimize_max_force", max_force)?;
+        set_scalar_attr(&self.file, path, "minimize_iterations", iterations)?;
+        self.file.flush().map_err(h5err(path, "flush"))
+    }
+
     fn mark_t1_complete(&mut self, steps: u64) -> Result<(), IoError> {
         if self.t1_complete == Some(steps) {
             return Ok(());
@@ -609,8 +654,22 @@ pub struct Trajectory {
     /// from the start of the run); `None` in files written before vmsoft
     /// recorded it. A killed or still-running run has frames beyond it.
     pub t1_complete_steps: Option<u64>,
+    /// How a minimisation ended ([`TrajectoryWriter::record_minimization`]);
+    /// `None` for other runs, unfinished ones and files of earlier builds.
+    pub minimization: Option<MinimizationOutcome>,
     frames: usize,
     events: usize,
+}
+
+/// How a minimisation ended, as its trajectory records it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MinimizationOutcome {
+    /// Whether the largest force fell below `dynamics.tolerance`.
+    pub converged: bool,
+    /// The largest force left.
+    pub max_force: f64,
+    /// FIRE iterations made.
+    pub iterations: u64,
 }
 
 impl Trajectory {
@@ -619,10 +678,15 @@ impl Trajectory {
         if !path.exists() {
             return Err(format_err(path, "no such file"));
         }
-        let file = File::open(path).map_err(h5err(
-            path,
-            "cannot open as HDF5 (truncated or not an HDF5 file?)",
-        ))?;
+        let file = File::open(path).map_err(|e| {
+            let why = if e.to_string().contains("lock") {
+                "cannot open: another program holds the file locked (a run still writing \
+                 it?); wait for it to finish, or read it with HDF5_USE_FILE_LOCKING=FALSE"
+            } else {
+                "cannot open as HDF5 (truncated or not an HDF5 file?)"
+            };
+            h5err(path, why)(e)
+        })?;
         crate::close_on_exec(&file);
         let attr = |name: &str| {
             file.attr(name).map_err(|_| {
@@ -719,6 +783,21 @@ impl Trajectory {
             .map(|a| a.read_scalar::<u64>())
             .transpose()
             .map_err(h5err(path, "attribute t1_complete_steps"))?;
+        let minimization = match (
+            file.attr("minimize_converged"),
+            file.attr("minimize_max_force"),
+            file.attr("minimize_iterations"),
+        ) {
+            (Ok(c), Ok(f), Ok(i)) => {
+                let e = h5err(path, "minimisation attributes");
+                Some(MinimizationOutcome {
+                    converged: c.read_scalar::<u8>().map_err(&e)? != 0,
+                    max_force: f.read_scalar::<f64>().map_err(&e)?,
+                    iterations: i.read_scalar::<u64>().map_err(&e)?,
+                })
+            }
+            _ => None,
+        };
         Ok(Self {
             path: path.to_path_buf(),
             file,
@@ -730,6 +809,7 @@ impl Trajectory {
             vmsoft_version,
             record,
             t1_complete_steps,
+            minimization,
             frames,
             events,
         })

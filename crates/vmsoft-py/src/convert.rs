@@ -47,9 +47,9 @@ pub fn os_error(source: &std::io::Error, message: String) -> PyErr {
 /// The message names the file.
 pub fn io_error(e: IoError) -> PyErr {
     match &e {
-        IoError::Hdf5 { .. } => PyOSError::new_err(e.to_string()),
+        IoError::Hdf5 { .. } | IoError::Busy { .. } => PyOSError::new_err(e.to_string()),
         IoError::Format { .. } => PyValueError::new_err(e.to_string()),
-        IoError::File { source, .. } => os_error(source, e.to_string()),
+        IoError::File { cause, .. } => os_error(cause, e.to_string()),
     }
 }
 

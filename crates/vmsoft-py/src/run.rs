@@ -586,11 +586,9 @@ pub fn simulate(
                     "{path}: {message} (close the vmsoft.Trajectory or h5py.File reading it first)"
                 ))
             }
-            vmsoft_run::RunError::Io(vmsoft_io::IoError::File { path, source })
-                if source.kind() == std::io::ErrorKind::ResourceBusy =>
-            {
+            vmsoft_run::RunError::Io(busy @ vmsoft_io::IoError::Busy { .. }) => {
                 pyo3::exceptions::PyOSError::new_err(format!(
-                    "{path}: {source} (close the vmsoft.Trajectory or h5py.File reading it first)"
+                    "{busy} (close the vmsoft.Trajectory or h5py.File reading it first)"
                 ))
             }
             vmsoft_run::RunError::Interrupted(step) => pyo3::exceptions::PyKeyboardInterrupt::new_err(
@@ -598,6 +596,23 @@ pub fn simulate(
             ),
             e => run_error(e),
         })?;
+    if let Some(m) = summary.minimize.filter(|m| !m.converged) {
+        // As `vmsoft simulate` exits nonzero; the file holds the state reached.
+        PyErr::warn(
+            py,
+            &py.get_type::<pyo3::exceptions::PyRuntimeWarning>(),
+            &std::ffi::CString::new(format!(
+                "{}: the minimisation did not converge: after {} iterations the largest \
+                 force is {:.3e}; raise run.steps (FIRE can also stall where edges vanish, \
+                 most above p0 = 4)",
+                out.display(),
+                m.iterations,
+                m.max_force
+            ))
+            .expect("no NUL in the message"),
+            1,
+        )?;
+    }
     Ok(PyRunSummary {
         output: out,
         summary,

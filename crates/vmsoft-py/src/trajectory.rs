@@ -49,6 +49,9 @@ pub struct PyTrajectory {
     box_size: [f64; 2],
     scene: String,
     dt: f64,
+    effective_temperature: f64,
+    vmsoft_version: String,
+    minimization: Option<vmsoft_io::MinimizationOutcome>,
     record: Record,
     frames: usize,
     events: usize,
@@ -141,6 +144,9 @@ impl PyTrajectory {
             box_size: opened.box_size,
             scene: opened.scene.clone(),
             dt: opened.dt,
+            effective_temperature: opened.effective_temperature,
+            vmsoft_version: opened.vmsoft_version.clone(),
+            minimization: opened.minimization,
             record: opened.record,
             frames: opened.n_frames(),
             events: opened.t1_len(),
@@ -205,14 +211,29 @@ impl PyTrajectory {
 
     /// ``T`` (thermal), ``T_eff = v0**2 / (2 mu Dr)`` (active) or 0 (minimisation).
     #[getter]
-    fn effective_temperature(&self, py: Python<'_>) -> PyResult<f64> {
-        self.with(py, |t| Ok(t.effective_temperature))
+    fn effective_temperature(&self) -> f64 {
+        self.effective_temperature
     }
 
     /// Version of vmsoft that wrote the file.
     #[getter]
-    fn vmsoft_version(&self, py: Python<'_>) -> PyResult<String> {
-        self.with(py, |t| Ok(t.vmsoft_version.clone()))
+    fn vmsoft_version(&self) -> &str {
+        &self.vmsoft_version
+    }
+
+    /// How a minimisation ended: a dict with ``converged`` (bool),
+    /// ``max_force`` (the largest force left) and ``iterations``; ``None``
+    /// for other runs, an unfinished one, or a file of an earlier build.
+    #[getter]
+    fn minimization<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(m) = self.minimization else {
+            return Ok(None);
+        };
+        let d = PyDict::new(py);
+        d.set_item("converged", m.converged)?;
+        d.set_item("max_force", m.max_force)?;
+        d.set_item("iterations", m.iterations)?;
+        Ok(Some(d))
     }
 
     /// (F,) int64: step of every frame.

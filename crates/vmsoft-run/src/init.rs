@@ -170,13 +170,21 @@ pub fn initial_state(scene: &Scene) -> Result<InitialState, RunError> {
 type PositionsAndBox = (Vec<[f64; 2]>, Option<[f64; 2]>);
 
 /// Positions from `.npy`, `.h5` (a frame of a vmsoft trajectory) or a text file.
+/// Whether a start file is read as a vmsoft trajectory (by its extension,
+/// `.h5` or `.hdf5`), whose frames `system.init_frame` picks from.
+pub fn is_trajectory(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("h5") || e.eq_ignore_ascii_case("hdf5"))
+}
+
 fn read_positions(path: &Path, frame: i64) -> Result<PositionsAndBox, RunError> {
     let ext = path
         .extension()
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
-    if ext == "h5" || ext == "hdf5" {
+    if is_trajectory(path) {
         let t = vmsoft_io::Trajectory::open(path)?;
         let p = t.positions(frame as isize)?;
         return Ok((p, Some(t.box_size)));

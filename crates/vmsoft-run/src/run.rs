@@ -229,9 +229,9 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
             effective_temperature: dynamics.effective_temperature(),
         };
         if ckpt_path.exists() {
-            std::fs::remove_file(&ckpt_path).map_err(|source| vmsoft_io::IoError::File {
+            std::fs::remove_file(&ckpt_path).map_err(|cause| vmsoft_io::IoError::File {
                 path: ckpt_path.display().to_string(),
-                source,
+                cause,
             })?;
         }
         let writer = TrajectoryWriter::create(&output, &header, record)?;
@@ -322,6 +322,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         flush_events(&mut sim, &mut writer)?;
         writer.finish_t1(sim.step_count())?;
         write_frame(&sim, &mut writer)?;
+        writer.record_minimization(report.converged, report.max_force, report.iterations)?;
         checkpoint(&sim, &writer)?;
         return Ok(RunSummary {
             steps_taken: report.iterations,

@@ -551,13 +551,15 @@ impl Scene {
             },
         };
         let mut init_frame = sys.int("init_frame", -1)?;
-        if init_frame != -1 && !matches!(init, Init::File(_)) {
+        let from_trajectory = matches!(&init, Init::File(path) if crate::init::is_trajectory(path));
+        if init_frame != -1 && !from_trajectory {
             if source == Source::User {
                 return Err(bad(
                     "system.init_frame",
                     format!(
                         "{init_frame} has no effect with init = \"{init_text}\" (it picks the \
-                         frame of an .h5 start); drop it or give system.init a trajectory"
+                         frame of an .h5 trajectory start); drop it or give system.init a \
+                         trajectory"
                     ),
                 ));
             }
@@ -1018,6 +1020,14 @@ mod tests {
                 &["system.init=hexagonal", "system.init_frame=0"],
                 "system.init_frame",
             ),
+            (
+                &["system.init=start.npy", "system.init_frame=3"],
+                "system.init_frame",
+            ),
+            (
+                &["system.init=start.txt", "system.init_frame=-2"],
+                "system.init_frame",
+            ),
         ] {
             let message = refusal(scene, set);
             assert!(
@@ -1032,6 +1042,7 @@ mod tests {
             &["dynamics.integrator=lm", "dynamics.temperature=0.01"],
             &["dynamics.kind=active", "dynamics.temperature=0.01"],
             &["dynamics.kind=minimize"],
+            &["system.init=run.h5", "system.init_frame=3"],
         ] {
             let overrides: Vec<String> = set.iter().map(|s| s.to_string()).collect();
             let parsed = Scene::parse(scene, &overrides).unwrap();
