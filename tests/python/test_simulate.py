@@ -475,3 +475,34 @@ def test_init_path_in_scene_file_is_relative_to_the_file(
     assert frame[9].tolist() == [1.5, 1.25]
     with pytest.raises(Exception, match=r"start\.npy"):
         vmsoft.simulate(Path("scenes/scene.toml"), "b.h5", set=["system.init=start.npy"])
+
+
+def test_bidisperse_cell_targets_are_stored_and_give_the_stored_energy(tmp_path: Path) -> None:
+    import h5py
+
+    out = tmp_path / "bi.h5"
+    scene = {
+        "system": {"n": 64, "p0": 3.8, "species": {"fraction": 0.25, "a0": 1.4, "p0": 3.9}},
+        "run": {"steps": 50, "seed": 5},
+        "output": {"every": 50, "record": ["positions", "energy"]},
+    }
+    vmsoft.simulate(scene, out)
+    with vmsoft.Trajectory(out) as t:
+        area, perimeter = t.target_area, t.target_perimeter
+        box, positions, energy = vmsoft.Box(*t.box), t.positions(-1), t.energy[-1]
+    second = area == 1.4
+    assert second.sum() == 16 and np.all(area[~second] == 1.0)
+    np.testing.assert_allclose(perimeter / np.sqrt(area), np.where(second, 3.9, 3.8), rtol=1e-15)
+    # The stored energy, from the stored targets (default ka = kp = 1).
+    model = vmsoft.VoronoiModel(box, a0=area, p0=perimeter / np.sqrt(area))
+    assert model.energy(positions) == pytest.approx(energy, rel=1e-12)
+    # A file of an earlier build has no /cells: the same targets, drawn again
+    # from its scene and seed.
+    old = tmp_path / "old.h5"
+    with h5py.File(out) as src, h5py.File(old, "w") as dst:
+        for key, value in src.attrs.items():
+            dst.attrs[key] = value
+        src.copy("frames", dst)
+    with vmsoft.Trajectory(old) as t:
+        np.testing.assert_array_equal(t.target_area, area)
+        np.testing.assert_array_equal(t.target_perimeter, perimeter)

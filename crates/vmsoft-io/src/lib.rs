@@ -13,8 +13,8 @@ mod trajectory;
 pub use checkpoint::{read_checkpoint, write_checkpoint, Checkpoint};
 pub use isoconf::{read_isoconf, write_isoconf, Isoconf, ISOCONF_FORMAT};
 pub use trajectory::{
-    refuse_if_open_elsewhere, Frame, Header, MinimizationOutcome, Record, T1Table, Trajectory,
-    TrajectoryWriter,
+    refuse_if_open_elsewhere, CellTargets, Frame, Header, MinimizationOutcome, Record, T1Table,
+    Trajectory, TrajectoryWriter,
 };
 
 use thiserror::Error;

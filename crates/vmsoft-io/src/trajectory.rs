@@ -37,6 +37,20 @@ pub struct Header {
     pub dt: f64,
     /// Effective temperature `T` or `v0^2 / (2 mu Dr)`.
     pub effective_temperature: f64,
+    /// Each cell's target area `A0_i` and target perimeter
+    /// `P0_i = p0_i sqrt(A0_i)`, the values the energy uses, written as
+    /// `/cells/target_area` and `/cells/target_perimeter` when given (`n`
+    /// each), so that a bidisperse run's cell types can be read back.
+    pub cell_targets: Option<CellTargets>,
+}
+
+/// Each cell's target area `A0_i` and target perimeter `P0_i` (`/cells`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CellTargets {
+    /// `A0_i`, one per cell.
+    pub area: Vec<f64>,
+    /// `P0_i = p0_i sqrt(A0_i)`, one per cell.
+    pub perimeter: Vec<f64>,
 }
 
 /// One frame handed to the writer.
@@ -187,6 +201,26 @@ impl TrajectoryWriter {
             .map_err(e("attribute effective_temperature"))?
             .write_scalar(&header.effective_temperature)
             .map_err(e("attribute effective_temperature"))?;
+        if let Some(CellTargets {
+            area: a0,
+            perimeter: p0,
+        }) = &header.cell_targets
+        {
+            if a0.len() != n || p0.len() != n {
+                return Err(format_err(
+                    path,
+                    format!("{} and {} cell targets for {n} cells", a0.len(), p0.len()),
+                ));
+            }
+            let cells = file.create_group("cells").map_err(e("group cells"))?;
+            for (name, values) in [("target_area", a0), ("target_perimeter", p0)] {
+                cells
+                    .new_dataset_builder()
+                    .with_data(values.as_slice())
+                    .create(name)
+                    .map_err(e(&format!("dataset cells/{name}")))?;
+            }
+        }
         let frames = file.create_group("frames").map_err(e("group frames"))?;
         let mk = |name: &str, tail: &[usize], elem: &str| -> Result<(), IoError> {
             let mut chunk = vec![CHUNK_FRAMES];
@@ -813,6 +847,35 @@ impl Trajectory {
             frames,
             events,
         })
+    }
+
+    /// Each cell's target area and target perimeter
+    /// (`/cells/target_area`, `/cells/target_perimeter`); `None` in files
+    /// written before vmsoft stored them.
+    pub fn cell_targets(&self) -> Result<Option<CellTargets>, IoError> {
+        let exists = |name: &str| self.file.link_exists(name);
+        if !exists("cells/target_area") || !exists("cells/target_perimeter") {
+            return Ok(None);
+        }
+        let path = &self.path;
+        let read = |name: &str| -> Result<Vec<f64>, IoError> {
+            let values = self
+                .file
+                .dataset(name)
+                .and_then(|d| d.read_raw::<f64>())
+                .map_err(h5err(path, name))?;
+            if values.len() != self.n {
+                return Err(format_err(
+                    path,
+                    format!("{name} holds {} values for {} cells", values.len(), self.n),
+                ));
+            }
+            Ok(values)
+        };
+        Ok(Some(CellTargets {
+            area: read("cells/target_area")?,
+            perimeter: read("cells/target_perimeter")?,
+        }))
     }
 
     /// Number of frames.

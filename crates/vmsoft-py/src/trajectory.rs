@@ -62,6 +62,19 @@ fn closed_error(path: &std::path::Path) -> PyErr {
 }
 
 impl PyTrajectory {
+    /// The cells' target areas and perimeters: stored in the file, or, in
+    /// a file of an earlier build, drawn again from its scene and seed as
+    /// the run drew them (`vmsoft_run::model_of`).
+    fn cell_targets(&self, py: Python<'_>) -> PyResult<(Vec<f64>, Vec<f64>)> {
+        if let Some(targets) = self.with(py, |t| t.cell_targets())? {
+            return Ok((targets.area, targets.perimeter));
+        }
+        let model = vmsoft_run::Scene::parse_stored(&self.scene)
+            .and_then(|scene| vmsoft_run::model_of(&scene))
+            .map_err(crate::convert::run_error)?;
+        Ok((model.a0, model.p0))
+    }
+
     /// Run `f` on the open trajectory with the GIL released (the lock is
     /// taken and released while detached, so it never waits on the GIL).
     fn with<T: Send>(
@@ -337,6 +350,22 @@ impl PyTrajectory {
         self.require(self.record.energy, "energy")?;
         let v = self.with(py, |t| t.energies())?;
         Ok(PyArray1::from_vec(py, v))
+    }
+
+    /// (N,) float64: each cell's target area ``A0_i`` (bidisperse runs draw
+    /// which cells are of the second type from the seed).
+    #[getter]
+    fn target_area<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (a0, _) = self.cell_targets(py)?;
+        Ok(PyArray1::from_vec(py, a0))
+    }
+
+    /// (N,) float64: each cell's target perimeter ``P0_i = p0_i sqrt(A0_i)``,
+    /// as the energy uses it.
+    #[getter]
+    fn target_perimeter<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let (_, p0) = self.cell_targets(py)?;
+        Ok(PyArray1::from_vec(py, p0))
     }
 
     /// Self-propulsion angles ``theta_i`` of one frame (active runs).

@@ -227,6 +227,10 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
             box_size: [b.lx(), b.ly()],
             dt: scene.dynamics.dt,
             effective_temperature: dynamics.effective_temperature(),
+            cell_targets: Some(vmsoft_io::CellTargets {
+                area: init.model.a0.clone(),
+                perimeter: init.model.p0.clone(),
+            }),
         };
         if ckpt_path.exists() {
             std::fs::remove_file(&ckpt_path).map_err(|cause| vmsoft_io::IoError::File {

@@ -13,5 +13,6 @@ pub fn four_cell_header() -> Header {
         box_size: [2.0, 2.0],
         dt: 0.01,
         effective_temperature: 0.0,
+        cell_targets: None,
     }
 }
