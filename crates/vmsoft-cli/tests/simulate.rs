@@ -499,6 +499,37 @@ fn examples_parse_and_lattice_starts_run() {
 }
 
 #[test]
+fn a_minimisation_from_random_points_is_relaxed_first_and_gets_near_the_minimum() {
+    // At p0 = 4.1 FIRE from the raw random points stalled at E/N = 0.66,
+    // on kinks where the near-coincident points' tiny edges vanish.
+    let dir = tempfile::tempdir().unwrap();
+    let o = run(&["simulate", "--example", "minimize"]);
+    let scene = setup(dir.path(), &String::from_utf8(o.stdout).unwrap());
+    let out = dir.path().join("m.h5");
+    let o = run(&[
+        "simulate",
+        scene.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--quiet",
+        "--set",
+        "system.n=256",
+        "--set",
+        "system.p0=4.1",
+        "--set",
+        "run.steps=20000",
+    ]);
+    // Above the rigidity transition the force tolerance is out of reach.
+    assert_eq!(o.status.code(), Some(1));
+    with_files(|| {
+        let t = Trajectory::open(&out).unwrap();
+        let energy = t.energies().unwrap();
+        assert_eq!(energy.len(), 2);
+        assert!(energy[1] / 256.0 < 1e-4, "E/N = {}", energy[1] / 256.0);
+    });
+}
+
+#[test]
 fn a_minimisation_out_of_budget_exits_nonzero_and_the_file_says_so() {
     let dir = tempfile::tempdir().unwrap();
     let o = run(&["simulate", "--example", "minimize"]);

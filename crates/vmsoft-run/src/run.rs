@@ -183,7 +183,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         // the output is that run's too.
         vmsoft_io::refuse_if_open_elsewhere(&output)?;
         let mut sim = Simulation::new(&init.positions, init.periodic_box, &init.model, dynamics)?;
-        if init.needs_relaxing && scene.dynamics.kind != Kind::Minimize {
+        if init.needs_relaxing {
             if let Some(cb) = options.progress.as_deref_mut() {
                 if !cb(&Progress {
                     step: 0,
