@@ -506,7 +506,8 @@ def _real(name: str, x: npt.ArrayLike) -> np.ndarray:
     array = np.asarray(x)
     if array.dtype.kind == "c":
         raise TypeError(f"{name} must be real, got complex values (dtype {array.dtype})")
-    return np.ascontiguousarray(array, dtype=np.float64)
+    # Not ascontiguousarray, which makes a 0-d array 1-d.
+    return np.asarray(array, dtype=np.float64, order="C")
 
 
 def _vector(name: str, x: npt.ArrayLike) -> np.ndarray:
@@ -831,7 +832,9 @@ def build_training_set(
     With the same ``runs``, label options, ``per_class`` and ``seed`` it holds
     exactly the samples :func:`train` uses, so ``X`` standardised by its mean
     and population deviation and fitted by ``vmsoft.LinearSVM(C=model.C,
-    random_state=seed)`` reproduces ``model``.
+    random_state=seed, max_iter=200_000)`` reproduces ``model`` (the final
+    fit is solved to the tolerance; the default ``max_iter=1000`` can stop
+    short of it, which ``converged_`` then shows).
 
     Parameters
     ----------
@@ -1000,6 +1003,11 @@ def analyze(
         "hop_window": float(hop_window),
         "hop_bins": _count("hop_bins", hop_bins, 2),
     }
+    # JSON has no NaN or infinity: name the option rather than the parser.
+    for key, value in options.items():
+        values = value if isinstance(value, list) else [value]
+        if any(isinstance(v, float) and not math.isfinite(v) for v in values):
+            raise ValueError(f"{key} must be finite, got {value!r}")
     text = _vmsoft._analyze(
         _paths("runs", runs),
         model,

@@ -114,6 +114,7 @@ def test_binary_entropy() -> None:
     np.testing.assert_allclose(h[:8], entropy_bits(p[:8]), rtol=1e-12, atol=0)
     assert np.isnan(h[8])
     assert vmsoft.binary_entropy(0.5) == 1.0
+    assert isinstance(vmsoft.binary_entropy(0.5), float)
     np.testing.assert_allclose(
         vmsoft.binary_entropy([0.2, 0.7]), stats.entropy([[0.2, 0.7], [0.8, 0.3]], base=2)
     )

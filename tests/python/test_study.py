@@ -454,3 +454,32 @@ def test_python_defaults_are_the_papers_rules_of_the_rust_side(labels: str) -> N
     unset["scale_by_temperature"] = False
     given = json.loads(_label_rule(labels, **unset))
     assert given == json.loads(_vmsoft._paper_label_rule(labels))
+
+
+def test_an_output_that_is_an_input_or_a_run_given_twice_is_refused(
+    run: Path, tmp_path: Path
+) -> None:
+    with pytest.raises(ValueError, match="is also an input"):
+        vmsoft.train(run, run, force=True)
+    with pytest.raises(ValueError, match="is the same run as"):
+        vmsoft.train([run, run.parent / "." / run.name], tmp_path / "m.json")
+    with pytest.raises(ValueError, match="does not exist"):
+        vmsoft.train(run, tmp_path / "nowhere" / "m.json")
+    assert vmsoft.Trajectory(run).n == 64
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        ({"wave_number": float("nan")}, "wave_number must be finite"),
+        ({"window": (0.0, float("inf"))}, "window must be finite"),
+        ({"overlap_cutoff": float("-inf")}, "overlap_cutoff must be finite"),
+        ({"wave_number": -1.0}, "wave_number must be a finite number > 0"),
+        ({"hop_window": 0.0}, "hop_window must be a finite number > 0"),
+        ({"min_lifetime": -1.0}, "min_lifetime must be a finite number >= 0"),
+    ],
+)
+def test_analysis_options_out_of_range_are_named(run: Path, trained, option, message) -> None:
+    model, _ = trained
+    with pytest.raises(ValueError, match=message):
+        vmsoft.analyze(run, model, **option)

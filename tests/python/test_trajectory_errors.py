@@ -27,8 +27,11 @@ def test_truncated_file(small_run: Path, tmp_path: Path) -> None:
     data = small_run.read_bytes()
     cut = tmp_path / "cut.h5"
     cut.write_bytes(data[: len(data) // 3])
-    with pytest.raises(OSError, match=re.escape(str(cut))):
+    with pytest.raises(OSError, match=re.escape(str(cut))) as error:
         vmsoft.Trajectory(cut)
+    # Said to be truncated, not locked (HDF5's "sblock" once passed for a lock).
+    assert "truncated or not an HDF5 file" in str(error.value)
+    assert "locked" not in str(error.value)
 
 
 def test_not_hdf5(tmp_path: Path) -> None:

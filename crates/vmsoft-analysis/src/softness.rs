@@ -200,6 +200,12 @@ impl SoftnessModel {
                 .iter()
                 .all(|s| s.is_finite() && *s > 0.0)
             && model.bias.is_finite();
+        if !(model.c > 0.0 && model.c.is_finite()) {
+            return Err(AnalysisError::Model(format!(
+                "c must be a finite number > 0 (the SVM penalty), got {}",
+                model.c
+            )));
+        }
         if !finite {
             return Err(AnalysisError::Model(
                 "non-finite weights, means or deviations (or a deviation <= 0)".to_string(),

@@ -866,16 +866,26 @@ pub fn select_c(
         return Err(invalid("the grid of C values is empty"));
     }
     let scores = cross_validate_grid(x, n_features, y, grid, options, folds, seed)?;
-    let mut best = &scores[0];
-    for s in &scores[1..] {
-        if s.accuracy > best.accuracy || (s.accuracy == best.accuracy && s.c < best.c) {
-            best = s;
+    Ok(CSelection::of_scores(scores))
+}
+
+impl CSelection {
+    /// The selection among `scores` (the [`cross_validate`] scores of each
+    /// `C`, in grid order, not empty): the `C` of best mean accuracy, ties
+    /// to the smaller `C`, as [`select_c`] chooses. For a caller that
+    /// scores the grid one `C` at a time (to report progress, or stop).
+    pub fn of_scores(scores: Vec<CvScores>) -> Self {
+        let mut best = &scores[0];
+        for s in &scores[1..] {
+            if s.accuracy > best.accuracy || (s.accuracy == best.accuracy && s.c < best.c) {
+                best = s;
+            }
+        }
+        Self {
+            best_c: best.c,
+            grid: scores,
         }
     }
-    Ok(CSelection {
-        best_c: best.c,
-        grid: scores,
-    })
 }
 
 #[cfg(test)]

@@ -262,8 +262,16 @@ fn write_atomically(path: &Path, text: &str) -> Result<()> {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".tmp-write");
     let tmp = path.with_file_name(name);
-    std::fs::write(&tmp, text).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+    let written = std::fs::write(&tmp, text)
+        .with_context(|| format!("cannot write {}", tmp.display()))
+        .and_then(|()| {
+            std::fs::rename(&tmp, path).with_context(|| format!("cannot write {}", path.display()))
+        });
+    if written.is_err() {
+        // Never leave the temporary file behind.
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written
 }
 
 fn parse_pair(text: &str, what: &str) -> Result<(f64, f64)> {
@@ -352,6 +360,9 @@ fn label_rule(args: &TrainArgs) -> Result<LabelRule> {
 pub fn run_train(args: TrainArgs) -> Result<()> {
     set_threads(args.threads)?;
     check_output(&args.output, args.force)?;
+    vmsoft_study::runs::check_distinct(&args.runs)?;
+    let inputs: Vec<&Path> = args.runs.iter().map(PathBuf::as_path).collect();
+    vmsoft_study::check_output_path(&args.output, &inputs)?;
     let labels = label_rule(&args)?;
     let c = match args.c.as_str() {
         "auto" => None,
@@ -465,6 +476,11 @@ pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
     };
     set_threads(args.threads)?;
     check_output(&output, args.force)?;
+    vmsoft_study::runs::check_distinct(&args.runs)?;
+    let mut inputs: Vec<&Path> = args.runs.iter().map(PathBuf::as_path).collect();
+    inputs.push(&model_path);
+    inputs.extend(args.iso.iter().map(PathBuf::as_path));
+    vmsoft_study::check_output_path(&output, &inputs)?;
     let text = std::fs::read_to_string(&model_path)
         .with_context(|| format!("cannot read model {}", model_path.display()))?;
     let model =

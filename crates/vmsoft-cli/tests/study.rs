@@ -97,6 +97,21 @@ fn a_small_study_end_to_end() {
         ])
     };
     train("1", m);
+    // A window narrower than the time step (0.02) would read every rate as 0.
+    let r = dir.path().join("narrow.json");
+    fails_with(
+        &[
+            "analyze",
+            a,
+            "--model",
+            m,
+            "-o",
+            r.to_str().unwrap(),
+            "--window",
+            "0,0.01",
+        ],
+        "shorter than the time step",
+    );
     let model2 = dir.path().join("m2.json");
     train("2", model2.to_str().unwrap());
     assert_eq!(
@@ -266,4 +281,66 @@ fn bad_input_gets_a_clear_error() {
         &["train", a, "-o", o, "--threads", "0"],
         "--threads must be between",
     );
+    // An output that is an input is refused, --force or not, and the input
+    // survives.
+    let dot_a = format!("{}/./a.h5", dir.path().display());
+    for args in [
+        &["train", a, "-o", &dot_a, "--force"][..],
+        &["analyze", a, "--model", b, "-o", b, "--force"],
+        &["isoconf", a, "--frames", "0", "-o", a, "--force"],
+        &[
+            "simulate",
+            "--set",
+            &format!("system.init={a}"),
+            "-o",
+            a,
+            "--force",
+        ],
+    ] {
+        if args[0] == "simulate" {
+            let scene = dir.path().join("scene.toml");
+            let mut full = vec!["simulate", scene.to_str().unwrap()];
+            full.extend(&args[1..]);
+            fails_with(&full, "is also the output");
+        } else {
+            fails_with(args, "is also an input");
+        }
+    }
+    assert!(vmsoft_io::Trajectory::open(&run_a).is_ok());
+    assert!(std::fs::read_to_string(&bad_model)
+        .unwrap()
+        .contains("vmsoft-softness-model"));
+    // A run given twice, by another spelling, is refused.
+    fails_with(&["train", a, &dot_a, "-o", o], "is the same run as");
+    fails_with(
+        &["analyze", &dot_a, a, "--model", b, "-o", o],
+        "is the same run as",
+    );
+    // An output in a missing directory is refused before any work, and a
+    // failed write leaves no temporary file.
+    let nowhere = dir.path().join("nodir").join("r.json");
+    fails_with(
+        &["analyze", a, "--model", b, "-o", nowhere.to_str().unwrap()],
+        "does not exist",
+    );
+    let a_dir = dir.path().join("adir");
+    std::fs::create_dir(&a_dir).unwrap();
+    fails_with(
+        &[
+            "analyze",
+            a,
+            "--model",
+            b,
+            "-o",
+            a_dir.to_str().unwrap(),
+            "--force",
+        ],
+        "is a directory",
+    );
+    let left: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("tmp-write"))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
 }

@@ -169,7 +169,7 @@ impl TrajectoryWriter {
         let e = |what: &str| h5err(path, what);
         refuse_if_open_elsewhere(path)?;
         let file = File::create(path).map_err(|x| {
-            let hint = if x.to_string().contains("lock") {
+            let hint = if x.to_string().contains("unable to lock file") {
                 " (is the file open in another program?)"
             } else {
                 ""
@@ -713,7 +713,7 @@ impl Trajectory {
             return Err(format_err(path, "no such file"));
         }
         let file = File::open(path).map_err(|e| {
-            let why = if e.to_string().contains("lock") {
+            let why = if e.to_string().contains("unable to lock file") {
                 "cannot open: another program holds the file locked (a run still writing \
                  it?); wait for it to finish, or read it with HDF5_USE_FILE_LOCKING=FALSE"
             } else {

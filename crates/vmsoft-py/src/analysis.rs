@@ -570,6 +570,8 @@ fn _train(
     let labels: LabelRule = from_json("labels", labels)?;
     if let Some(path) = &output {
         check_output(path, force)?;
+        let inputs: Vec<&Path> = runs.iter().map(PathBuf::as_path).collect();
+        vmsoft_study::check_output_path(path, &inputs).map_err(study_error)?;
     }
     let runs = load(py, runs)?;
     let options = TrainOptions {
@@ -636,6 +638,9 @@ fn _analyze(
     let options: AnalyzeOptions = from_json("analysis options", options)?;
     if let Some(path) = &output {
         check_output(path, force)?;
+        // The model object has no file; the runs and ensembles do.
+        let inputs: Vec<&Path> = runs.iter().chain(&isos).map(PathBuf::as_path).collect();
+        vmsoft_study::check_output_path(path, &inputs).map_err(study_error)?;
     }
     require_files(&isos)?;
     let data = load(py, runs)?;

@@ -182,6 +182,16 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         // Before anything is removed: the checkpoint of a run still writing
         // the output is that run's too.
         vmsoft_io::refuse_if_open_elsewhere(&output)?;
+        if let crate::Init::File(start) = &scene.system.init {
+            let same = |a: &std::path::Path, b: &std::path::Path| matches!((std::fs::canonicalize(a), std::fs::canonicalize(b)), (Ok(x), Ok(y)) if x == y);
+            if same(start, &output) {
+                return Err(RunError::Scene(format!(
+                    "system.init: {} is also the output: writing the run would destroy its start; \
+                     choose another output",
+                    start.display()
+                )));
+            }
+        }
         let mut sim = Simulation::new(&init.positions, init.periodic_box, &init.model, dynamics)?;
         if init.needs_relaxing {
             if let Some(cb) = options.progress.as_deref_mut() {

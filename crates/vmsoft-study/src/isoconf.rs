@@ -125,6 +125,7 @@ pub fn isoconf(
     if options.frames.is_empty() {
         return Err(StudyError::Input("no frames given".to_string()));
     }
+    crate::check_output_path(output, &[source])?;
     let traj = Trajectory::open(source)?;
     if !traj.record.positions {
         return Err(StudyError::Input(format!(

@@ -44,6 +44,45 @@ pub enum StudyError {
     Interrupted(String),
 }
 
+/// Refuse, before any work, an output that cannot be written or that is
+/// one of the `inputs` (with `--force` it would be destroyed in place):
+/// its directory must exist, it must not be a directory, and it must not
+/// be the same file as an input.
+pub fn check_output_path(
+    output: &std::path::Path,
+    inputs: &[&std::path::Path],
+) -> Result<(), StudyError> {
+    let parent = match output.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => std::path::Path::new("."),
+    };
+    if !parent.is_dir() {
+        return Err(StudyError::Input(format!(
+            "cannot write {}: the directory {} does not exist",
+            output.display(),
+            parent.display()
+        )));
+    }
+    if output.is_dir() {
+        return Err(StudyError::Input(format!(
+            "cannot write {}: it is a directory",
+            output.display()
+        )));
+    }
+    if let Ok(out) = std::fs::canonicalize(output) {
+        for input in inputs {
+            if std::fs::canonicalize(input).is_ok_and(|i| i == out) {
+                return Err(StudyError::Input(format!(
+                    "{} is also an input: writing it would destroy what is read; choose \
+                     another output",
+                    output.display()
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// A progress report: `done` of `total` units of the named stage.
 #[derive(Debug, Clone, Copy)]
 pub struct Progress<'a> {
@@ -58,3 +97,19 @@ pub struct Progress<'a> {
 /// A progress callback; it may be called from worker threads. Returning
 /// `false` asks long stages to stop at the next safe point.
 pub type ProgressFn<'a> = &'a (dyn Fn(&Progress) -> bool + Sync);
+
+/// Report `done` of `total` in `stage`; an error if the caller asks to stop.
+pub(crate) fn go_on(
+    progress: Option<ProgressFn>,
+    stage: &str,
+    done: usize,
+    total: usize,
+) -> Result<(), StudyError> {
+    let asked = progress.is_some_and(|cb| !cb(&Progress { stage, done, total }));
+    if asked {
+        return Err(StudyError::Interrupted(format!(
+            "{stage} stopped at {done}/{total}; nothing was written"
+        )));
+    }
+    Ok(())
+}

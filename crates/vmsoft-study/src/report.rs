@@ -868,6 +868,36 @@ pub fn analyze(
             "the P_R window [{a}, {b}) is empty"
         )));
     }
+    for (name, value, least) in [
+        ("min_lifetime", options.min_lifetime, None),
+        ("overlap_cutoff", options.overlap_cutoff, Some(0.0)),
+        ("wave_number", options.wave_number, Some(0.0)),
+        ("isoconf_prior", options.isoconf_prior, Some(0.0)),
+        ("hop_window", options.hop_window, Some(0.0)),
+    ] {
+        // `least`: the value must exceed it; otherwise be >= 0.
+        let fine = value.is_finite()
+            && match least {
+                Some(bound) => value > bound,
+                None => value >= 0.0,
+            };
+        if !fine {
+            let rule = if least.is_some() { "> 0" } else { ">= 0" };
+            return Err(StudyError::Input(format!(
+                "{name} must be a finite number {rule}, got {value}"
+            )));
+        }
+    }
+    // T1 times are whole steps: a window narrower than one holds none at
+    // most origins, and every rate would read as zero (isoconf refuses it
+    // too).
+    if let Some(run) = runs.iter().find(|r| b - a < r.dt) {
+        return Err(StudyError::Input(format!(
+            "the P_R window [{a}, {b}) is shorter than the time step {} of {}",
+            run.dt,
+            run.path.display()
+        )));
+    }
     for (name, bins) in [
         ("bins", options.bins),
         ("percentile bins", options.percentile_bins),
@@ -953,7 +983,8 @@ pub fn analyze(
     let softness_bins = Binning::linear(lo, hi, options.bins)?;
 
     let mut group_reports = Vec::with_capacity(groups.len());
-    for (g, p) in groups.iter().zip(&pooled) {
+    for (k, (g, p)) in groups.iter().zip(&pooled).enumerate() {
+        crate::go_on(progress, "temperatures", k, groups.len())?;
         let s = &p.quantities[0];
         let rearranged = &p.rearranged;
         let n = s.len();
@@ -1127,8 +1158,13 @@ pub fn analyze(
 
     let isoconf = isos
         .iter()
-        .map(|iso| iso_report(iso, model, options, &group_reports))
+        .enumerate()
+        .map(|(k, iso)| {
+            crate::go_on(progress, "ensembles", k, isos.len())?;
+            iso_report(iso, model, options, &group_reports)
+        })
         .collect::<Result<_, _>>()?;
+    crate::go_on(progress, "report", 1, 1)?;
 
     Ok(Report {
         format: REPORT_FORMAT.to_string(),

@@ -227,11 +227,33 @@ impl RunData {
     }
 }
 
-/// Load several runs, in the given order (HDF5 serialises reads anyway).
+/// Refuse a run given twice, by any spelling of its path: its samples
+/// would count twice, and the same ones could fall in both the training
+/// and the test folds of the cross-validation.
+pub fn check_distinct(paths: &[PathBuf]) -> Result<(), StudyError> {
+    let resolved: Vec<PathBuf> = paths
+        .iter()
+        .map(|p| std::fs::canonicalize(p).unwrap_or_else(|_| p.clone()))
+        .collect();
+    for (k, path) in resolved.iter().enumerate() {
+        if let Some(first) = resolved[..k].iter().position(|q| q == path) {
+            return Err(StudyError::Input(format!(
+                "{} is the same run as {}: give each run once",
+                paths[k].display(),
+                paths[first].display()
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Load several runs, in the given order (HDF5 serialises reads anyway);
+/// a run given twice is refused ([`check_distinct`]).
 pub fn load_runs(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
     if paths.is_empty() {
         return Err(StudyError::Input("no trajectories given".to_string()));
     }
+    check_distinct(paths)?;
     paths.iter().map(|p| RunData::load(p)).collect()
 }
 
@@ -241,5 +263,6 @@ pub fn load_run_headers(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
     if paths.is_empty() {
         return Err(StudyError::Input("no trajectories given".to_string()));
     }
+    check_distinct(paths)?;
     paths.iter().map(|p| RunData::load_header(p)).collect()
 }

@@ -16,7 +16,7 @@ use vmsoft_analysis::features::{features, FEATURE_NAMES, FEATURE_SET, N_FEATURES
 use vmsoft_analysis::rearrangements::hop_indicator;
 use vmsoft_analysis::softness::{SoftnessModel, TrainingRun, MODEL_FORMAT, MODEL_FORMAT_VERSION};
 use vmsoft_analysis::svm::{
-    cross_validate, default_c_grid, select_c, CSelection, LinearSvm, Standardizer, SvmOptions,
+    cross_validate, default_c_grid, CSelection, LinearSvm, Standardizer, SvmOptions,
 };
 use vmsoft_analysis::training::{sample_balanced, FrameLabels, LabelRule, SampleRef};
 
@@ -226,15 +226,25 @@ pub fn fit_model(
                     total: options.c_grid.len(),
                 });
             }
-            let selection = select_c(
-                &set.features,
-                N_FEATURES,
-                &set.labels,
-                &options.c_grid,
-                &svm,
-                options.folds,
-                options.seed,
-            )?;
+            if options.c_grid.is_empty() {
+                return Err(StudyError::Input("the grid of C values is empty".into()));
+            }
+            // One C at a time (each over its folds in parallel), the same
+            // scores as `select_c`, so that progress shows and Ctrl-C stops.
+            let mut scores = Vec::with_capacity(options.c_grid.len());
+            for (k, &c) in options.c_grid.iter().enumerate() {
+                let per_c = SvmOptions { c, ..svm };
+                scores.push(cross_validate(
+                    &set.features,
+                    N_FEATURES,
+                    &set.labels,
+                    &per_c,
+                    options.folds,
+                    options.seed,
+                )?);
+                crate::go_on(progress, "choosing C", k + 1, options.c_grid.len())?;
+            }
+            let selection = CSelection::of_scores(scores);
             (
                 one_standard_error_c(&selection, options.folds),
                 Some(selection),
@@ -273,6 +283,7 @@ pub fn fit_model(
         ..svm
     };
     let fit = LinearSvm::fit(&z, N_FEATURES, &set.labels, &final_options)?;
+    crate::go_on(progress, "final fit", 1, 1)?;
     let training_runs = runs
         .iter()
         .enumerate()

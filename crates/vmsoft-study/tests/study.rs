@@ -481,8 +481,44 @@ fn a_caller_can_stop_training_and_analysis() {
     let stop = |_: &vmsoft_study::Progress| false;
     let err = train(&runs, &small_options(), Some(&stop)).unwrap_err();
     assert!(matches!(err, StudyError::Interrupted(_)), "{err}");
+    // Also in the later stages: the search for C (which once reported
+    // "choosing C 0/9" only, and ran to its end), the final fit, and the
+    // analysis after its pass over the frames.
+    for stage in ["choosing C", "final fit"] {
+        let stop_there = |p: &vmsoft_study::Progress| !(p.stage == stage && p.done > 0);
+        let err = train(&runs, &small_options(), Some(&stop_there)).unwrap_err();
+        assert!(
+            matches!(&err, StudyError::Interrupted(m) if m.contains(stage)),
+            "{stage}: {err}"
+        );
+    }
+    let stages = std::sync::Mutex::new(Vec::new());
+    let watch = |p: &vmsoft_study::Progress| {
+        stages
+            .lock()
+            .unwrap()
+            .push((p.stage.to_string(), p.done, p.total));
+        true
+    };
+    let _ = train(&runs, &small_options(), Some(&watch));
+    let seen = stages.into_inner().unwrap();
+    let grid = small_options().c_grid.len();
+    assert!(
+        seen.contains(&("choosing C".to_string(), grid, grid)),
+        "{seen:?}"
+    );
     let (model, _) = trained();
     let err = analyze(&runs, model, &[], &AnalyzeOptions::default(), Some(&stop)).unwrap_err();
+    assert!(matches!(err, StudyError::Interrupted(_)), "{err}");
+    let after_frames = |p: &vmsoft_study::Progress| p.stage == "frames";
+    let err = analyze(
+        &runs,
+        model,
+        &[],
+        &AnalyzeOptions::default(),
+        Some(&after_frames),
+    )
+    .unwrap_err();
     assert!(matches!(err, StudyError::Interrupted(_)), "{err}");
 }
 
