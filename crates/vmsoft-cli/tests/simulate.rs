@@ -498,27 +498,28 @@ fn examples_parse_and_lattice_starts_run() {
     }
 }
 
+/// The example minimisation with `--set` values, into `dir/m.h5`.
+fn example_minimisation(dir: &Path, sets: &[&str]) -> (std::process::Output, PathBuf) {
+    let o = run(&["simulate", "--example", "minimize"]);
+    let scene = setup(dir, &String::from_utf8(o.stdout).unwrap());
+    let out = dir.join("m.h5");
+    let (s, x) = (scene.to_str().unwrap(), out.to_str().unwrap());
+    let mut args = vec!["simulate", s, "-o", x, "--quiet"];
+    for set in sets {
+        args.extend(["--set", set]);
+    }
+    (run(&args), out)
+}
+
 #[test]
 fn a_minimisation_from_random_points_is_relaxed_first_and_gets_near_the_minimum() {
     // At p0 = 4.1 FIRE from the raw random points stalled at E/N = 0.66,
     // on kinks where the near-coincident points' tiny edges vanish.
     let dir = tempfile::tempdir().unwrap();
-    let o = run(&["simulate", "--example", "minimize"]);
-    let scene = setup(dir.path(), &String::from_utf8(o.stdout).unwrap());
-    let out = dir.path().join("m.h5");
-    let o = run(&[
-        "simulate",
-        scene.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--quiet",
-        "--set",
-        "system.n=256",
-        "--set",
-        "system.p0=4.1",
-        "--set",
-        "run.steps=20000",
-    ]);
+    let (o, out) = example_minimisation(
+        dir.path(),
+        &["system.n=256", "system.p0=4.1", "run.steps=20000"],
+    );
     // Above the rigidity transition the force tolerance is out of reach.
     assert_eq!(o.status.code(), Some(1));
     with_files(|| {
@@ -532,20 +533,7 @@ fn a_minimisation_from_random_points_is_relaxed_first_and_gets_near_the_minimum(
 #[test]
 fn a_minimisation_out_of_budget_exits_nonzero_and_the_file_says_so() {
     let dir = tempfile::tempdir().unwrap();
-    let o = run(&["simulate", "--example", "minimize"]);
-    let scene = setup(dir.path(), &String::from_utf8(o.stdout).unwrap());
-    let out = dir.path().join("m.h5");
-    let o = run(&[
-        "simulate",
-        scene.to_str().unwrap(),
-        "-o",
-        out.to_str().unwrap(),
-        "--quiet",
-        "--set",
-        "system.n=64",
-        "--set",
-        "run.steps=5",
-    ]);
+    let (o, out) = example_minimisation(dir.path(), &["system.n=64", "run.steps=5"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     assert!(
