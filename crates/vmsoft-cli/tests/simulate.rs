@@ -224,6 +224,17 @@ fn killed_runs_resume_bit_identically() {
     assert_same(&reference, &killed);
 }
 
+/// Wait up to 10 s for `path` to appear (a background run's first
+/// checkpoint, after which its trajectory holds frames).
+fn wait_for(path: &Path) {
+    for _ in 0..200 {
+        if path.exists() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 #[test]
 fn force_leaves_alone_a_file_that_another_run_is_writing() {
     // Also when the writer runs without HDF5's own file lock, as clusters
@@ -245,12 +256,7 @@ fn force_leaves_alone_a_file_that_another_run_is_writing() {
         );
         // Until the first checkpoint: the file then holds frames.
         let ckpt = dir.path().join("busy.h5.ckpt");
-        for _ in 0..200 {
-            if ckpt.exists() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        }
+        wait_for(&ckpt);
         assert!(ckpt.exists(), "the background run wrote no checkpoint");
         let o = run(&["simulate", s, "-o", x, "--quiet", "--force"]);
         child.kill().unwrap();
@@ -289,12 +295,7 @@ fn ctrl_c_checkpoints_and_stops_and_force_excludes_resume() {
             .stderr(Stdio::piped()),
     );
     let ckpt = dir.path().join("int.h5.ckpt");
-    for _ in 0..200 {
-        if ckpt.exists() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for(&ckpt);
     let kill = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()
@@ -340,12 +341,7 @@ fn a_file_start_resumes_however_the_scene_path_is_spelt() {
     let mut child =
         start(in_dir(&["simulate", "sub/f.toml", "-o", "r.h5", "--quiet"]).stderr(Stdio::null()));
     let ckpt = dir.path().join("r.h5.ckpt");
-    for _ in 0..200 {
-        if ckpt.exists() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for(&ckpt);
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(ckpt.exists(), "the run wrote no checkpoint");
