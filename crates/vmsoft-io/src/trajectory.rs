@@ -601,19 +601,9 @@ impl TrajectoryWriter {
         if self.t1_complete == Some(steps) {
             return Ok(());
         }
-        let err = |what: &str| h5err(&self.path, what);
-        let attr = match self.file.attr(T1_COMPLETE_ATTR) {
-            Ok(a) => a,
-            Err(_) => self
-                .file
-                .new_attr::<u64>()
-                .create(T1_COMPLETE_ATTR)
-                .map_err(err("create t1_complete_steps"))?,
-        };
-        attr.write_scalar(&steps)
-            .map_err(err("write t1_complete_steps"))?;
+        set_scalar_attr(&self.file, &self.path, T1_COMPLETE_ATTR, steps)?;
         self.t1_complete = Some(steps);
-        self.file.flush().map_err(err("flush"))
+        self.file.flush().map_err(h5err(&self.path, "flush"))
     }
 
     fn append_t1(&mut self, events: &[T1Event]) -> Result<(), IoError> {
