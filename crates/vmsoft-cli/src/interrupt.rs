@@ -1,8 +1,7 @@
 //! Ctrl-C. The first SIGINT asks the running command to stop at its next
 //! progress report: a simulation writes a checkpoint first, so that
 //! `--resume` continues it exactly, as `vmsoft.simulate` does on a
-//! `KeyboardInterrupt`. A second SIGINT ends the process at once, and so
-//! does the first during a minimisation ([`restore_default`]).
+//! `KeyboardInterrupt`. A second SIGINT ends the process at once.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -24,15 +23,6 @@ pub fn install() {
     // both async-signal-safe.
     unsafe {
         libc::signal(libc::SIGINT, handler as libc::sighandler_t);
-    }
-}
-
-/// Let Ctrl-C end the process at once again: for a minimisation, whose
-/// FIRE loop reports no progress to stop at and has nothing to resume.
-pub fn restore_default() {
-    // SAFETY: `signal` with the default disposition has no preconditions.
-    unsafe {
-        libc::signal(libc::SIGINT, libc::SIG_DFL);
     }
 }
 

@@ -72,8 +72,10 @@ fn main() {
         Command::Isoconf(args) => study::run_isoconf(args),
     };
     if let Err(e) = result {
-        let stopped = matches!(e.downcast_ref(), Some(RunError::Interrupted(_)))
-            || matches!(e.downcast_ref(), Some(StudyError::Interrupted(_)));
+        let stopped = matches!(
+            e.downcast_ref(),
+            Some(RunError::Interrupted(_) | RunError::Stopped(_))
+        ) || matches!(e.downcast_ref(), Some(StudyError::Interrupted(_)));
         if stopped {
             eprintln!("vmsoft: {e:#}");
             std::process::exit(interrupt::EXIT_STATUS);
@@ -109,10 +111,6 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     let mut display = ProgressDisplay::new(args.quiet);
     let mut callback = |p: &Progress| {
         display.update(p);
-        if p.phase == "minimize" {
-            // Reported once, before FIRE runs to its end.
-            interrupt::restore_default();
-        }
         !interrupt::requested()
     };
     let summary = run_scene(
@@ -128,6 +126,9 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     let summary = summary?;
     let unconverged = summary.minimize.filter(|m| !m.converged);
     if !args.quiet {
+        if summary.already_complete {
+            eprintln!("{}: the run was already complete", output.display());
+        }
         if let Some(m) = summary.minimize {
             eprintln!(
                 "minimised in {} iterations: E = {:.12e}, max |F| = {:.3e} ({})",
@@ -140,8 +141,6 @@ fn simulate(args: SimulateArgs) -> Result<()> {
                     "NOT converged: raise run.steps"
                 }
             );
-        } else if summary.steps_taken == 0 {
-            eprintln!("{}: the run was already complete", output.display());
         }
         eprintln!(
             "{}: {} frames, {} T1 events, {} steps in {:.1} s ({:.3e} cell-steps/s); flips {}, sub-steps {}, rebuilds {}",

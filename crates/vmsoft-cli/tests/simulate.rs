@@ -548,6 +548,46 @@ fn a_minimisation_out_of_budget_exits_nonzero_and_the_file_says_so() {
 }
 
 #[test]
+fn a_stopped_minimisation_resumes_to_the_same_end_and_a_finished_one_is_left_alone() {
+    // Resuming a finished minimisation appended its last frame again and
+    // recorded 0 iterations; Ctrl-C during FIRE killed the process.
+    let dir = tempfile::tempdir().unwrap();
+    let sets = ["system.n=4096", "run.steps=100000"];
+    let (o, reference) = example_minimisation(dir.path(), &sets);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let scene = dir.path().join("scene.toml");
+    let stopped = dir.path().join("stopped.h5");
+    let (s, x) = (scene.to_str().unwrap(), stopped.to_str().unwrap());
+    let args = ["simulate", s, "-o", x, "--set", sets[0], "--set", sets[1]];
+    let child = start(vmsoft().args(args).stderr(Stdio::piped()));
+    // Written with the first frame, before FIRE starts.
+    wait_for(&dir.path().join("stopped.h5.ckpt"));
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let o = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(130), "{err}");
+    assert!(err.contains("FIRE iterations"), "{err}");
+    for (pass, expected) in [(0, "minimised in"), (1, "already complete")] {
+        let o = run(&[&args[..], &["--resume"]].concat());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            o.status.success() && err.contains(expected),
+            "{pass}: {err}"
+        );
+        assert_same(&reference, &stopped);
+        with_files(|| {
+            let (a, b) = (Trajectory::open(&reference), Trajectory::open(&stopped));
+            let (a, b) = (a.unwrap().minimization, b.unwrap().minimization);
+            assert!(a.is_some() && a == b, "{pass}: {a:?} against {b:?}");
+        });
+    }
+}
+
+#[test]
 fn init_paths_in_a_scene_file_are_relative_to_that_file() {
     // scenes/scene.toml names "start.txt", which sits beside it; the run is
     // started from the parent directory. A --set path stays relative to the

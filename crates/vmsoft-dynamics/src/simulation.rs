@@ -143,6 +143,35 @@ pub struct MinimizeReport {
     pub converged: bool,
 }
 
+/// A FIRE minimisation in progress ([`Simulation::start_fire`]): the
+/// velocities and the adaptive step and mixing of Bitzek et al. (2006).
+#[derive(Debug, Clone)]
+pub struct Fire {
+    tolerance: f64,
+    velocity: Vec<[f64; 2]>,
+    dt: f64,
+    alpha: f64,
+    since_negative: u32,
+    iterations: u64,
+    start: u64,
+    finished: bool,
+}
+
+impl Fire {
+    /// FIRE's initial mixing parameter, restored after every uphill move.
+    const ALPHA_START: f64 = 0.1;
+
+    /// Iterations run so far.
+    pub fn iterations(&self) -> u64 {
+        self.iterations
+    }
+
+    /// Whether the minimisation has ended ([`Simulation::continue_fire`]).
+    pub fn finished(&self) -> bool {
+        self.finished
+    }
+}
+
 /// Everything needed to continue a run exactly (see [`Simulation::checkpoint`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimulationState {
@@ -719,42 +748,90 @@ impl Simulation {
         tolerance: f64,
         max_iterations: u64,
     ) -> Result<MinimizeReport, DynamicsError> {
-        // On a worker of the pool, as `advance`.
-        on_pool_worker(|| self.minimize_on_this_thread(tolerance, max_iterations))
+        let mut fire = self.start_fire(tolerance)?;
+        self.continue_fire(&mut fire, max_iterations, max_iterations)?;
+        Ok(self.fire_report(&fire))
     }
 
-    fn minimize_on_this_thread(
-        &mut self,
-        tolerance: f64,
-        max_iterations: u64,
-    ) -> Result<MinimizeReport, DynamicsError> {
+    /// A FIRE minimisation to `tolerance` from the present state, to be run
+    /// in batches by [`Self::continue_fire`] (so that a caller can report
+    /// progress or stop between them); the same moves as [`Self::minimize`].
+    pub fn start_fire(&mut self, tolerance: f64) -> Result<Fire, DynamicsError> {
         if !(tolerance.is_finite() && tolerance > 0.0) {
             return Err(DynamicsError::Parameter(format!(
                 "minimisation tolerance must be > 0, got {tolerance}"
             )));
         }
         self.ensure_forces()?;
-        let n = self.forces.len();
-        let mut velocity = vec![[0.0f64; 2]; n];
+        Ok(Fire {
+            tolerance,
+            velocity: vec![[0.0; 2]; self.forces.len()],
+            dt: self.dynamics.dt,
+            alpha: Fire::ALPHA_START,
+            since_negative: 0,
+            iterations: 0,
+            start: self.step,
+            finished: false,
+        })
+    }
+
+    /// Up to `batch` more iterations of `fire`, never more than
+    /// `max_iterations` in all. Whether the minimisation has ended: the
+    /// largest force is below the tolerance, the step has shrunk to nothing
+    /// (a kink of the energy), or the budget is spent.
+    pub fn continue_fire(
+        &mut self,
+        fire: &mut Fire,
+        max_iterations: u64,
+        batch: u64,
+    ) -> Result<bool, DynamicsError> {
+        if fire.velocity.len() != self.forces.len() {
+            return Err(DynamicsError::Parameter(format!(
+                "this minimisation was started for {} cells, the simulation has {}",
+                fire.velocity.len(),
+                self.forces.len()
+            )));
+        }
+        // On a worker of the pool, as `advance`.
+        on_pool_worker(|| self.fire_on_this_thread(fire, max_iterations, batch))
+    }
+
+    /// Where `fire` stands: iterations used, the largest force, the energy.
+    pub fn fire_report(&self, fire: &Fire) -> MinimizeReport {
+        let max_force = largest_force(&self.forces);
+        MinimizeReport {
+            iterations: fire.iterations,
+            max_force,
+            energy: self.energy(),
+            converged: max_force < fire.tolerance,
+        }
+    }
+
+    fn fire_on_this_thread(
+        &mut self,
+        fire: &mut Fire,
+        max_iterations: u64,
+        batch: u64,
+    ) -> Result<bool, DynamicsError> {
         let dt_max = 10.0 * self.dynamics.dt;
-        let mut dt = self.dynamics.dt;
-        let (alpha_start, f_alpha, f_inc, f_dec, n_min) = (0.1, 0.99, 1.1, 0.5, 5u32);
-        let mut alpha = alpha_start;
-        let mut since_negative = 0u32;
-        let mut iterations = 0u64;
+        let (f_alpha, f_inc, f_dec, n_min) = (0.99, 1.1, 0.5, 5u32);
+        let mut done_here = 0u64;
         // Iteration k is logged as step start + k, whatever moves it makes.
-        let start = self.step;
-        while iterations < max_iterations {
-            let fmax = largest_force(&self.forces);
-            if fmax < tolerance {
+        let start = fire.start;
+        while !fire.finished && done_here < batch {
+            if fire.iterations >= max_iterations || largest_force(&self.forces) < fire.tolerance {
+                fire.finished = true;
                 break;
             }
-            iterations += 1;
+            done_here += 1;
+            fire.iterations += 1;
+            let iterations = fire.iterations;
+            let velocity = &mut fire.velocity;
             let mu = self.dynamics.mu;
             let power: f64 = self
                 .forces
                 .iter()
-                .zip(&velocity)
+                .zip(velocity.iter())
                 .map(|(f, v)| f[0] * v[0] + f[1] * v[1])
                 .sum();
             if power > 0.0 {
@@ -769,22 +846,24 @@ impl Simulation {
                     .map(|f| f[0] * f[0] + f[1] * f[1])
                     .sum::<f64>()
                     .sqrt();
+                let alpha = fire.alpha;
                 for (v, f) in velocity.iter_mut().zip(&self.forces) {
                     for a in 0..2 {
                         v[a] = (1.0 - alpha) * v[a] + alpha * vnorm * f[a] / fnorm;
                     }
                 }
-                since_negative += 1;
-                if since_negative > n_min {
-                    dt = (dt * f_inc).min(dt_max);
-                    alpha *= f_alpha;
+                fire.since_negative += 1;
+                if fire.since_negative > n_min {
+                    fire.dt = (fire.dt * f_inc).min(dt_max);
+                    fire.alpha *= f_alpha;
                 }
             } else {
                 velocity.iter_mut().for_each(|v| *v = [0.0, 0.0]);
-                dt *= f_dec;
-                alpha = alpha_start;
-                since_negative = 0;
+                fire.dt *= f_dec;
+                fire.alpha = Fire::ALPHA_START;
+                fire.since_negative = 0;
             }
+            let dt = fire.dt;
             for ((v, f), d) in velocity
                 .iter_mut()
                 .zip(&self.forces)
@@ -816,23 +895,22 @@ impl Simulation {
                 }
                 self.step = start + iterations - 1;
                 self.apply_displacement()?;
-                velocity.iter_mut().for_each(|v| *v = [0.0, 0.0]);
-                dt *= f_dec;
-                alpha = alpha_start;
-                since_negative = 0;
-                if dt < 1e-12 * self.dynamics.dt {
-                    break;
+                fire.velocity.iter_mut().for_each(|v| *v = [0.0, 0.0]);
+                fire.dt *= f_dec;
+                fire.alpha = Fire::ALPHA_START;
+                fire.since_negative = 0;
+                if fire.dt < 1e-12 * self.dynamics.dt {
+                    fire.finished = true;
                 }
             }
         }
-        self.step = start + iterations;
-        let fmax = largest_force(&self.forces);
-        Ok(MinimizeReport {
-            iterations,
-            max_force: fmax,
-            energy: self.energy(),
-            converged: fmax < tolerance,
-        })
+        if !fire.finished
+            && (fire.iterations >= max_iterations || largest_force(&self.forces) < fire.tolerance)
+        {
+            fire.finished = true;
+        }
+        self.step = start + fire.iterations;
+        Ok(fire.finished)
     }
 
     /// Relax a stiff start (such as uniform random points) by steepest descent

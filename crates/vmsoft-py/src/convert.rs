@@ -64,7 +64,9 @@ pub fn run_error(e: RunError) -> PyErr {
         RunError::OutputExists(path) => PyFileExistsError::new_err(format!(
             "{path} exists: pass force=True to overwrite it or resume=True to continue it"
         )),
-        RunError::Resume(_) | RunError::Interrupted(_) => PyRuntimeError::new_err(e.to_string()),
+        RunError::Resume(_) | RunError::Interrupted(_) | RunError::Stopped(_) => {
+            PyRuntimeError::new_err(e.to_string())
+        }
         RunError::Dynamics(d) => dynamics_error(d),
         RunError::Io(io) => io_error(io),
     }

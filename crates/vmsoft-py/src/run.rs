@@ -418,6 +418,13 @@ impl PyRunSummary {
             .transpose()
     }
 
+    /// Whether the run had ended before this call (``resume=True`` on a
+    /// finished run: nothing was changed).
+    #[getter]
+    fn already_complete(&self) -> bool {
+        self.summary.already_complete
+    }
+
     /// All fields as a dict.
     fn as_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
@@ -430,6 +437,7 @@ impl PyRunSummary {
         d.set_item("topology", self.topology(py)?)?;
         d.set_item("effective_temperature", self.effective_temperature())?;
         d.set_item("minimize", self.minimize(py)?)?;
+        d.set_item("already_complete", self.already_complete())?;
         Ok(d)
     }
 
@@ -593,6 +601,9 @@ pub fn simulate(
             }
             vmsoft_run::RunError::Interrupted(step) => pyo3::exceptions::PyKeyboardInterrupt::new_err(
                 format!("interrupted at step {step}; a checkpoint was written: call simulate(..., resume=True) to continue"),
+            ),
+            vmsoft_run::RunError::Stopped(message) => pyo3::exceptions::PyKeyboardInterrupt::new_err(
+                message.replace("resume it", "call simulate(..., resume=True)"),
             ),
             e => run_error(e),
         })?;

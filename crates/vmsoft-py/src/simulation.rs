@@ -17,6 +17,10 @@ use crate::run::{minimize_dict, topology_dict};
 /// How often a long `step(n)` looks for Ctrl-C.
 pub(crate) const SIGNAL_CHECK: Duration = Duration::from_millis(100);
 
+/// FIRE iterations per batch of [`PySimulation::minimize`] between checks
+/// of the signal-check clock.
+const MINIMIZE_BATCH: u64 = 16;
+
 /// An overdamped Voronoi-model system, stepped in place.
 ///
 /// Equations of motion, with forces ``F_i = -dE/dr_i`` of the
@@ -251,6 +255,11 @@ impl PySimulation {
     /// -------
     /// dict
     ///     ``{"iterations": int, "max_force": float, "energy": float, "converged": bool}``.
+    ///
+    /// Raises
+    /// ------
+    /// KeyboardInterrupt
+    ///     on Ctrl-C, leaving the system where FIRE had brought it.
     #[pyo3(signature = (tolerance = 1e-10, max_iterations = 100_000))]
     fn minimize<'py>(
         &mut self,
@@ -259,10 +268,27 @@ impl PySimulation {
         max_iterations: u64,
     ) -> PyResult<Bound<'py, PyDict>> {
         let sim = &mut self.inner;
-        let report = py
-            .detach(move || sim.minimize(tolerance, max_iterations))
-            .map_err(dynamics_error)?;
-        minimize_dict(py, &report)
+        // In batches, as `step`: the signals are checked between them. A
+        // Ctrl-C leaves the system where FIRE had brought it.
+        let result = py.detach(move || {
+            let mut fire = sim.start_fire(tolerance).map_err(StepStop::Dynamics)?;
+            let mut last_check = Instant::now();
+            while !sim
+                .continue_fire(&mut fire, max_iterations, MINIMIZE_BATCH)
+                .map_err(StepStop::Dynamics)?
+            {
+                if last_check.elapsed() >= SIGNAL_CHECK {
+                    last_check = Instant::now();
+                    Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
+                }
+            }
+            Ok(sim.fire_report(&fire))
+        });
+        match result {
+            Ok(report) => minimize_dict(py, &report),
+            Err(StepStop::Dynamics(e)) => Err(dynamics_error(e)),
+            Err(StepStop::Signal(e)) => Err(e),
+        }
     }
 
     /// The T1 events logged since the last call, as an (E, 5) int64 array of

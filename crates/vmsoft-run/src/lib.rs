@@ -46,6 +46,11 @@ pub enum RunError {
     /// The run was interrupted by the caller (the checkpoint allows resuming).
     #[error("interrupted at step {0}; resume it to continue")]
     Interrupted(u64),
+    /// The run was interrupted by the caller where resuming does not
+    /// continue it step by step (before its first checkpoint, or during a
+    /// minimisation, which a resume runs again from its start).
+    #[error("{0}")]
+    Stopped(String),
 }
 
 /// The checkpoint file that belongs to a trajectory: `RUN.h5` -> `RUN.h5.ckpt`.

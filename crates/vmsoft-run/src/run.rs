@@ -58,7 +58,13 @@ pub struct RunSummary {
     pub effective_temperature: f64,
     /// The minimisation result, for `kind = "minimize"`.
     pub minimize: Option<MinimizeReport>,
+    /// Whether the run had ended before this call (a resume of a finished
+    /// run, which changes nothing).
+    pub already_complete: bool,
 }
+
+/// FIRE iterations between progress reports of a minimisation.
+const MINIMIZE_BATCH: u64 = 64;
 
 /// The dynamics `scene` asks for (its motion, mobility, time step and seed).
 pub fn dynamics_of(scene: &Scene) -> Dynamics {
@@ -202,7 +208,9 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                     n_cells: n,
                     phase: "relax",
                 }) {
-                    return Err(RunError::Interrupted(0));
+                    return Err(RunError::Stopped(
+                        "interrupted before the run began: nothing was written".into(),
+                    ));
                 }
             }
             let spacing = (init.periodic_box.area() / n as f64).sqrt();
@@ -318,21 +326,55 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
     };
 
     if scene.dynamics.kind == Kind::Minimize {
+        // A minimisation's file holds its first frame, then (when it has
+        // ended) its last; its checkpoint, the state of the newest frame.
+        if writer.frames_written() >= 2 {
+            let ended = sim.start_fire(scene.dynamics.tolerance)?;
+            let report = sim.fire_report(&ended);
+            return Ok(RunSummary {
+                steps_taken: 0,
+                frames: writer.frames_written(),
+                t1_events: writer.events_written(),
+                seconds: started.elapsed().as_secs_f64(),
+                cell_steps_per_second: 0.0,
+                topology: sim.topology_counters(),
+                effective_temperature: 0.0,
+                minimize: Some(MinimizeReport {
+                    iterations: sim.step_count(),
+                    ..report
+                }),
+                already_complete: true,
+            });
+        }
         if writer.frames_written() == 0 {
             write_frame(&sim, &mut writer)?;
+            // FIRE is deterministic: a resumed minimisation runs again from
+            // this state and ends where an uninterrupted one does.
+            checkpoint(&sim, &writer)?;
         }
-        if let Some(cb) = options.progress.as_deref_mut() {
-            if !cb(&Progress {
-                step: 0,
-                total: scene.run.steps,
-                t1_events: 0,
-                n_cells: n,
-                phase: "minimize",
-            }) {
-                return Err(RunError::Interrupted(0));
+        let mut fire = sim.start_fire(scene.dynamics.tolerance)?;
+        loop {
+            if let Some(cb) = options.progress.as_deref_mut() {
+                let go_on = cb(&Progress {
+                    step: fire.iterations(),
+                    total: scene.run.steps,
+                    t1_events: 0,
+                    n_cells: n,
+                    phase: "minimize",
+                });
+                if !go_on {
+                    return Err(RunError::Stopped(format!(
+                        "interrupted after {} FIRE iterations: the file holds the first frame; \
+                         resume it to run the minimisation again from there (to the same end)",
+                        fire.iterations()
+                    )));
+                }
+            }
+            if sim.continue_fire(&mut fire, scene.run.steps, MINIMIZE_BATCH)? {
+                break;
             }
         }
-        let report = sim.minimize(scene.dynamics.tolerance, scene.run.steps)?;
+        let report = sim.fire_report(&fire);
         flush_events(&mut sim, &mut writer)?;
         writer.finish_t1(sim.step_count())?;
         write_frame(&sim, &mut writer)?;
@@ -348,6 +390,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
             topology: sim.topology_counters(),
             effective_temperature: 0.0,
             minimize: Some(report),
+            already_complete: false,
         });
     }
 
@@ -436,5 +479,6 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         topology: sim.topology_counters(),
         effective_temperature: dynamics.effective_temperature(),
         minimize: None,
+        already_complete: taken == 0 && options.resume,
     })
 }
