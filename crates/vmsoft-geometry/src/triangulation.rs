@@ -30,6 +30,10 @@ use crate::{GeometryError, PeriodicBox};
 /// coordinates of the neighbours it will read.
 const PREFETCH_TRIANGLES: usize = 16;
 
+/// How many cells ahead a build's fan walk along the Hilbert curve loads
+/// the per-cell arrays it reads.
+const FAN_PREFETCH_CELLS: usize = 16;
+
 /// The offset of the last byte of a triangle's corner record
 /// (`[[f64; 2]; 3]`), for prefetching the line it ends in.
 const RECORD_LAST_BYTE: usize = std::mem::size_of::<[[f64; 2]; 3]>() - 1;
@@ -760,12 +764,12 @@ impl PeriodicTriangulation {
         let limit = 4.0 * lx.max(ly) + 4.0 * spacing;
         loop {
             if let Some(found) = self.try_build(pad)? {
-                let (triangles, offsets, known) = by_highest_cell(found, &self.positions);
+                let ((triangles, offsets, known), curve) = by_highest_cell(found, &self.positions);
                 self.triangles = triangles;
                 self.offsets = offsets;
                 if self.link_adjacency(known) {
                     self.refresh_coordinates();
-                    self.rebuild_fans()?;
+                    self.rebuild_fans_in_order(Some(&curve))?;
                     return Ok(());
                 }
             }
@@ -955,6 +959,17 @@ impl PeriodicTriangulation {
     /// Walk each cell's corners counter-clockwise into [`CellFans`], giving
     /// every row [`FAN_HEADROOM`] spare slots.
     fn rebuild_fans(&mut self) -> Result<(), GeometryError> {
+        self.rebuild_fans_in_order(None)
+    }
+
+    /// [`Self::rebuild_fans`], walking the cells in `visit` order if given
+    /// (a permutation of the cells), else in index order. Cells given in an
+    /// order unrelated to space (random points from a user) have their
+    /// triangles, numbered along the Hilbert curve, scattered through memory:
+    /// walked along the curve instead, each fan reads triangles next to the
+    /// last one's. At N = 1e6 random points this pass took 0.55 us per cell
+    /// in index order (a fifth of the build; 0.06 us at N = 1000).
+    fn rebuild_fans_in_order(&mut self, visit: Option<&[u32]>) -> Result<(), GeometryError> {
         let n = self.positions.len();
         let nt = self.triangles.len();
         let fans = &mut self.fans;
@@ -1019,13 +1034,26 @@ impl PeriodicTriangulation {
                 ))),
             }
         };
+        // Along the curve the per-cell arrays are read in an order the
+        // hardware does not foresee: load them a few cells ahead.
+        let ahead = visit.filter(|_| prefetch_pays(n));
+        let visit_at = |j: usize| {
+            if let Some(&next) = ahead.and_then(|order| order.get(j + FAN_PREFETCH_CELLS)) {
+                let next = next as usize;
+                prefetch(&start[next]);
+                prefetch(&capacity[next]);
+                prefetch(&len[next]);
+                prefetch(&vertex_corner[next]);
+            }
+            walk(visit.map_or(j, |order| order[j] as usize))
+        };
         if parallel(n) {
             (0..n)
                 .into_par_iter()
                 .with_min_len(PARALLEL_GRAIN / 8)
-                .try_for_each(walk)?;
+                .try_for_each(visit_at)?;
         } else {
-            (0..n).try_for_each(walk)?;
+            (0..n).try_for_each(visit_at)?;
         }
         for (slot, &packed) in fans.corners.iter().enumerate() {
             if packed != CellFans::UNUSED {
@@ -2798,14 +2826,15 @@ pub(crate) fn circumcircle(a: [f64; 2], b: [f64; 2], c: [f64; 2]) -> ([f64; 2], 
 /// and 262144 took 0.85-0.90x the time (docs/benchmarks.md, session 9).
 /// Cells in any other order still get triangles numbered along the curve,
 /// local in space. A counting sort, linear in the triangles, so a build
-/// costs little more.
+/// costs little more. Also returns the cells in the curve's order.
 fn by_highest_cell(
     (triangles, offsets, known): BuiltTriangles,
     positions: &[[f64; 2]],
-) -> BuiltTriangles {
+) -> (BuiltTriangles, Vec<u32>) {
     let ranks = positions.len();
     let mut rank = vec![0u32; ranks];
-    for (r, &i) in hilbert_order(positions).iter().enumerate() {
+    let curve = hilbert_order(positions);
+    for (r, &i) in curve.iter().enumerate() {
         rank[i as usize] = r as u32;
     }
     let highest = |v: &[u32; 3]| v.iter().map(|&c| rank[c as usize]).max().unwrap_or(0);
@@ -2835,9 +2864,12 @@ fn by_highest_cell(
         })
     };
     (
-        order.iter().map(|&t| triangles[t as usize]).collect(),
-        order.iter().map(|&t| offsets[t as usize]).collect(),
-        order.iter().map(|&t| relink(known[t as usize])).collect(),
+        (
+            order.iter().map(|&t| triangles[t as usize]).collect(),
+            order.iter().map(|&t| offsets[t as usize]).collect(),
+            order.iter().map(|&t| relink(known[t as usize])).collect(),
+        ),
+        curve,
     )
 }
 
