@@ -31,7 +31,9 @@ Structured results (:class:`Report`, :class:`BinnedRate`, :class:`Information`,
 are read-only NumPy arrays (``null`` entries become ``NaN`` in float arrays),
 lists of ``[name, value]`` pairs are read-only dicts, and ``to_dict()`` /
 ``json`` give the raw data. Every computation runs in Rust with the GIL released.
-Entropies are in bits; time windows are half-open, ``[t + a, t + b)``.
+Entropies are in bits; time windows are half-open, ``[t + a, t + b)``, in
+steps after a frame: the flips of steps ``s_f + a/dt ... s_f + b/dt - 1``,
+which the T1 log stamps ``(s + 1) dt``, so ``(t + a, t + b]`` in logged times.
 """
 
 from __future__ import annotations
@@ -1312,7 +1314,13 @@ class T1Participation:
         return np.bincount(owner[inside], minlength=self.n_cells).astype(np.int64)
 
     def rearranging_at(self, t: float, window: Sequence[float] = (0.0, 4.0)) -> np.ndarray:
-        """(N,) bool: does each cell take part in a T1 in ``[t + a, t + b)``?"""
+        """(N,) bool: does each cell take part in a T1 logged in ``[t + a, t + b)``?
+
+        The times are the log's (a flip of step ``s`` is stamped ``(s + 1) dt``).
+        To label as :func:`train` and :func:`analyze` do for the frame at time
+        ``t_f``, pass ``t = t_f + dt / 2``: the window then holds the flips of
+        the steps after the frame (``(t_f + a, t_f + b]`` in logged times).
+        """
         a, b = _window("window", window)
         return self.counts_in(t + a, t + b) > 0
 

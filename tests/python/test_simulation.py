@@ -52,6 +52,12 @@ def test_free_diffusion(integrator: str) -> None:
     assert sim.topology["flips"] >= len(paired)
 
 
+def test_active_effective_temperature_counts_the_translational_noise() -> None:
+    # T_eff = T + v0^2 / (2 mu Dr): the free cells' long-time diffusion over mu.
+    sim = free_system(64, start=3, kind="active", v0=0.1, dr=2.0, mu=0.5, temperature=0.01)
+    assert sim.effective_temperature == pytest.approx(0.01 + 0.1**2 / (2 * 0.5 * 2.0))
+
+
 def test_free_active_motion() -> None:
     # Active Brownian particles: MSD = 2 v0^2/Dr^2 (Dr t - 1 + exp(-Dr t)).
     v0, dr, dt, steps = 0.1, 1.0, 0.01, 100

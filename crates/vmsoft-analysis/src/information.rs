@@ -93,7 +93,11 @@ impl Binning {
     /// `edges[bins] = max x` and every value falls in a bin. Where ties make
     /// neighbouring quantiles equal, the duplicate edges are merged, so the
     /// result can have fewer than `bins` bins (a tied value then sits in one
-    /// bin). Needs at least two distinct finite values.
+    /// bin). A maximum tied so often that it is also a lower quantile (a
+    /// discrete quantity, or a block of equal largest values) gets a bin of
+    /// its own, `[max, next_up(max)]`: the closed last bin would otherwise
+    /// merge it with the values below (a binary `x` would fall in one bin).
+    /// Needs at least two distinct finite values.
     pub fn quantile(x: &[f64], bins: usize) -> Result<Self, AnalysisError> {
         if bins == 0 {
             return Err(invalid("quantile binning needs at least one bin"));
@@ -106,7 +110,9 @@ impl Binning {
                 "quantile binning needs at least two distinct finite values, got {n} finite values"
             )));
         }
-        let mut edges: Vec<f64> = Vec::with_capacity(bins + 1);
+        let top = sorted[n - 1];
+        let mut top_is_a_quantile = false;
+        let mut edges: Vec<f64> = Vec::with_capacity(bins + 2);
         for j in 0..=bins {
             let position = (j * (n - 1)) as f64 / bins as f64;
             let lo = position.floor() as usize;
@@ -117,13 +123,17 @@ impl Binning {
             } else {
                 sorted[lo] + frac * (sorted[hi] - sorted[lo])
             };
+            top_is_a_quantile |= j < bins && value == top;
             if edges.last().is_none_or(|&last| value > last) {
                 edges.push(value);
             }
         }
         // The maximum is always the last edge (it is the largest value).
         if let Some(last) = edges.last_mut() {
-            *last = sorted[n - 1];
+            *last = top;
+        }
+        if top_is_a_quantile && top.next_up().is_finite() {
+            edges.push(top.next_up());
         }
         Self::from_edges(edges)
     }

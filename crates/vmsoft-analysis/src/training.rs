@@ -42,6 +42,10 @@ pub enum LabelRule {
     /// (default 4 to 8 tau after the frame, so the structure is seen before
     /// the event); non-rearranging when it takes part in none during
     /// `[t - quiet_window / 2, t + quiet_window / 2)` (default 160 tau).
+    /// Windows are counted in steps from the frame's step `s_f`: `[t + a, t + b)`
+    /// holds the flips of steps `s_f + a/dt ... s_f + b/dt - 1`, logged at
+    /// `(s + 1) dt`, so in logged times it is `(t + a, t + b]` (the time
+    /// origin is `t + dt/2`; docs/report.md).
     /// Flip-backs shorter than `min_lifetime` are dropped first
     /// ([`crate::rearrangements::filter_flip_backs`]).
     T1 {

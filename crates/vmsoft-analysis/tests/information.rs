@@ -85,6 +85,20 @@ fn binning_edges_and_lookup() {
         Binning::quantile(&[2.0, 2.0], 3),
         Err(AnalysisError::TooFewSamples(_))
     ));
+
+    // A tied maximum that is also a lower quantile gets a bin of its own:
+    // the closed last bin merged it with the values below, so a binary x
+    // that predicts the labels perfectly carried no information.
+    let binary: Vec<f64> = (0..1000).map(|i| f64::from(i % 2)).collect();
+    let labels: Vec<bool> = binary.iter().map(|&v| v == 1.0).collect();
+    let q = Binning::quantile(&binary, 10).unwrap();
+    let info = information(&binary, &labels, &q).unwrap();
+    assert!((info.information - info.h_max).abs() < 1e-12, "{info:?}");
+    let dice: Vec<f64> = (0..600).map(|i| f64::from(4 + i % 6)).collect();
+    let q = Binning::quantile(&dice, 10).unwrap();
+    let counts = binned_rate(&dice, &vec![false; 600], &q).unwrap().counts;
+    let occupied: Vec<u64> = counts.into_iter().filter(|&c| c > 0).collect();
+    assert_eq!(occupied, vec![100; 6], "{:?}", q.edges);
 }
 
 #[test]

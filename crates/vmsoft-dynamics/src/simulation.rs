@@ -6,7 +6,7 @@
 //!   Leimkuhler-Matthews uses `(xi_n + xi_{n+1}) / 2` in place of `xi_n`
 //!   (same cost, second order for configurational averages);
 //! * active: `dr = (mu F + v0 n) dt [+ sqrt(2 mu T dt) xi]`, `n = (cos th, sin th)`,
-//!   `d th = sqrt(2 Dr dt) eta`; effective temperature `T_eff = v0^2 / (2 mu Dr)`.
+//!   `d th = sqrt(2 Dr dt) eta`; effective temperature `T_eff = T + v0^2 / (2 mu Dr)`.
 //!
 //! Noise comes from [`crate::rng`], keyed by `(seed, stream, step, user cell
 //! index)`: a run depends only on its seed, whatever the thread count or the
@@ -106,11 +106,18 @@ impl Dynamics {
         }
     }
 
-    /// `T_eff = v0^2 / (2 mu Dr)` for active motion, `T` for thermal motion.
+    /// `T` for thermal motion; for active motion `T_eff = T + v0^2 / (2 mu Dr)`,
+    /// the long-time diffusion constant of a free cell over `mu` (its
+    /// translational noise, if any, adds `mu T` to the self-propulsion's
+    /// `v0^2 / (2 Dr)`).
     pub fn effective_temperature(&self) -> f64 {
         match self.motion {
             Motion::Thermal { temperature, .. } => temperature,
-            Motion::Active { v0, dr, .. } => v0 * v0 / (2.0 * self.mu * dr),
+            Motion::Active {
+                v0,
+                dr,
+                temperature,
+            } => temperature + v0 * v0 / (2.0 * self.mu * dr),
         }
     }
 }

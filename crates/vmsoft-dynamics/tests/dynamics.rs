@@ -105,6 +105,39 @@ fn free_active_particles_follow_the_persistent_random_walk() {
 }
 
 #[test]
+fn active_particles_with_translational_noise_diffuse_at_their_effective_temperature() {
+    // MSD = 4 mu T_eff t - 2 v0^2 / Dr^2 (1 - exp(-Dr t)), T_eff = T + v0^2 / (2 mu Dr):
+    // T_eff once left out T, so runs of different T shared one state point.
+    let n = 10_000;
+    let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
+    let free = VoronoiModel::monodisperse(n, 3.8, 1.0, 0.0, 0.0).unwrap();
+    let (v0, dr) = (0.5, 5.0);
+    let d = Dynamics {
+        motion: Motion::Active {
+            v0,
+            dr,
+            temperature: 0.025,
+        },
+        mu: 1.0,
+        dt: 0.005,
+        seed: 4,
+    };
+    let mut sim = Simulation::new(&random_points(n, &b, 3), b, &free, d).unwrap();
+    let start = sim.unwrapped_positions();
+    for _ in 0..800 {
+        sim.step().unwrap();
+    }
+    let t = sim.time();
+    let persistence = 2.0 * v0 * v0 / (dr * dr) * (1.0 - (-dr * t).exp());
+    let expected = 4.0 * d.effective_temperature() * t - persistence;
+    let measured = msd(&start, &sim.unwrapped_positions());
+    assert!(
+        (measured / expected - 1.0).abs() < 0.03,
+        "MSD {measured} vs {expected}"
+    );
+}
+
+#[test]
 fn minimisation_reaches_a_true_local_minimum_monotonically() {
     for (n, p0, seed) in [(64usize, 3.7, 1u64), (100, 3.85, 2)] {
         let b = PeriodicBox::square((n as f64).sqrt()).unwrap();

@@ -35,7 +35,7 @@ pub struct Header {
     pub box_size: [f64; 2],
     /// Time step (to convert T1 steps into times).
     pub dt: f64,
-    /// Effective temperature `T` or `v0^2 / (2 mu Dr)`.
+    /// Effective temperature `T` or `T + v0^2 / (2 mu Dr)`.
     pub effective_temperature: f64,
     /// Each cell's target area `A0_i` and target perimeter
     /// `P0_i = p0_i sqrt(A0_i)`, the values the energy uses, written as
@@ -668,7 +668,7 @@ pub struct Trajectory {
     pub scene: String,
     /// Time step.
     pub dt: f64,
-    /// `T` or `T_eff = v0^2 / (2 mu Dr)` of the run.
+    /// `T` or `T_eff = T + v0^2 / (2 mu Dr)` of the run.
     pub effective_temperature: f64,
     /// Version of vmsoft that wrote the file.
     pub vmsoft_version: String,

@@ -323,7 +323,7 @@ pub fn example_scene(kind: &str) -> PyResult<String> {
 /// topology : dict
 ///     Cumulative triangulation counters ``{"flips", "substeps", "rebuilds"}``.
 /// effective_temperature : float
-///     ``T`` (thermal), ``T_eff = v0**2 / (2 mu Dr)`` (active), 0 (minimisation).
+///     ``T`` (thermal), ``T_eff = T + v0**2 / (2 mu Dr)`` (active), 0 (minimisation).
 /// minimize : dict or None
 ///     For ``kind = "minimize"``: ``{"iterations", "max_force", "energy",
 ///     "converged"}``.
@@ -402,7 +402,7 @@ impl PyRunSummary {
         topology_dict(py, &self.summary.topology)
     }
 
-    /// ``T`` or ``T_eff = v0**2 / (2 mu Dr)``.
+    /// ``T`` or ``T_eff = T + v0**2 / (2 mu Dr)``.
     #[getter]
     fn effective_temperature(&self) -> f64 {
         self.summary.effective_temperature

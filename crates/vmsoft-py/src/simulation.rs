@@ -32,7 +32,7 @@ const MINIMIZE_BATCH: u64 = 16;
 ///   configurational averages at the same cost;
 /// * ``kind="active"``: ``dr_i = (mu F_i + v0 n_i) dt [+ sqrt(2 mu T dt) xi_i]``,
 ///   ``n_i = (cos th_i, sin th_i)``, ``dth_i = sqrt(2 Dr dt) eta_i``;
-///   effective temperature ``T_eff = v0**2 / (2 mu Dr)``.
+///   effective temperature ``T_eff = T + v0**2 / (2 mu Dr)``.
 ///
 /// Every random number is keyed by ``(seed, step, cell)``: results depend
 /// only on the seed, not on the thread count. Cell indices are those of
@@ -509,7 +509,7 @@ impl PySimulation {
         self.inner.dynamics().seed
     }
 
-    /// ``T`` (thermal) or ``T_eff = v0**2 / (2 mu Dr)`` (active).
+    /// ``T`` (thermal) or ``T_eff = T + v0**2 / (2 mu Dr)`` (active).
     #[getter]
     fn effective_temperature(&self) -> f64 {
         self.inner.dynamics().effective_temperature()

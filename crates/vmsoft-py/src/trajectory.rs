@@ -222,7 +222,7 @@ impl PyTrajectory {
         self.frames
     }
 
-    /// ``T`` (thermal), ``T_eff = v0**2 / (2 mu Dr)`` (active) or 0 (minimisation).
+    /// ``T`` (thermal), ``T_eff = T + v0**2 / (2 mu Dr)`` (active) or 0 (minimisation).
     #[getter]
     fn effective_temperature(&self) -> f64 {
         self.effective_temperature

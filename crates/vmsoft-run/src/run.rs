@@ -54,7 +54,7 @@ pub struct RunSummary {
     pub cell_steps_per_second: f64,
     /// Triangulation counters at the end.
     pub topology: TopologyCounters,
-    /// `T` or `T_eff = v0^2 / (2 mu Dr)`.
+    /// `T` or `T_eff = T + v0^2 / (2 mu Dr)`.
     pub effective_temperature: f64,
     /// The minimisation result, for `kind = "minimize"`.
     pub minimize: Option<MinimizeReport>,

@@ -176,7 +176,10 @@ pub fn isoconf(
         n: traj.n,
         box_size: traj.box_size,
         dt: base.dt,
-        effective_temperature: traj.effective_temperature,
+        effective_temperature: crate::runs::effective_temperature_of(
+            &traj.scene,
+            traj.effective_temperature,
+        ),
         window: steps as f64 * base.dt,
         min_lifetime: options.min_lifetime,
         replicas: options.replicas,

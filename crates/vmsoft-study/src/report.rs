@@ -611,8 +611,8 @@ pub fn family_of(scene: &str) -> Result<String, StudyError> {
             let sys = &s.system;
             let d = &s.dynamics;
             let mut f = format!(
-                "{:?}, n = {}, p0 = {}, a0 = {}, ka = {}, kp = {}, mu = {}",
-                d.kind, sys.n, sys.p0, sys.a0, sys.ka, sys.kp, d.mu
+                "{:?}, n = {}, p0 = {}, a0 = {}, ka = {}, kp = {}, mu = {}, dt = {}",
+                d.kind, sys.n, sys.p0, sys.a0, sys.ka, sys.kp, d.mu, d.dt
             )
             .to_lowercase();
             if let Some(sp) = &sys.species {
@@ -623,6 +623,11 @@ pub fn family_of(scene: &str) -> Result<String, StudyError> {
             }
             if matches!(d.kind, vmsoft_run::Kind::Active) {
                 f += &format!(", dr = {}", d.dr);
+                // Runs at one T_eff with different shares of translational
+                // noise are different dynamics.
+                if d.temperature > 0.0 {
+                    f += &format!(", temperature = {}", d.temperature);
+                }
             }
             Ok(f)
         }
@@ -1346,5 +1351,31 @@ mod tests {
         assert!(one.fit.is_none() && one.note.is_some());
         let falling = glass_temperature("f", &[(0.002, 10.0), (0.004, 20.0)]);
         assert!(falling.glass_temperature.is_none() && falling.note.is_some());
+    }
+
+    #[test]
+    fn runs_of_other_time_steps_or_translational_noise_are_other_families() {
+        // Active runs at one T_eff = T + v0^2 / (2 mu Dr) but different T were
+        // pooled into one state point, and so were runs of different dt.
+        let scene = |sets: &[&str]| {
+            let mut overrides = vec!["system.n=64".to_string(), "dynamics.kind=\"active\"".into()];
+            overrides.extend(sets.iter().map(|s| s.to_string()));
+            vmsoft_run::Scene::parse("", &overrides).unwrap().to_toml()
+        };
+        let family = |sets: &[&str]| family_of(&scene(sets)).unwrap();
+        let t_eff = |sets: &[&str]| crate::runs::effective_temperature_of(&scene(sets), f64::NAN);
+        let quiet = ["dynamics.v0=0.2", "dynamics.dr=1.0"];
+        let noisy = [
+            "dynamics.v0=0.2",
+            "dynamics.dr=1.0",
+            "dynamics.temperature=0.01",
+        ];
+        assert_ne!(family(&quiet), family(&noisy));
+        assert!((t_eff(&quiet) - 0.02).abs() < 1e-15, "{}", t_eff(&quiet));
+        assert!((t_eff(&noisy) - 0.03).abs() < 1e-15, "{}", t_eff(&noisy));
+        assert_ne!(
+            family(&quiet),
+            family(&["dynamics.v0=0.2", "dynamics.dt=0.005"])
+        );
     }
 }

@@ -22,7 +22,7 @@ pub struct RunData {
     pub box_size: [f64; 2],
     /// Time step.
     pub dt: f64,
-    /// `T`, or `T_eff = v0^2 / (2 mu Dr)` for active runs.
+    /// `T`, or `T_eff = T + v0^2 / (2 mu Dr)` for active runs ([`effective_temperature_of`]).
     pub effective_temperature: f64,
     /// Frame times.
     pub times: Vec<f64>,
@@ -129,7 +129,10 @@ impl RunData {
             n: traj.n,
             box_size: traj.box_size,
             dt: traj.dt,
-            effective_temperature: traj.effective_temperature,
+            effective_temperature: effective_temperature_of(
+                &traj.scene,
+                traj.effective_temperature,
+            ),
             times,
             positions,
             images,
@@ -265,4 +268,14 @@ pub fn load_run_headers(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
     }
     check_distinct(paths)?;
     paths.iter().map(|p| RunData::load_header(p)).collect()
+}
+
+/// The run's `T`, or `T_eff = T + v0^2 / (2 mu Dr)` for an active run, from
+/// its stored `scene`: files of active runs with translational noise
+/// written before 2026-12-25 stored `v0^2 / (2 mu Dr)` alone. `stored` (the
+/// file's attribute) if the scene does not parse.
+pub fn effective_temperature_of(scene: &str, stored: f64) -> f64 {
+    vmsoft_run::Scene::parse_stored(scene).map_or(stored, |s| {
+        vmsoft_run::dynamics_of(&s).effective_temperature()
+    })
 }
