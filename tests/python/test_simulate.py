@@ -437,6 +437,13 @@ def test_minimize_example_run(tmp_path: Path) -> None:
     assert t.shape_index(0).shape == (64,)
     with pytest.raises(ValueError, match="does not record t1"):
         _ = t.t1
+    t.close()
+    # Resumed when finished: nothing changes (the last frame was appended again).
+    again = vmsoft.simulate(vmsoft.example_scene("minimize"), out, system={"n": 64}, resume=True)
+    assert again.already_complete and again.steps_taken == 0
+    assert again.minimize == report
+    with vmsoft.Trajectory(out) as t:
+        assert len(t) == 2 and t.minimization["iterations"] == report["iterations"]
 
 
 def test_a_minimisation_out_of_budget_warns_and_the_file_says_so(tmp_path: Path) -> None:
