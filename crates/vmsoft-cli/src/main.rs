@@ -176,10 +176,11 @@ struct ProgressDisplay {
     bar: Option<ProgressBar>,
     plain: bool,
     last_line: Instant,
-    last_step: u64,
-    // The step of the first report, and when it came: rates count the
-    // steps since (a resumed run starts far from step 0).
+    // The step of the phase's first report, and when it came: rates count
+    // the steps since (a resumed run starts far from step 0, and the
+    // relaxation of a random start counts moves of its own).
     first: Option<(u64, Instant)>,
+    phase: &'static str,
 }
 
 impl ProgressDisplay {
@@ -192,12 +193,21 @@ impl ProgressDisplay {
             bar,
             plain,
             last_line: Instant::now(),
-            last_step: 0,
             first: None,
+            phase: "",
         }
     }
 
     fn update(&mut self, p: &Progress) {
+        let new_phase = p.phase != self.phase;
+        if new_phase {
+            self.phase = p.phase;
+            self.first = None;
+            if let Some(bar) = &self.bar {
+                // Its rate and ETA are the new phase's.
+                bar.reset();
+            }
+        }
         let (first_step, since) = *self.first.get_or_insert((p.step, Instant::now()));
         let elapsed = since.elapsed().as_secs_f64().max(1e-9);
         let rate = p.step.saturating_sub(first_step) as f64 / elapsed;
@@ -213,7 +223,7 @@ impl ProgressDisplay {
         } else if self.plain
             && (self.last_line.elapsed() >= Duration::from_secs(5)
                 || p.step == p.total
-                || self.last_step == 0)
+                || new_phase)
         {
             eprintln!(
                 "{}: step {}/{} ({:.0} steps/s, {:.2e} cell-steps/s, T1 {})",
@@ -221,7 +231,6 @@ impl ProgressDisplay {
             );
             self.last_line = Instant::now();
         }
-        self.last_step = p.step.max(1);
     }
 
     fn finish(&mut self) {

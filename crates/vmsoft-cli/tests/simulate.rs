@@ -588,6 +588,37 @@ fn a_stopped_minimisation_resumes_to_the_same_end_and_a_finished_one_is_left_alo
 }
 
 #[test]
+fn ctrl_c_while_a_random_start_relaxes_stops_it_and_writes_nothing() {
+    // The relaxation ran to its end (seconds at N = 65536) without progress
+    // or a way to stop it.
+    use std::io::{BufRead, BufReader};
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(dir.path(), SCENE);
+    let out = dir.path().join("relaxing.h5");
+    let (s, x) = (scene.to_str().unwrap(), out.to_str().unwrap());
+    let mut child = start(
+        vmsoft()
+            .args(["simulate", s, "-o", x, "--set", "system.n=65536"])
+            .args(["--set", "system.init=\"random\""])
+            .stderr(Stdio::piped()),
+    );
+    let mut lines = BufReader::new(child.stderr.take().unwrap()).lines();
+    let first = lines.next().unwrap().unwrap();
+    assert!(first.starts_with("relax: step 0/"), "{first}");
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let rest: Vec<String> = lines.map(Result::unwrap).collect();
+    let status = child.wait().unwrap();
+    let rest = rest.join("\n");
+    assert_eq!(status.code(), Some(130), "{rest}");
+    assert!(rest.contains("while relaxing the random start"), "{rest}");
+    assert!(!out.exists() && !dir.path().join("relaxing.h5.ckpt").exists());
+}
+
+#[test]
 fn init_paths_in_a_scene_file_are_relative_to_that_file() {
     // scenes/scene.toml names "start.txt", which sits beside it; the run is
     // started from the parent directory. A --set path stays relative to the

@@ -11,7 +11,8 @@ mod simulation;
 
 pub use model::{circumcentre_pullback, force_on, ForceWorkspace, VoronoiModel};
 pub use simulation::{
-    Dynamics, Fire, Integrator, MinimizeReport, Motion, Simulation, SimulationState, T1Event,
+    Dynamics, Fire, Integrator, MinimizeReport, Motion, Relaxation, Simulation, SimulationState,
+    T1Event,
 };
 
 use thiserror::Error;

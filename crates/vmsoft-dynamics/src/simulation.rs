@@ -179,6 +179,22 @@ impl Fire {
     }
 }
 
+/// A steepest-descent relaxation in progress ([`Simulation::start_relaxation`]).
+#[derive(Debug, Clone)]
+pub struct Relaxation {
+    target_drift: f64,
+    alpha: f64,
+    iterations: u64,
+    finished: bool,
+}
+
+impl Relaxation {
+    /// Moves made so far (undone ones included).
+    pub fn iterations(&self) -> u64 {
+        self.iterations
+    }
+}
+
 /// Everything needed to continue a run exactly (see [`Simulation::checkpoint`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimulationState {
@@ -928,30 +944,69 @@ impl Simulation {
     /// energy has kinks where edges vanish (|edge length| terms), where the
     /// one-sided forces stay finite but need not fall below the target.
     pub fn relax(&mut self, target_drift: f64, max_iterations: u64) -> Result<f64, DynamicsError> {
-        // On a worker of the pool, as `advance`.
-        on_pool_worker(|| self.relax_on_this_thread(target_drift, max_iterations))
+        let mut relaxation = self.start_relaxation(target_drift)?;
+        self.continue_relaxation(&mut relaxation, max_iterations, max_iterations)?;
+        Ok(self.largest_drift())
     }
 
-    fn relax_on_this_thread(
-        &mut self,
-        target_drift: f64,
-        max_iterations: u64,
-    ) -> Result<f64, DynamicsError> {
+    /// A [`Self::relax`] to `target_drift` from the present state, to be run
+    /// in batches by [`Self::continue_relaxation`] (so that a caller can
+    /// report progress or stop between them); the same moves.
+    pub fn start_relaxation(&mut self, target_drift: f64) -> Result<Relaxation, DynamicsError> {
         if !(target_drift.is_finite() && target_drift > 0.0) {
             return Err(DynamicsError::Parameter(format!(
                 "relaxation target must be > 0, got {target_drift}"
             )));
         }
         self.ensure_forces()?;
+        Ok(Relaxation {
+            target_drift,
+            alpha: 1.0,
+            iterations: 0,
+            finished: false,
+        })
+    }
+
+    /// Up to `batch` more moves of `relaxation`, never more than
+    /// `max_iterations` in all. Whether it has ended (the drift is below
+    /// the target or the budget is spent).
+    pub fn continue_relaxation(
+        &mut self,
+        relaxation: &mut Relaxation,
+        max_iterations: u64,
+        batch: u64,
+    ) -> Result<bool, DynamicsError> {
+        // On a worker of the pool, as `advance`.
+        on_pool_worker(|| self.relax_on_this_thread(relaxation, max_iterations, batch))
+    }
+
+    /// The largest drift `mu |F| dt` that one time step would give a cell now.
+    pub fn largest_drift(&self) -> f64 {
+        self.dynamics.mu * self.dynamics.dt * largest_force(&self.forces)
+    }
+
+    fn relax_on_this_thread(
+        &mut self,
+        relaxation: &mut Relaxation,
+        max_iterations: u64,
+        batch: u64,
+    ) -> Result<bool, DynamicsError> {
         let scale = self.dynamics.mu * self.dynamics.dt;
-        // Step length as a multiple of mu dt, adapted by backtracking.
-        let mut alpha = 1.0f64;
-        for _ in 0..max_iterations {
+        let target_drift = relaxation.target_drift;
+        let ended = |sim: &Self, r: &Relaxation| {
+            r.iterations >= max_iterations || scale * largest_force(&sim.forces) < target_drift
+        };
+        let mut done_here = 0u64;
+        while !relaxation.finished && done_here < batch {
             let fmax = largest_force(&self.forces);
-            if scale * fmax < target_drift {
+            if relaxation.iterations >= max_iterations || scale * fmax < target_drift {
+                relaxation.finished = true;
                 break;
             }
-            let step = (alpha * scale).min(target_drift / fmax);
+            done_here += 1;
+            relaxation.iterations += 1;
+            // Step length as a multiple of mu dt, adapted by backtracking.
+            let step = (relaxation.alpha * scale).min(target_drift / fmax);
             for (d, f) in self.displacement.iter_mut().zip(&self.forces) {
                 *d = [step * f[0], step * f[1]];
             }
@@ -962,12 +1017,15 @@ impl Simulation {
                     *d = [-d[0], -d[1]];
                 }
                 self.apply_displacement()?;
-                alpha = 0.5 * step / scale;
+                relaxation.alpha = 0.5 * step / scale;
             } else {
-                alpha = (1.5 * step / scale).min(1e3);
+                relaxation.alpha = (1.5 * step / scale).min(1e3);
             }
         }
-        Ok(scale * largest_force(&self.forces))
+        if !relaxation.finished && ended(self, relaxation) {
+            relaxation.finished = true;
+        }
+        Ok(relaxation.finished)
     }
 
     /// Start the step counter (and the T1 log) afresh after a preparation

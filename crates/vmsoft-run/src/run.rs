@@ -63,8 +63,11 @@ pub struct RunSummary {
     pub already_complete: bool,
 }
 
-/// FIRE iterations between progress reports of a minimisation.
+/// FIRE iterations (or relaxation moves) between progress reports.
 const MINIMIZE_BATCH: u64 = 64;
+
+/// Steepest-descent moves allowed to relax a random start.
+const RELAX_BUDGET: u64 = 20_000;
 
 /// The dynamics `scene` asks for (its motion, mobility, time step and seed).
 pub fn dynamics_of(scene: &Scene) -> Dynamics {
@@ -200,21 +203,29 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         }
         let mut sim = Simulation::new(&init.positions, init.periodic_box, &init.model, dynamics)?;
         if init.needs_relaxing {
-            if let Some(cb) = options.progress.as_deref_mut() {
-                if !cb(&Progress {
-                    step: 0,
-                    total: scene.run.equilibrate + scene.run.steps,
-                    t1_events: 0,
-                    n_cells: n,
-                    phase: "relax",
-                }) {
-                    return Err(RunError::Stopped(
-                        "interrupted before the run began: nothing was written".into(),
-                    ));
+            let spacing = (init.periodic_box.area() / n as f64).sqrt();
+            let mut relaxation = sim.start_relaxation(0.1 * spacing)?;
+            loop {
+                if let Some(cb) = options.progress.as_deref_mut() {
+                    if !cb(&Progress {
+                        step: relaxation.iterations(),
+                        total: RELAX_BUDGET,
+                        t1_events: 0,
+                        n_cells: n,
+                        phase: "relax",
+                    }) {
+                        return Err(RunError::Stopped(
+                            "interrupted while relaxing the random start, before the run \
+                             began: nothing was written"
+                                .into(),
+                        ));
+                    }
+                }
+                if sim.continue_relaxation(&mut relaxation, RELAX_BUDGET, MINIMIZE_BATCH)? {
+                    break;
                 }
             }
-            let spacing = (init.periodic_box.area() / n as f64).sqrt();
-            let drift = sim.relax(0.1 * spacing, 20_000)?;
+            let drift = sim.largest_drift();
             if drift > 0.5 * spacing {
                 // A lattice start sets its own box: suggest it only when the
                 // scene does not set one, and name the box when it does.
@@ -229,7 +240,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 };
                 return Err(RunError::Dynamics(vmsoft_dynamics::DynamicsError::BlowUp(
                     format!(
-                        "the random start could not be relaxed: after 20000 steepest-descent \
+                        "the random start could not be relaxed: after {RELAX_BUDGET} steepest-descent \
                          moves the largest drift per step is {drift:.3e}, above half the cell \
                          spacing {:.3e}; {remedy}",
                         0.5 * spacing
