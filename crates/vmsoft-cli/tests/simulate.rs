@@ -224,6 +224,38 @@ fn killed_runs_resume_bit_identically() {
     assert_same(&reference, &killed);
 }
 
+#[test]
+fn a_resume_refuses_a_trajectory_of_another_run_than_its_checkpoint() {
+    // The trajectory of a seed-4 run beside the checkpoint of a seed-3 run
+    // was resumed into a hybrid file.
+    let dir = tempfile::tempdir().unwrap();
+    let scene = setup(dir.path(), SCENE);
+    let s = scene.to_str().unwrap();
+    let (a, b) = (dir.path().join("a.h5"), dir.path().join("b.h5"));
+    for (out, seed) in [(&a, "run.seed=3"), (&b, "run.seed=4")] {
+        let x = out.to_str().unwrap();
+        let o = run(&["simulate", s, "-o", x, "--quiet", "--set", seed]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    std::fs::copy(dir.path().join("a.h5.ckpt"), dir.path().join("b.h5.ckpt")).unwrap();
+    let x = b.to_str().unwrap();
+    let o = run(&[
+        "simulate",
+        s,
+        "-o",
+        x,
+        "--quiet",
+        "--resume",
+        "--set",
+        "run.seed=3",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("belong to different runs"),
+        "{err}"
+    );
+}
+
 /// Wait up to 10 s for `path` to appear (a background run's first
 /// checkpoint, after which its trajectory holds frames).
 fn wait_for(path: &Path) {
@@ -259,6 +291,15 @@ fn force_leaves_alone_a_file_that_another_run_is_writing() {
         wait_for(&ckpt);
         assert!(ckpt.exists(), "the background run wrote no checkpoint");
         let o = run(&["simulate", s, "-o", x, "--quiet", "--force"]);
+        // A second resume of the running run, too, without HDF5's lock.
+        let resumed = start(
+            vmsoft()
+                .env("HDF5_USE_FILE_LOCKING", "FALSE")
+                .args(["simulate", s, "-o", x, "--quiet", "--resume"])
+                .stderr(Stdio::piped()),
+        )
+        .wait_with_output()
+        .unwrap();
         child.kill().unwrap();
         child.wait().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
@@ -267,6 +308,11 @@ fn force_leaves_alone_a_file_that_another_run_is_writing() {
             "locking {hdf5_locking}: a --force over a running run's file was accepted"
         );
         assert_eq!(err.matches("open in another program").count(), 1, "{err}");
+        let err = String::from_utf8_lossy(&resumed.stderr);
+        assert!(
+            !resumed.status.success() && err.contains("open in another program"),
+            "locking {hdf5_locking}: {err}"
+        );
         // HDF5 would have truncated it before finding the lock.
         let frames = with_files(|| Trajectory::open(&out).map(|t| t.n_frames()));
         assert!(frames.unwrap() > 0, "locking {hdf5_locking}");

@@ -56,9 +56,81 @@ pub(crate) fn get<T: hdf5::H5Type>(
         .map_err(h5err(path, name))
 }
 
-/// Write `checkpoint` atomically to `path`.
+/// A 64-bit digest of everything a checkpoint holds, in a fixed order, so
+/// that damaged bytes (a disk or copy error, a write that never reached the
+/// disk) are refused on reading instead of resuming a different run. Not a
+/// cryptographic hash: it detects accidents, not forgeries.
+fn digest_of(checkpoint: &Checkpoint) -> u64 {
+    struct Digest(u64);
+    impl Digest {
+        fn word(&mut self, w: u64) {
+            self.0 = (self.0 ^ w).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+            self.0 ^= self.0 >> 29;
+        }
+        fn words(&mut self, words: impl ExactSizeIterator<Item = u64>) {
+            self.word(words.len() as u64);
+            words.for_each(|w| self.word(w));
+        }
+        fn text(&mut self, text: &str) {
+            self.words(text.bytes().map(u64::from));
+        }
+    }
+    let mut d = Digest(0x243f_6a88_85a3_08d3);
+    let (s, c) = (&checkpoint.state, checkpoint);
+    let t = &s.triangulation;
+    d.text(&c.scene);
+    d.text(&c.noise_stream);
+    for w in [
+        s.step,
+        c.frames_written as u64,
+        c.events_written as u64,
+        t.counters.flips,
+        t.counters.substeps,
+        t.counters.rebuilds,
+    ] {
+        d.word(w);
+    }
+    let signed = |v: i32| u64::from(v as u32);
+    d.words(s.order.iter().map(|&v| u64::from(v)));
+    d.words(s.images.as_flattened().iter().map(|&v| signed(v)));
+    d.words(s.angles.iter().map(|v| v.to_bits()));
+    d.words(t.positions.as_flattened().iter().map(|v| v.to_bits()));
+    d.words(t.triangles.as_flattened().iter().map(|&v| u64::from(v)));
+    d.words(
+        t.offsets
+            .as_flattened()
+            .as_flattened()
+            .iter()
+            .map(|&v| signed(v)),
+    );
+    d.words(t.adjacency.as_flattened().iter().map(|&v| u64::from(v)));
+    d.words(t.vertex_corner.iter().map(|&v| u64::from(v)));
+    d.words(c.pending_events.iter().map(|e| e.step));
+    let pending_cells: Vec<u64> = c
+        .pending_events
+        .iter()
+        .flat_map(|e| [e.lost[0], e.lost[1], e.gained[0], e.gained[1]])
+        .map(u64::from)
+        .collect();
+    d.words(pending_cells.into_iter());
+    d.0
+}
+
+/// Write `checkpoint` atomically to `path`: to a temporary file, which is
+/// synced to the disk and read back whole before it replaces the old
+/// checkpoint, so that a write the disk did not take (a full disk can fail
+/// without HDF5 reporting it) leaves the old checkpoint in place and an error.
 pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoError> {
     let tmp = path.with_extension("ckpt-tmp");
+    let file_error = |cause: std::io::Error| IoError::File {
+        path: tmp.display().to_string(),
+        cause,
+    };
+    // Never through a link someone left at that name.
+    match std::fs::remove_file(&tmp) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(file_error(e)),
+        _ => {}
+    }
     {
         let e = |what: &str| h5err(&tmp, what);
         let file = File::create(&tmp).map_err(e("cannot create checkpoint"))?;
@@ -98,7 +170,25 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
             .collect();
         put(&file, &tmp, "pending_t1_step", &pending_steps)?;
         put(&file, &tmp, "pending_t1_cells", &pending_cells)?;
+        file.new_attr::<u64>()
+            .create("digest")
+            .and_then(|a| a.write_scalar(&digest_of(checkpoint)))
+            .map_err(e("digest"))?;
         file.flush().map_err(e("flush"))?;
+    }
+    std::fs::File::open(&tmp)
+        .and_then(|f| f.sync_all())
+        .map_err(file_error)?;
+    match read_checkpoint(&tmp) {
+        Ok(back) if back == *checkpoint => {}
+        _ => {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(format_err(
+                &tmp,
+                "the checkpoint did not read back as written (is the disk full?); \
+                 the previous checkpoint is kept",
+            ));
+        }
     }
     std::fs::rename(&tmp, path).map_err(|cause| IoError::File {
         path: path.display().to_string(),
@@ -153,7 +243,7 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
             rebuilds: scalar("rebuilds")?,
         },
     };
-    Ok(Checkpoint {
+    let checkpoint = Checkpoint {
         scene,
         state: SimulationState {
             step: scalar("step")?,
@@ -181,5 +271,16 @@ pub fn read_checkpoint(path: &Path) -> Result<Checkpoint, IoError> {
                 .collect()
         },
         noise_stream,
-    })
+    };
+    // Checkpoints of builds before 2026-12-25 have no digest.
+    if let Ok(stored) = file.attr("digest").and_then(|a| a.read_scalar::<u64>()) {
+        if stored != digest_of(&checkpoint) {
+            return Err(format_err(
+                path,
+                "the checkpoint is damaged (its contents do not match their digest): \
+                 start the run again with --force",
+            ));
+        }
+    }
+    Ok(checkpoint)
 }

@@ -163,6 +163,38 @@ fn guard_of(path: &Path) -> Option<std::fs::File> {
     Some(file)
 }
 
+/// Read the leading `len` entries of `ds` (along its first axis), or name
+/// the first that fails and why: in blocks of about a megabyte, and a block
+/// that fails again chunk by chunk, to find the damage.
+fn read_leading<T: hdf5::H5Type>(ds: &Dataset, len: usize) -> Result<(), (usize, String)> {
+    let shape = ds.shape();
+    let per_entry: usize = shape.iter().skip(1).product::<usize>().max(1);
+    let read = |range: std::ops::Range<usize>| -> Result<(), hdf5::Error> {
+        match shape.len() {
+            1 => ds.read_slice_1d::<T, _>(range).map(drop),
+            2 => ds.read_slice::<T, _, ndarray::Ix2>((range, ..)).map(drop),
+            _ => ds
+                .read_slice::<T, _, ndarray::Ix3>((range, .., ..))
+                .map(drop),
+        }
+    };
+    let chunk = ds.chunk().map_or(1, |c| c[0].max(1));
+    let block = (READ_CHECK_BYTES / (per_entry * std::mem::size_of::<T>())).max(1);
+    let block = block.div_ceil(chunk) * chunk;
+    for begin in (0..len).step_by(block) {
+        let end = (begin + block).min(len);
+        if read(begin..end).is_err() {
+            for start in (begin..end).step_by(chunk) {
+                read(start..(start + chunk).min(end)).map_err(|e| (start, e.to_string()))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// About how many bytes [`read_leading`] reads at once.
+const READ_CHECK_BYTES: usize = 1 << 20;
+
 impl TrajectoryWriter {
     /// Create a new trajectory (the caller has checked it may overwrite `path`).
     pub fn create(path: &Path, header: &Header, record: Record) -> Result<Self, IoError> {
@@ -398,8 +430,9 @@ impl TrajectoryWriter {
             format_err(
                 &self.path,
                 format!(
-                    "{what}: the run was killed in the middle of an HDF5 write, which HDF5 \
-                     does not protect the file against; start again with --force"
+                    "{what}: the file is damaged (by a kill in the middle of an HDF5 write, \
+                     which HDF5 does not protect a file against, or by a disk or copy \
+                     error); start again with --force"
                 ),
             )
         };
@@ -413,6 +446,38 @@ impl TrajectoryWriter {
             for name in ["t1/step", "t1/time", "t1/cells"] {
                 if let Some(missing) = self.first_missing_chunk(name, self.events, CHUNK_EVENTS)? {
                     return Err(damaged(format!("T1 event {missing} of {name} is gone")));
+                }
+            }
+        }
+        // Present chunks can still hold damaged bytes (a disk error, a copy
+        // cut short): every value the checkpoint counts is decompressed once,
+        // which deflate's checksum turns into an error.
+        for name in self.frame_datasets() {
+            let name = format!("frames/{name}");
+            let ds = self.dataset(&name)?;
+            let read = match name.as_str() {
+                "frames/step" => read_leading::<i64>(&ds, self.frames),
+                "frames/images" => read_leading::<i32>(&ds, self.frames),
+                _ => read_leading::<f64>(&ds, self.frames),
+            };
+            if let Err((entry, e)) = read {
+                return Err(damaged(format!(
+                    "frame {entry} of {name} cannot be read ({e})"
+                )));
+            }
+        }
+        if self.record.t1 {
+            for name in ["t1/step", "t1/time", "t1/cells"] {
+                let ds = self.dataset(name)?;
+                let read = match name {
+                    "t1/time" => read_leading::<f64>(&ds, self.events),
+                    "t1/cells" => read_leading::<i32>(&ds, self.events),
+                    _ => read_leading::<i64>(&ds, self.events),
+                };
+                if let Err((entry, e)) = read {
+                    return Err(damaged(format!(
+                        "T1 event {entry} of {name} cannot be read ({e})"
+                    )));
                 }
             }
         }

@@ -77,6 +77,32 @@ fn a_frame_whose_chunk_was_lost_is_named() {
 }
 
 #[test]
+fn a_frame_whose_bytes_were_damaged_is_named() {
+    // Only missing chunks were caught: a resume finished a file whose
+    // earlier frame no longer inflated.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("t.h5");
+    three_frames(&path);
+    let chunk = {
+        let file = hdf5::File::open(&path).unwrap();
+        let ds = file.dataset("frames/positions").unwrap();
+        ds.chunk_info(1).unwrap()
+    };
+    let mut bytes = std::fs::read(&path).unwrap();
+    let middle = (chunk.addr + chunk.size / 2) as usize;
+    bytes[middle..middle + 4].copy_from_slice(&[0xde, 0xad, 0xbe, 0xef]);
+    std::fs::write(&path, bytes).unwrap();
+    let err = reopen(&path)
+        .check_stored(Some(&[0, 10, 20]))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("frame 1 of frames/positions cannot be read") && err.contains("--force"),
+        "{err}"
+    );
+}
+
+#[test]
 fn a_frame_of_the_wrong_step_is_named() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("t.h5");

@@ -154,11 +154,14 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         // motion value its kind ignored (see `Scene::parse_stored`).
         // An earlier version stored a file start's path as spelt, relative
         // to the directory the run began in.
-        let checkpointed = Scene::parse_stored(&c.scene).map(|mut s| {
-            s.system.init = s.system.init.resolved();
-            s.to_toml()
-        });
-        if c.scene != scene_text && checkpointed.ok().as_deref() != Some(scene_text.as_str()) {
+        let as_ran = |text: &str| {
+            Scene::parse_stored(text).map(|mut s| {
+                s.system.init = s.system.init.resolved();
+                s.to_toml()
+            })
+        };
+        let checkpointed = as_ran(&c.scene).ok();
+        if c.scene != scene_text && checkpointed.as_deref() != Some(scene_text.as_str()) {
             return Err(RunError::Resume(format!(
                 "{} belongs to another scene (resume with the same scene and --set values)",
                 ckpt_path.display()
@@ -172,6 +175,21 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 ckpt_path.display(),
                 c.noise_stream,
                 vmsoft_dynamics::rng::NOISE_STREAM
+            )));
+        }
+        // A second resume of a run still writing (HDF5's lock is off on many
+        // clusters) would write the file from two processes at once.
+        vmsoft_io::refuse_if_open_elsewhere(&output)?;
+        let stored_scene = vmsoft_io::Trajectory::open(&output)?.scene;
+        // Spelt alike, or alike as the run ran (see above).
+        if stored_scene != c.scene
+            && (checkpointed.is_none() || as_ran(&stored_scene).ok() != checkpointed)
+        {
+            return Err(RunError::Resume(format!(
+                "{} and its checkpoint {} belong to different runs (their stored scenes \
+                 differ): resuming would mix them; start again with --force",
+                output.display(),
+                ckpt_path.display()
             )));
         }
         let checkpoint_step = c.state.step;
