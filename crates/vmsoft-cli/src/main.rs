@@ -78,7 +78,7 @@ fn main() {
         ) || matches!(e.downcast_ref(), Some(StudyError::Interrupted(_)));
         if stopped {
             eprintln!("vmsoft: {e:#}");
-            std::process::exit(interrupt::EXIT_STATUS);
+            std::process::exit(interrupt::exit_status());
         }
         eprintln!("vmsoft: error: {e:#}");
         std::process::exit(1);
@@ -101,6 +101,15 @@ fn simulate(args: SimulateArgs) -> Result<()> {
     let Some(output) = args.output else {
         bail!("no output file given (-o RUN.h5)");
     };
+    if let Some(problem) = vmsoft_io::not_a_regular_file(&scene_path) {
+        bail!("cannot read the scene: {problem}");
+    }
+    if vmsoft_io::same_file(&scene_path, &output) {
+        bail!(
+            "{} is also the scene: writing the run would destroy it; choose another output",
+            output.display()
+        );
+    }
     let text = std::fs::read_to_string(&scene_path)
         .with_context(|| format!("cannot read scene {}", scene_path.display()))?;
     let scene_dir = scene_path.parent().unwrap_or(std::path::Path::new(""));

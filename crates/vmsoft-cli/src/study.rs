@@ -259,6 +259,8 @@ fn check_output(path: &Path, force: bool) -> Result<()> {
 /// Write `text` to `path` through a temporary file and a rename, so a
 /// failure never leaves a half-written file.
 fn write_atomically(path: &Path, text: &str) -> Result<()> {
+    // Through a symbolic link: its target is the file the user means.
+    let path = &std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".tmp-write");
     let tmp = path.with_file_name(name);
@@ -481,6 +483,9 @@ pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
     inputs.push(&model_path);
     inputs.extend(args.iso.iter().map(PathBuf::as_path));
     vmsoft_study::check_output_path(&output, &inputs)?;
+    if let Some(problem) = vmsoft_io::not_a_regular_file(&model_path) {
+        bail!("cannot read the model: {problem}");
+    }
     let text = std::fs::read_to_string(&model_path)
         .with_context(|| format!("cannot read model {}", model_path.display()))?;
     let model =

@@ -335,31 +335,36 @@ fn ctrl_c_checkpoints_and_stops_and_force_excludes_resume() {
         !o.status.success() && err.contains("cannot be used with"),
         "{err}"
     );
-    let child = start(
-        vmsoft()
-            .args(["simulate", s, "-o", x, "--quiet"])
-            .stderr(Stdio::piped()),
-    );
-    let ckpt = dir.path().join("int.h5.ckpt");
-    wait_for(&ckpt);
-    let kill = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    let o = child.wait_with_output().unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(130), "{err}");
-    assert!(err.contains("interrupted at step"), "{err}");
-    // The checkpoint of the step it names, which a resume continues from.
-    let step: u64 = err
-        .split("interrupted at step ")
-        .nth(1)
-        .and_then(|rest| rest.split(';').next())
-        .and_then(|n| n.trim().parse().ok())
-        .unwrap_or_else(|| panic!("no step in {err}"));
-    let stored = with_files(|| vmsoft_io::read_checkpoint(&ckpt).unwrap().state.step);
-    assert_eq!(stored, step);
+    // SIGTERM, as batch schedulers stop a job, the same way (it killed the
+    // run without a checkpoint).
+    for (signal, status) in [("-INT", 130), ("-TERM", 143)] {
+        let ckpt = dir.path().join("int.h5.ckpt");
+        let _ = std::fs::remove_file(&ckpt);
+        let child = start(
+            vmsoft()
+                .args(["simulate", s, "-o", x, "--quiet", "--force"])
+                .stderr(Stdio::piped()),
+        );
+        wait_for(&ckpt);
+        let kill = Command::new("kill")
+            .args([signal, &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(status), "{signal}: {err}");
+        assert!(err.contains("interrupted at step"), "{err}");
+        // The checkpoint of the step it names, which a resume continues from.
+        let step: u64 = err
+            .split("interrupted at step ")
+            .nth(1)
+            .and_then(|rest| rest.split(';').next())
+            .and_then(|n| n.trim().parse().ok())
+            .unwrap_or_else(|| panic!("no step in {err}"));
+        let stored = with_files(|| vmsoft_io::read_checkpoint(&ckpt).unwrap().state.step);
+        assert_eq!(stored, step);
+    }
 }
 
 #[test]

@@ -343,4 +343,79 @@ fn bad_input_gets_a_clear_error() {
         .filter(|e| e.file_name().to_string_lossy().contains("tmp-write"))
         .collect();
     assert!(left.is_empty(), "temporary files left: {left:?}");
+
+    // A copy of a run counted twice; a hard link to an input replaced with
+    // --force; /dev/zero read forever; a device replaced by an output.
+    let copy = dir.path().join("copy.h5");
+    std::fs::copy(&run_a, &copy).unwrap();
+    fails_with(
+        &["train", a, copy.to_str().unwrap(), "-o", o],
+        "hold the same run",
+    );
+    let link = dir.path().join("link.h5");
+    std::fs::hard_link(&run_a, &link).unwrap();
+    let l = link.to_str().unwrap();
+    fails_with(&["train", a, "-o", l, "--force"], "is also an input");
+    let scene = dir.path().join("scene.toml");
+    let s = scene.to_str().unwrap();
+    let init = format!("system.init={a}");
+    fails_with(
+        &["simulate", s, "--set", &init, "-o", l, "--force"],
+        "is also the output",
+    );
+    fails_with(&["simulate", s, "-o", s, "--force"], "is also the scene");
+    fails_with(&["simulate", "/dev/zero", "-o", o], "not a regular file");
+    fails_with(
+        &["analyze", a, "--model", "/dev/zero", "-o", o],
+        "not a regular file",
+    );
+    fails_with(
+        &["train", a, "-o", "/dev/null", "--force"],
+        "not a regular file",
+    );
+    fails_with(
+        &["simulate", s, "-o", "/dev/null", "--force"],
+        "not a regular file",
+    );
+    assert!(vmsoft_io::Trajectory::open(&run_a).is_ok());
+}
+
+#[cfg(unix)]
+#[test]
+fn an_output_given_as_a_symbolic_link_is_written_through_it() {
+    // The link was replaced by a regular file, leaving its target stale.
+    let dir = tempfile::tempdir().unwrap();
+    let run_a = simulate(dir.path(), "a.h5", &["run.steps=2000"]);
+    let target = dir.path().join("report-target.json");
+    std::fs::write(&target, "old").unwrap();
+    let link = dir.path().join("report.json");
+    std::os::unix::fs::symlink(&target, &link).unwrap();
+    let model = dir.path().join("m.json");
+    let (a, m) = (run_a.to_str().unwrap(), model.to_str().unwrap());
+    ok(&[
+        "train",
+        a,
+        "-o",
+        m,
+        "--per-class",
+        "20",
+        "--c",
+        "0.1",
+        "--quiet-window",
+        "16",
+    ]);
+    ok(&[
+        "analyze",
+        a,
+        "--model",
+        m,
+        "-o",
+        link.to_str().unwrap(),
+        "--force",
+    ]);
+    assert!(std::fs::symlink_metadata(&link)
+        .unwrap()
+        .file_type()
+        .is_symlink());
+    assert!(std::fs::read_to_string(&target).unwrap().contains("groups"));
 }

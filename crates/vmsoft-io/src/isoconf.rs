@@ -71,9 +71,39 @@ impl Isoconf {
     }
 }
 
-/// Write `iso` to `path` through a temporary file and a rename.
+/// Write `iso` to `path` through a temporary file beside it (`PATH.tmp-write`,
+/// removed on failure) synced to the disk, and a rename; a `path` that is a
+/// symbolic link is written through (its target is replaced).
 pub fn write_isoconf(path: &Path, iso: &Isoconf) -> Result<(), IoError> {
-    let tmp = path.with_extension("iso-tmp");
+    let path = &std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".tmp-write");
+    let tmp = path.with_file_name(name);
+    let file_error = |cause: std::io::Error| IoError::File {
+        path: tmp.display().to_string(),
+        cause,
+    };
+    match std::fs::remove_file(&tmp) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(file_error(e)),
+        _ => {}
+    }
+    let written = write_isoconf_to(&tmp, iso).and_then(|()| {
+        std::fs::File::open(&tmp)
+            .and_then(|f| f.sync_all())
+            .map_err(file_error)
+    });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    written?;
+    std::fs::rename(&tmp, path).map_err(|cause| IoError::File {
+        path: path.display().to_string(),
+        cause,
+    })
+}
+
+fn write_isoconf_to(tmp: &Path, iso: &Isoconf) -> Result<(), IoError> {
+    let tmp = tmp.to_path_buf();
     {
         let e = |what: &str| h5err(&tmp, what);
         let file = File::create(&tmp).map_err(e("cannot create isoconf file"))?;
@@ -127,10 +157,7 @@ pub fn write_isoconf(path: &Path, iso: &Isoconf) -> Result<(), IoError> {
             .map_err(e("rearranged"))?;
         file.flush().map_err(e("flush"))?;
     }
-    std::fs::rename(&tmp, path).map_err(|cause| IoError::File {
-        path: path.display().to_string(),
-        cause,
-    })
+    Ok(())
 }
 
 /// Read an isoconfigurational file, checking its layout.

@@ -19,6 +19,46 @@ pub use trajectory::{
 
 use thiserror::Error;
 
+/// Why `path` cannot be read or replaced as a file, if it exists and is
+/// not a regular file once links are followed: a directory, or a device,
+/// FIFO or socket (`/dev/zero` as an input is read forever; a device as an
+/// output would be replaced). `None` for a regular file or a missing path
+/// (which opening it reports).
+pub fn not_a_regular_file(path: &std::path::Path) -> Option<String> {
+    let meta = std::fs::metadata(path).ok()?;
+    if meta.is_file() {
+        None
+    } else if meta.is_dir() {
+        Some(format!("{} is a directory", path.display()))
+    } else {
+        Some(format!(
+            "{} is not a regular file (a device, FIFO or socket)",
+            path.display()
+        ))
+    }
+}
+
+/// Whether `a` and `b` are one file: by device and inode on Unix, so that
+/// hard links and symbolic links count, else by canonical path. False if
+/// either does not exist.
+pub fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        match (std::fs::metadata(a), std::fs::metadata(b)) {
+            (Ok(x), Ok(y)) => x.dev() == y.dev() && x.ino() == y.ino(),
+            _ => false,
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        matches!(
+            (std::fs::canonicalize(a), std::fs::canonicalize(b)),
+            (Ok(x), Ok(y)) if x == y
+        )
+    }
+}
+
 /// Errors reading or writing run files; each names the file.
 #[derive(Debug, Error)]
 pub enum IoError {

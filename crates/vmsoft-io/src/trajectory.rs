@@ -808,6 +808,27 @@ impl Trajectory {
         if box_raw.len() != 2 {
             return Err(format_err(path, "attribute `box` must hold two numbers"));
         }
+        // Sizes and rates everything downstream allocates or divides by: a
+        // damaged or hand-made header is refused here, not met as a crash.
+        let max_cells = vmsoft_geometry::PeriodicTriangulation::MAX_POINTS;
+        if n == 0 || n > max_cells {
+            return Err(format_err(
+                path,
+                format!("attribute n = {n} is not a cell count (1 to {max_cells})"),
+            ));
+        }
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(format_err(
+                path,
+                format!("attribute dt = {dt} is not a time step > 0"),
+            ));
+        }
+        if !(effective_temperature.is_finite() && effective_temperature >= 0.0) {
+            return Err(format_err(
+                path,
+                format!("attribute effective_temperature = {effective_temperature} is not >= 0"),
+            ));
+        }
         let exists = |name: &str| file.link_exists(name);
         if !exists("frames") || !exists("frames/step") {
             return Err(format_err(path, "not a vmsoft trajectory: no /frames/step"));
@@ -842,6 +863,23 @@ impl Trajectory {
                 .iter()
                 .try_fold(usize::MAX, |m, name| Ok(m.min(len(name)?)))
         };
+        for name in frame_sets[2..].iter().filter(|&&n| n != "frames/energy") {
+            let cells = file
+                .dataset(name)
+                .map_err(h5err(path, name))?
+                .shape()
+                .get(1)
+                .copied();
+            if cells != Some(n) {
+                return Err(format_err(
+                    path,
+                    format!(
+                        "{name} holds {} cells per frame, attribute n says {n}",
+                        cells.map_or("no".to_string(), |c| c.to_string())
+                    ),
+                ));
+            }
+        }
         let mut frames = shortest(&frame_sets)?;
         // Killed after growing every dataset but before the flush that
         // stores the new chunks: that last frame would read as zeros.

@@ -108,6 +108,8 @@ fn check_output(path: &Path, force: bool) -> PyResult<()> {
 /// Write `text` to `path` through a temporary file in the same directory
 /// and a rename, so a failure never leaves a half-written file.
 fn write_atomically(path: &Path, text: &str) -> PyResult<()> {
+    // Through a symbolic link: its target is the file the user means.
+    let path = &std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf());
     let name = path
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
@@ -253,6 +255,11 @@ impl PySoftness {
     ///     layout than this build computes.
     #[staticmethod]
     fn load(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
+        if let Some(problem) = vmsoft_io::not_a_regular_file(&path) {
+            return Err(PyValueError::new_err(format!(
+                "cannot read the model: {problem}"
+            )));
+        }
         let text = std::fs::read_to_string(&path)
             .map_err(|e| os_error(&e, format!("cannot read model {}: {e}", path.display())))?;
         let model = py

@@ -174,6 +174,11 @@ fn base_scene(scene: Option<&Bound<'_, PyAny>>) -> PyResult<SceneSource> {
 }
 
 fn read_scene_file(path: &Path) -> PyResult<(String, Option<PathBuf>)> {
+    if let Some(problem) = vmsoft_io::not_a_regular_file(path) {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "cannot read the scene: {problem}"
+        )));
+    }
     let text = std::fs::read_to_string(path)
         .map_err(|e| os_error(&e, format!("cannot read scene {}: {e}", path.display())))?;
     Ok((text, Some(path.to_path_buf())))
@@ -535,6 +540,13 @@ pub fn simulate(
     threads: Option<usize>,
     sections: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyRunSummary> {
+    let scene_file = scene.and_then(|s| s.extract::<PathBuf>().ok());
+    if scene_file.is_some_and(|f| vmsoft_io::same_file(&f, &out)) {
+        return Err(PyValueError::new_err(format!(
+            "{} is also the scene: writing the run would destroy it; choose another out",
+            out.display()
+        )));
+    }
     let scene = resolve(scene, set, sections)?;
     if force && resume {
         return Err(PyValueError::new_err(

@@ -184,6 +184,9 @@ fn read_positions(path: &Path, frame: i64) -> Result<PositionsAndBox, RunError> 
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
+    if let Some(problem) = vmsoft_io::not_a_regular_file(path) {
+        return Err(init_err(path, problem));
+    }
     if is_trajectory(path) {
         let t = vmsoft_io::Trajectory::open(path)?;
         let p = t.positions(frame as isize)?;

@@ -209,9 +209,14 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         // Before anything is removed: the checkpoint of a run still writing
         // the output is that run's too.
         vmsoft_io::refuse_if_open_elsewhere(&output)?;
+        if let Some(problem) = vmsoft_io::not_a_regular_file(&output) {
+            return Err(RunError::Scene(format!(
+                "cannot write the trajectory: {problem}; choose another output"
+            )));
+        }
         if let crate::Init::File(start) = &scene.system.init {
-            let same = |a: &std::path::Path, b: &std::path::Path| matches!((std::fs::canonicalize(a), std::fs::canonicalize(b)), (Ok(x), Ok(y)) if x == y);
-            if same(start, &output) {
+            // Hard links too: the same file under another name.
+            if vmsoft_io::same_file(start, &output) {
                 return Err(RunError::Scene(format!(
                     "system.init: {} is also the output: writing the run would destroy its start; \
                      choose another output",

@@ -46,8 +46,9 @@ pub enum StudyError {
 
 /// Refuse, before any work, an output that cannot be written or that is
 /// one of the `inputs` (with `--force` it would be destroyed in place):
-/// its directory must exist, it must not be a directory, and it must not
-/// be the same file as an input.
+/// its directory must exist, it must be a regular file if it exists (not a
+/// directory, device or FIFO), and it must not be the same file as an
+/// input.
 pub fn check_output_path(
     output: &std::path::Path,
     inputs: &[&std::path::Path],
@@ -63,21 +64,20 @@ pub fn check_output_path(
             parent.display()
         )));
     }
-    if output.is_dir() {
+    if let Some(problem) = vmsoft_io::not_a_regular_file(output) {
         return Err(StudyError::Input(format!(
-            "cannot write {}: it is a directory",
+            "cannot write {}: {problem}",
             output.display()
         )));
     }
-    if let Ok(out) = std::fs::canonicalize(output) {
-        for input in inputs {
-            if std::fs::canonicalize(input).is_ok_and(|i| i == out) {
-                return Err(StudyError::Input(format!(
-                    "{} is also an input: writing it would destroy what is read; choose \
-                     another output",
-                    output.display()
-                )));
-            }
+    for input in inputs {
+        // By inode: a hard or symbolic link to an input is that input.
+        if vmsoft_io::same_file(input, output) {
+            return Err(StudyError::Input(format!(
+                "{} is also an input: writing it would destroy what is read; choose \
+                 another output",
+                output.display()
+            )));
         }
     }
     Ok(())

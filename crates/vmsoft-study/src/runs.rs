@@ -257,7 +257,29 @@ pub fn load_runs(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
         return Err(StudyError::Input("no trajectories given".to_string()));
     }
     check_distinct(paths)?;
-    paths.iter().map(|p| RunData::load(p)).collect()
+    let runs: Vec<RunData> = paths
+        .iter()
+        .map(|p| RunData::load(p))
+        .collect::<Result<_, _>>()?;
+    check_not_copies(&runs)?;
+    Ok(runs)
+}
+
+/// Refuse two runs of one stored scene (seed included): copies of one
+/// file, whose samples would count twice as [`check_distinct`] explains.
+/// Every start is a function of the scene, so such runs are the same run.
+pub fn check_not_copies(runs: &[RunData]) -> Result<(), StudyError> {
+    for (k, run) in runs.iter().enumerate() {
+        if let Some(first) = runs[..k].iter().find(|r| r.scene == run.scene) {
+            return Err(StudyError::Input(format!(
+                "{} and {} hold the same run (the same scene and seed): copies of one \
+                 trajectory; give each run once",
+                first.path.display(),
+                run.path.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 /// The headers of several runs ([`RunData::load_header`]): what `train` and
@@ -267,7 +289,12 @@ pub fn load_run_headers(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
         return Err(StudyError::Input("no trajectories given".to_string()));
     }
     check_distinct(paths)?;
-    paths.iter().map(|p| RunData::load_header(p)).collect()
+    let runs: Vec<RunData> = paths
+        .iter()
+        .map(|p| RunData::load_header(p))
+        .collect::<Result<_, _>>()?;
+    check_not_copies(&runs)?;
+    Ok(runs)
 }
 
 /// The run's `T`, or `T_eff = T + v0^2 / (2 mu Dr)` for an active run, from
