@@ -67,7 +67,8 @@ True
 >>> model.forces(points).shape
 (64, 2)
 >>> summary = vmsoft.simulate(  # doctest: +SKIP
-...     vmsoft.example_scene("thermal"), "run.h5", system={"n": 256}, run={"steps": 1000}
+...     vmsoft.example_scene("thermal"), "run.h5",
+...     system={"n": 256}, run={"steps": 1000}, output={"every": 10},
 ... )
 >>> vmsoft.Trajectory("run.h5").frames.shape  # doctest: +SKIP
 (101, 256, 2)

@@ -32,8 +32,10 @@ class Box:
     def __eq__(self, other: object) -> bool: ...
     def __hash__(self) -> int: ...
 
+BoxLike: TypeAlias = Box | tuple[float, float] | Sequence[float]
+
 class Tessellation:
-    def __init__(self, points: npt.ArrayLike, box: Box) -> None: ...
+    def __init__(self, points: npt.ArrayLike, box: BoxLike) -> None: ...
     def __len__(self) -> int: ...
     @property
     def box(self) -> Box: ...
@@ -65,7 +67,7 @@ class Tessellation:
 class VoronoiModel:
     def __init__(
         self,
-        box: Box,
+        box: BoxLike,
         p0: float | npt.ArrayLike = 3.75,
         a0: float | npt.ArrayLike = 1.0,
         ka: float = 1.0,
@@ -91,7 +93,7 @@ class Simulation:
     def __init__(
         self,
         points: npt.ArrayLike,
-        box: Box,
+        box: BoxLike,
         model: VoronoiModel | None = None,
         *,
         kind: Literal["thermal", "active"] = "thermal",
@@ -274,10 +276,10 @@ def resolve_scene(
 ) -> str: ...
 def example_scene(kind: Literal["thermal", "active", "minimize"]) -> str: ...
 def features(
-    points: npt.ArrayLike | Tessellation, box: Box | None = None
+    points: npt.ArrayLike | Tessellation, box: BoxLike | None = None
 ) -> npt.NDArray[np.float64]: ...
 def descriptors(
-    points: npt.ArrayLike | Tessellation, box: Box | None = None
+    points: npt.ArrayLike | Tessellation, box: BoxLike | None = None
 ) -> dict[str, npt.NDArray[np.float64]]: ...
 
 class LinearSVM:
@@ -375,7 +377,9 @@ class Softness:
     def save(self, path: str | os.PathLike[str], *, force: bool = False) -> None: ...
     def decision_function(self, X: npt.ArrayLike) -> npt.NDArray[np.float64]: ...
     def __call__(self, X: npt.ArrayLike) -> npt.NDArray[np.float64]: ...
-    def of_configuration(self, points: npt.ArrayLike, box: Box) -> npt.NDArray[np.float64]: ...
+    def of_configuration(
+        self, points: npt.ArrayLike | Tessellation, box: BoxLike | None = None
+    ) -> npt.NDArray[np.float64]: ...
     @property
     def weights(self) -> npt.NDArray[np.float64]: ...
     @property

@@ -526,6 +526,15 @@ def _ranked(name: str, x: npt.ArrayLike) -> np.ndarray:
     return _vector(name, x) + 0.0
 
 
+def _finite(x: np.ndarray, name: str) -> np.ndarray:
+    """``x``, refused if a value is NaN or infinite: a rank gives it no place
+    (NaN sorted last would count as the largest value)."""
+    bad = np.flatnonzero(~np.isfinite(x))
+    if bad.size:
+        raise ValueError(f"{name} must be finite, got {x[bad[0]]} at index {bad[0]}")
+    return x
+
+
 def _flags(name: str, r: npt.ArrayLike, n: int) -> np.ndarray:
     array = np.asarray(r)
     if array.ndim != 1 or array.shape[0] != n:
@@ -729,10 +738,15 @@ def train(
        ``inactive_duration`` centred on ``t``.
     2. ``per_class`` samples of each class are drawn uniformly with ``seed``.
     3. Their 34 structure features are computed (Appendix).
-    4. ``C`` is chosen by ``folds``-fold stratified cross-validation over a log
-       grid (``C="auto"``) or taken as given; the linear SVM is fitted on the
-       whole set standardised by its mean and population deviation, giving
-       ``S = w . z + b``.
+    4. ``C`` is chosen by ``folds``-fold stratified cross-validation over the
+       half-decade grid ``1e-3 ... 10`` (9 values; ``C="auto"``) or taken as
+       given: the smallest ``C`` whose mean accuracy is within one standard
+       error of the best (``model.c_selection["best_c"]``, the best itself;
+       accuracy is flat over decades of ``C`` here, and the smallest such
+       ``C`` is the most regularised). :func:`select_c` returns the best mean
+       accuracy alone, on a grid up to ``1e2``. The linear SVM is then fitted
+       on the whole set standardised by its mean and population deviation,
+       giving ``S = w . z + b``.
 
     Parameters
     ----------
@@ -1304,8 +1318,20 @@ class T1Participation:
         return self.n_cells
 
     def times_of(self, i: int) -> np.ndarray:
-        """The sorted event times of cell ``i``."""
-        return self.times[self.start[i] : self.start[i + 1]]
+        """The sorted event times of cell ``i`` (negative ``i`` counts from the end).
+
+        Raises
+        ------
+        IndexError
+            for a cell index out of range.
+        """
+        n = self.n_cells
+        if isinstance(i, bool) or int(i) != i:
+            raise TypeError(f"cell index must be an integer, got {i!r}")
+        cell = int(i) + n if i < 0 else int(i)
+        if not 0 <= cell < n:
+            raise IndexError(f"cell index {i} out of range for {n} cells")
+        return self.times[self.start[cell] : self.start[cell + 1]]
 
     def counts_in(self, begin: float, end: float) -> np.ndarray:
         """(N,) int64: events of each cell with ``begin <= time < end``."""
@@ -1553,10 +1579,16 @@ def isoconf_information(
         for no cells, ``replicas = 0``, ``k_i > M`` or a negative count.
     """
     k = np.asarray(counts).ravel()
-    if k.dtype.kind not in "iuf" or (k.size and (np.any(k < 0) or np.any(k != np.round(k)))):
-        raise ValueError("counts must be non-negative integers")
+    m = _count("replicas", replicas, 0)
+    if k.dtype.kind not in "iuf" or (
+        k.size and not (np.isfinite(k).all() and np.all(k >= 0) and np.all(k == np.round(k)))
+    ):
+        raise ValueError("counts must be finite non-negative integers")
+    if k.size and k.max() > m:
+        # Checked before the cast to uint32, which would wrap 2**32 + 3 to 3.
+        raise ValueError(f"counts must be at most replicas = {m} (k_i > M), got {k.max()}")
     k = np.ascontiguousarray(k, dtype=np.uint32)
-    raw = _vmsoft._isoconf_information(k, _count("replicas", replicas, 0), float(prior))
+    raw = _vmsoft._isoconf_information(k, m, float(prior))
     return IsoconfInformation(_json.loads(raw))
 
 
@@ -1572,8 +1604,13 @@ def percentile_ranks(x: npt.ArrayLike) -> np.ndarray:
     Returns
     -------
     (n,) numpy.ndarray of float64
+
+    Raises
+    ------
+    ValueError
+        for a NaN or infinite value (it has no rank).
     """
-    return _vmsoft._percentile_ranks(_ranked("x", x))
+    return _vmsoft._percentile_ranks(_finite(_ranked("x", x), "x"))
 
 
 def rate_by_percentile(x: npt.ArrayLike, rearranged: npt.ArrayLike, bins: int = 20) -> BinnedRate:
@@ -1585,7 +1622,7 @@ def rate_by_percentile(x: npt.ArrayLike, rearranged: npt.ArrayLike, bins: int = 
     -------
     BinnedRate
     """
-    xs = _ranked("x", x)
+    xs = _finite(_ranked("x", x), "x")
     r = _flags("rearranged", rearranged, xs.shape[0])
     return BinnedRate(_json.loads(_vmsoft._rate_by_percentile(xs, r, _count("bins", bins, 1))))
 

@@ -89,6 +89,11 @@ def test_t1_participation_and_flip_backs() -> None:
     np.testing.assert_array_equal(p.times_of(0), [1.0, 1.2, 3.0, 9.0])
     np.testing.assert_array_equal(p.times_of(3), [1.0, 1.2, 5.0])
     np.testing.assert_array_equal(p.times_of(7), [])
+    # Negative indices count from the end (start has N + 1 entries: -1 was
+    # always empty and -5 gave the cell after the one asked for).
+    np.testing.assert_array_equal(p.times_of(-5), p.times_of(3))
+    with pytest.raises(IndexError, match="cell index 8 out of range for 8 cells"):
+        p.times_of(8)
     filtered = vmsoft.t1_participation(8, times, cells, min_lifetime=0.5)
     assert filtered.flip_backs == 1
     np.testing.assert_array_equal(filtered.kept, [False, False, True, True, True])
@@ -220,6 +225,11 @@ def test_percentile_ranks_match_scipy() -> None:
     by_rank = vmsoft.rate_by_percentile(x, x > 0.5, bins=4)
     assert by_rank.counts.sum() == 200
     assert by_rank.rate[0] == 0.0 and by_rank.rate[-1] > 0.5
+    # NaN was ranked as the largest value.
+    with pytest.raises(ValueError, match="x must be finite, got nan at index 1"):
+        vmsoft.percentile_ranks([1.0, np.nan, 2.0])
+    with pytest.raises(ValueError, match="finite"):
+        vmsoft.rate_by_percentile([1.0, np.nan, 2.0], [True, False, True])
 
 
 # ---------------------------------------------------------------------------
@@ -250,6 +260,11 @@ def test_isoconf_information_correction_beats_plug_in() -> None:
         vmsoft.isoconf_information([0, 3], 2)
     with pytest.raises(ValueError, match="non-negative"):
         vmsoft.isoconf_information([0, -1], 2)
+    # Cast to uint32, inf became 0 and 2**32 + 3 became 3.
+    with pytest.raises(ValueError, match="finite"):
+        vmsoft.isoconf_information([np.inf, 1], 20)
+    with pytest.raises(ValueError, match="at most replicas = 20"):
+        vmsoft.isoconf_information([2**32 + 3], 20)
 
 
 # ---------------------------------------------------------------------------

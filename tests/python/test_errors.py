@@ -113,8 +113,11 @@ def test_polygon_index() -> None:
 
 
 def test_box_type_checked() -> None:
-    with pytest.raises(TypeError):
-        vmsoft.Tessellation(GOOD, (4.0, 4.0))
+    # A pair (lx, ly) is a box; three numbers or a string are not.
+    assert vmsoft.Tessellation(GOOD, (4.0, 4.0)).box == vmsoft.Box(4.0, 4.0)
+    for bad in [(4.0, 4.0, 1.0), "44", None]:
+        with pytest.raises(TypeError, match="a pair"):
+            vmsoft.Tessellation(GOOD, bad)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])

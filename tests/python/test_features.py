@@ -172,3 +172,21 @@ def test_errors() -> None:
     twins = np.array([[1.0, 1.0], [1.0, 1.0], [2.0, 2.0]])
     with pytest.raises(vmsoft.GeometryError, match="coincide"):
         vmsoft.features(twins, vmsoft.Box.square(4.0))
+
+
+def test_a_pair_lx_ly_serves_as_a_box_everywhere() -> None:
+    # Trajectory.box is a tuple (lx, ly), which features(), Tessellation,
+    # VoronoiModel and Simulation refused with a TypeError.
+    points, box = random_configuration(64, seed=8)
+    pair = (box.lx, box.ly)
+    np.testing.assert_array_equal(vmsoft.features(points, pair), vmsoft.features(points, box))
+    t = vmsoft.Tessellation(points, pair)
+    assert t.box == box
+    model = vmsoft.VoronoiModel(pair, p0=3.8)
+    assert model.energy(points) == vmsoft.VoronoiModel(box, p0=3.8).energy(points)
+    sim = vmsoft.Simulation(points, np.array(pair), temperature=1e-3)
+    assert sim.box == box
+    with pytest.raises(TypeError, match=r"vmsoft.Box or a pair \(lx, ly\), got str"):
+        vmsoft.Tessellation(points, "ab")
+    with pytest.raises(ValueError):
+        vmsoft.Tessellation(points, (-1.0, 2.0))

@@ -212,8 +212,8 @@ def test_bad_model_and_points() -> None:
         vmsoft.Simulation(twins, box)
     with pytest.raises(ValueError, match=r"shape \(N, 2\)"):
         vmsoft.Simulation(points[:, :1], box)
-    with pytest.raises(TypeError):
-        vmsoft.Simulation(points, (4.0, 4.0))
+    with pytest.raises(TypeError, match="a pair"):
+        vmsoft.Simulation(points, (4.0,))
 
 
 def test_noise_refinement_couples_runs_to_a_finer_path() -> None:

@@ -608,11 +608,19 @@ pub fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
     if n != y.len() || n < 2 || x.iter().chain(y).any(|v| !v.is_finite()) {
         return None;
     }
-    let mx = x.iter().sum::<f64>() / n as f64;
-    let my = y.iter().sum::<f64>() / n as f64;
+    // Scaled to at most 1 in magnitude first: the sums of squares of values
+    // near 1e77 overflowed (and near 1e-90 underflowed), which returned 0 or
+    // 1 for good data. The coefficient does not depend on scale.
+    let largest = |v: &[f64]| v.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+    let (kx, ky) = (largest(x), largest(y));
+    if kx == 0.0 || ky == 0.0 {
+        return None;
+    }
+    let mx = x.iter().map(|a| a / kx).sum::<f64>() / n as f64;
+    let my = y.iter().map(|b| b / ky).sum::<f64>() / n as f64;
     let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
     for (&a, &b) in x.iter().zip(y) {
-        let (dx, dy) = (a - mx, b - my);
+        let (dx, dy) = (a / kx - mx, b / ky - my);
         sxx += dx * dx;
         syy += dy * dy;
         sxy += dx * dy;
@@ -620,7 +628,7 @@ pub fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
     if sxx <= 0.0 || syy <= 0.0 {
         return None;
     }
-    Some((sxy / (sxx * syy).sqrt()).clamp(-1.0, 1.0))
+    Some((sxy / (sxx.sqrt() * syy.sqrt())).clamp(-1.0, 1.0))
 }
 
 /// Spearman rank correlation: the Pearson correlation of the average ranks

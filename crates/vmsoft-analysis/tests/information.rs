@@ -318,6 +318,17 @@ fn pearson_and_spearman_by_hand() {
     assert_eq!(pearson(&x, &y[..4]), None);
     assert_eq!(pearson(&[1.0], &[2.0]), None);
     assert_eq!(spearman(&x, &[1.0, 2.0, f64::NAN, 4.0, 5.0]), None);
+    // Scale-free: the sums of squares overflowed near 1e77 (r came out 0)
+    // and underflowed near 1e-90 (r came out 1).
+    for scale in [1e150, 1e77, 1e-90, 1e-150, 1e-300] {
+        let (xs, ys): (Vec<f64>, Vec<f64>) = x
+            .iter()
+            .zip(&y)
+            .map(|(a, b)| (a * scale, b * scale))
+            .unzip();
+        let r = pearson(&xs, &ys).unwrap();
+        assert!(close(r, 6.0 / 60f64.sqrt(), 1e-14), "scale {scale}: {r}");
+    }
 }
 
 fn bivariate_normal(n: usize, r: f64, seed: u64) -> (Vec<f64>, Vec<f64>) {

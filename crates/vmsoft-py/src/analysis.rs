@@ -50,8 +50,8 @@ use vmsoft_study::runs::load_run_headers;
 use vmsoft_study::train::TrainOptions;
 use vmsoft_study::{Progress, StudyError};
 
-use crate::convert::{analysis_error, io_error, os_error, points_arg, study_error};
-use crate::periodic_box::PyBox;
+use crate::convert::{analysis_error, io_error, os_error, study_error};
+use crate::periodic_box::BoxArg;
 
 pyo3::create_exception!(
     vmsoft,
@@ -379,7 +379,8 @@ impl PySoftness {
     /// ----------
     /// points : (N, 2) array_like of float
     ///     Cell centres (any real coordinates; wrapped into the box); N >= 2.
-    /// box : Box
+    /// box : Box or (float, float), optional
+    ///     Omitted when ``points`` is a :class:`Tessellation` (its box).
     ///
     /// Returns
     /// -------
@@ -391,15 +392,14 @@ impl PySoftness {
     ///     for non-finite or coinciding points.
     /// ValueError
     ///     for fewer than 2 points or a wrong shape.
-    #[pyo3(signature = (points, r#box))]
+    #[pyo3(signature = (points, r#box = None))]
     fn of_configuration<'py>(
         &self,
         py: Python<'py>,
         points: &Bound<'py, PyAny>,
-        r#box: PyBox,
+        r#box: Option<BoxArg>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let points = points_arg("points", points)?;
-        let b = r#box.inner;
+        let (points, b) = crate::features::system_arg(points, r#box)?;
         let model = &self.model;
         let s = py
             .detach(move || {
@@ -493,7 +493,9 @@ impl PySoftness {
     }
 
     /// The grid search that chose ``C`` (``{"best_c", "grid": [...]}``), or
-    /// ``None`` when ``C`` was given.
+    /// ``None`` when ``C`` was given. ``best_c`` is the grid value of best
+    /// mean accuracy; :attr:`C` is the smallest within one standard error
+    /// of it (:func:`train`), so the two can differ.
     #[getter]
     fn c_selection<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         self.json_field(py, &self.model.c_selection)

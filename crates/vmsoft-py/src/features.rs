@@ -14,7 +14,7 @@ use vmsoft_analysis::AnalysisError;
 use vmsoft_geometry::{PeriodicBox, Tessellation};
 
 use crate::convert::{geometry_error, points_arg, rows_to_array};
-use crate::periodic_box::PyBox;
+use crate::periodic_box::{BoxArg, PyBox};
 use crate::tessellation::PyTessellation;
 
 /// An analysis error: geometry failures as `vmsoft.GeometryError`, the rest
@@ -28,10 +28,11 @@ fn analysis_error(e: AnalysisError) -> PyErr {
 
 /// The points and box of a call: `(points, box)`, or a `Tessellation` (its
 /// wrapped positions and box) with `box` omitted.
-fn system_arg(
+pub(crate) fn system_arg(
     points: &Bound<'_, PyAny>,
-    periodic_box: Option<PyBox>,
+    periodic_box: Option<BoxArg>,
 ) -> PyResult<(Vec<[f64; 2]>, PeriodicBox)> {
+    let periodic_box = periodic_box.map(|b| b.0);
     if let Ok(tessellation) = points.cast::<PyTessellation>() {
         let own: PyBox = tessellation.getattr("box")?.extract()?;
         if let Some(b) = periodic_box {
@@ -80,7 +81,7 @@ fn system_arg(
 /// points : (N, 2) array_like of float, or Tessellation
 ///     Cell centres (any real coordinates), N >= 2; or a tessellation, whose
 ///     positions and box are used (then omit ``box``).
-/// box : Box, optional
+/// box : Box or (float, float), optional
 ///     The periodic domain; required with a points array.
 ///
 /// Returns
@@ -110,7 +111,7 @@ fn system_arg(
 fn features<'py>(
     py: Python<'py>,
     points: &Bound<'py, PyAny>,
-    r#box: Option<PyBox>,
+    r#box: Option<BoxArg>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let (points, b) = system_arg(points, r#box)?;
     let rows = py
@@ -139,7 +140,7 @@ fn features<'py>(
 /// ----------
 /// points : (N, 2) array_like of float, or Tessellation
 ///     Cell centres, N >= 2; or a tessellation (then omit ``box``).
-/// box : Box, optional
+/// box : Box or (float, float), optional
 ///     The periodic domain; required with a points array.
 ///
 /// Returns
@@ -155,7 +156,7 @@ fn features<'py>(
 fn descriptors<'py>(
     py: Python<'py>,
     points: &Bound<'py, PyAny>,
-    r#box: Option<PyBox>,
+    r#box: Option<BoxArg>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (points, b) = system_arg(points, r#box)?;
     let d = py

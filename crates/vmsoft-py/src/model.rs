@@ -7,7 +7,7 @@ use vmsoft_dynamics::{ForceWorkspace, VoronoiModel};
 use vmsoft_geometry::{PeriodicTriangulation, Tessellation};
 
 use crate::convert::{dynamics_error, per_cell_arg, points_arg, rows_to_array, PerCell};
-use crate::periodic_box::PyBox;
+use crate::periodic_box::{BoxArg, PyBox};
 
 /// The Voronoi model of confluent tissue in a periodic :class:`Box`.
 ///
@@ -23,7 +23,7 @@ use crate::periodic_box::PyBox;
 ///
 /// Parameters
 /// ----------
-/// box : Box
+/// box : Box or (float, float)
 ///     The periodic domain.
 /// p0 : float or (N,) array_like of float, default 3.75
 ///     Target shape index ``p0_i`` (>= 0); ``P0_i = p0_i sqrt(A0_i)``.
@@ -132,7 +132,7 @@ impl PyVoronoiModel {
         text_signature = "(box, p0=3.75, a0=1.0, ka=1.0, kp=1.0)"
     )]
     pub(crate) fn new(
-        r#box: PyBox,
+        r#box: BoxArg,
         p0: Option<&Bound<'_, PyAny>>,
         a0: Option<&Bound<'_, PyAny>>,
         ka: Option<&Bound<'_, PyAny>>,
@@ -160,7 +160,7 @@ impl PyVoronoiModel {
         // Validate now (for scalars on one representative cell).
         let model = build_model(n.unwrap_or(1), &a0, &p0, ka, kp)?;
         Ok(Self {
-            periodic_box: r#box,
+            periodic_box: r#box.0,
             p0,
             a0,
             ka,

@@ -121,3 +121,33 @@ impl PyBox {
         (self.inner.lx(), self.inner.ly())
     }
 }
+
+/// A box argument: a :class:`Box`, or a pair ``(lx, ly)`` such as
+/// ``Trajectory.box`` returns, built as ``Box(lx, ly)`` (and checked the
+/// same way).
+#[derive(Debug, Clone, Copy)]
+pub struct BoxArg(pub PyBox);
+
+impl<'a, 'py> FromPyObject<'a, 'py> for BoxArg {
+    type Error = PyErr;
+
+    fn extract(obj: pyo3::Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        if let Ok(b) = obj.extract::<PyBox>() {
+            return Ok(Self(b));
+        }
+        // Not a string: "ab" would unpack as a pair of characters.
+        if !obj.is_instance_of::<pyo3::types::PyString>() {
+            if let Ok([lx, ly]) = obj.extract::<Vec<f64>>().as_deref() {
+                return PyBox::new(*lx, *ly).map(Self);
+            }
+        }
+        let kind = obj
+            .get_type()
+            .name()
+            .map(|n| n.to_string())
+            .unwrap_or_default();
+        Err(pyo3::exceptions::PyTypeError::new_err(format!(
+            "box must be a vmsoft.Box or a pair (lx, ly), got {kind}"
+        )))
+    }
+}

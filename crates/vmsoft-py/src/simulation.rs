@@ -11,7 +11,7 @@ use vmsoft_geometry::NO_CELL;
 
 use crate::convert::{dynamics_error, points_arg, rows_to_array};
 use crate::model::PyVoronoiModel;
-use crate::periodic_box::PyBox;
+use crate::periodic_box::{BoxArg, PyBox};
 use crate::run::{minimize_dict, topology_dict};
 
 /// How often a long `step(n)` looks for Ctrl-C.
@@ -44,7 +44,7 @@ const MINIMIZE_BATCH: u64 = 16;
 /// points : (N, 2) array_like of float
 ///     Initial positions (wrapped into the box; the image counters start
 ///     from the wrapping, so unwrapped positions continue ``points``).
-/// box : Box
+/// box : Box or (float, float)
 /// model : VoronoiModel, optional
 ///     Default ``VoronoiModel(box)`` (``p0 = 3.75``, ``a0 = ka = kp = 1``).
 ///     Its box must be ``box``.
@@ -104,7 +104,7 @@ impl PySimulation {
     fn new(
         py: Python<'_>,
         points: &Bound<'_, PyAny>,
-        r#box: PyBox,
+        r#box: BoxArg,
         model: Option<Bound<'_, PyVoronoiModel>>,
         kind: &str,
         temperature: Option<f64>,
@@ -116,6 +116,7 @@ impl PySimulation {
         seed: u64,
         log_t1: bool,
     ) -> PyResult<Self> {
+        let r#box = r#box.0;
         let not_for = |name: &str| {
             PyValueError::new_err(format!(
                 "{name} does not apply to kind={kind:?} (only to kind=\"active\")"
@@ -171,7 +172,10 @@ impl PySimulation {
         let points = points_arg("points", points)?;
         let model = match model {
             Some(m) => m.unbind(),
-            None => Py::new(py, PyVoronoiModel::new(r#box, None, None, None, None)?)?,
+            None => Py::new(
+                py,
+                PyVoronoiModel::new(BoxArg(r#box), None, None, None, None)?,
+            )?,
         };
         let py_model = model.get();
         if py_model.periodic_box != r#box {

@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 use vmsoft_geometry::Tessellation;
 
 use crate::convert::{geometry_error, index_rows_to_array, points_arg, rows_to_array};
-use crate::periodic_box::PyBox;
+use crate::periodic_box::{BoxArg, PyBox};
 
 /// The exact Voronoi tessellation of ``N`` points in a periodic :class:`Box`.
 ///
@@ -26,7 +26,7 @@ use crate::periodic_box::PyBox;
 /// ----------
 /// points : (N, 2) array_like of float
 ///     Any real coordinates (wrapped into the box); N >= 1.
-/// box : Box
+/// box : Box or (float, float)
 ///     The periodic domain.
 ///
 /// Raises
@@ -73,9 +73,9 @@ impl PyTessellation {
 impl PyTessellation {
     #[new]
     #[pyo3(signature = (points, r#box))]
-    fn new(py: Python<'_>, points: &Bound<'_, PyAny>, r#box: PyBox) -> PyResult<Self> {
+    fn new(py: Python<'_>, points: &Bound<'_, PyAny>, r#box: BoxArg) -> PyResult<Self> {
         let points = points_arg("points", points)?;
-        Self::build(py, points, r#box)
+        Self::build(py, points, r#box.0)
     }
 
     /// The periodic box.
