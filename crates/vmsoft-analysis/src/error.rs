@@ -19,6 +19,9 @@ pub enum AnalysisError {
     /// A model file could not be parsed.
     #[error("model file: {0}")]
     Model(String),
+    /// The caller asked a long computation to stop (names what stopped).
+    #[error("interrupted: {0}")]
+    Interrupted(String),
 }
 
 /// Shorthand for an [`AnalysisError::InvalidInput`].

@@ -301,6 +301,22 @@ impl LinearSvm {
         Self::fit_with_dual(x, n_features, y, options).map(|(model, _)| model)
     }
 
+    /// [`LinearSvm::fit`] that polls `stop` once per pass and ends with
+    /// [`AnalysisError::Interrupted`] when it returns `true` (Ctrl-C in an
+    /// interactive session). The same model when it is not stopped.
+    ///
+    /// # Errors
+    /// As [`LinearSvm::fit`], and [`AnalysisError::Interrupted`].
+    pub fn fit_or_stop(
+        x: &[f64],
+        n_features: usize,
+        y: &[bool],
+        options: &SvmOptions,
+        stop: Stop<'_>,
+    ) -> Result<Self, AnalysisError> {
+        Self::solve_rows(x, n_features, y, options, Some(stop)).map(|(model, _)| model)
+    }
+
     /// [`LinearSvm::fit`], also returning the dual solution `a` of (D), one
     /// coefficient per sample in `[0, C]`, with `w = sum_i y_i a_i x_i`
     /// (bias feature included). Samples with `a_i > 0` are the support
@@ -316,12 +332,24 @@ impl LinearSvm {
         y: &[bool],
         options: &SvmOptions,
     ) -> Result<(Self, Vec<f64>), AnalysisError> {
+        Self::solve_rows(x, n_features, y, options, None)
+    }
+
+    fn solve_rows(
+        x: &[f64],
+        n_features: usize,
+        y: &[bool],
+        options: &SvmOptions,
+        stop: Option<Stop<'_>>,
+    ) -> Result<(Self, Vec<f64>), AnalysisError> {
         let n = check_matrix(x, n_features, "x")?;
         check_labels(y, n)?;
         options.validate()?;
         let rows: Vec<usize> = (0..n).collect();
         let problem = Problem::new(x, n_features, &rows, y, None, options);
-        let solution = problem.solve(options);
+        let solution = problem
+            .solve(options, stop)
+            .ok_or_else(|| interrupted("the SVM fit"))?;
         let model = Self::from_solution(&solution, n_features, options);
         Ok((model, solution.alpha))
     }
@@ -458,7 +486,7 @@ impl Problem {
     /// negative). When `max PG - min PG < tolerance` over the active set, the
     /// set is restored and the bounds reset; the solver stops only when the
     /// gap is below the tolerance in a pass over all variables.
-    fn solve(&self, options: &SvmOptions) -> Solution {
+    fn solve(&self, options: &SvmOptions, stop: Option<Stop<'_>>) -> Option<Solution> {
         let n = self.y.len();
         let c = options.c;
         let mut w = vec![0.0; self.stride];
@@ -471,6 +499,9 @@ impl Problem {
         let mut converged = false;
 
         while iterations < options.max_iterations {
+            if stop.is_some_and(|stop| stop()) {
+                return None;
+            }
             iterations += 1;
             rng.shuffle(&mut active);
             let mut pg_max = f64::NEG_INFINITY;
@@ -532,13 +563,22 @@ impl Problem {
                 pg_min
             };
         }
-        Solution {
+        Some(Solution {
             w,
             alpha,
             iterations,
             converged,
-        }
+        })
     }
+}
+
+/// A request to stop, polled once per pass of the solver: `true` stops it
+/// (the caller then gets [`AnalysisError::Interrupted`]). It may be called
+/// from worker threads.
+pub type Stop<'a> = &'a (dyn Fn() -> bool + Sync);
+
+fn interrupted(what: &str) -> AnalysisError {
+    AnalysisError::Interrupted(format!("{what} stopped before it finished"))
 }
 
 /// `a . b` over rows padded to whole blocks of [`LANES`], in a fixed order
@@ -737,11 +777,12 @@ fn fold_score(
     assignment: &[usize],
     k: usize,
     options: &SvmOptions,
-) -> FoldScore {
+    stop: Option<Stop<'_>>,
+) -> Option<FoldScore> {
     let train: Vec<usize> = (0..y.len()).filter(|&i| assignment[i] != k).collect();
     let scaler = Standardizer::fit_rows(x, d, &train);
     let problem = Problem::new(x, d, &train, y, Some(&scaler), options);
-    let model = LinearSvm::from_solution(&problem.solve(options), d, options);
+    let model = LinearSvm::from_solution(&problem.solve(options, stop)?, d, options);
 
     let mut sample = vec![0.0; d];
     let (mut tp, mut positives, mut tn, mut negatives) = (0usize, 0usize, 0usize, 0usize);
@@ -760,17 +801,18 @@ fn fold_score(
     let n_test = positives + negatives;
     let recall_rearranging = tp as f64 / positives as f64;
     let recall_non_rearranging = tn as f64 / negatives as f64;
-    FoldScore {
+    Some(FoldScore {
         accuracy: (tp + tn) as f64 / n_test as f64,
         balanced_accuracy: 0.5 * (recall_rearranging + recall_non_rearranging),
         recall_rearranging,
         recall_non_rearranging,
         n_test,
-    }
+    })
 }
 
 /// Cross-validation scores for every `C` of `grid` (all (C, fold) pairs in
 /// parallel; collected in order, so independent of the thread count).
+#[allow(clippy::too_many_arguments)]
 fn cross_validate_grid(
     x: &[f64],
     d: usize,
@@ -779,6 +821,7 @@ fn cross_validate_grid(
     options: &SvmOptions,
     folds: usize,
     seed: u64,
+    stop: Option<Stop<'_>>,
 ) -> Result<Vec<CvScores>, AnalysisError> {
     let n = check_matrix(x, d, "x")?;
     check_labels(y, n)?;
@@ -790,8 +833,9 @@ fn cross_validate_grid(
     let assignment = stratified_folds(y, folds, seed)?;
     let scores: Vec<FoldScore> = (0..per_c.len() * folds)
         .into_par_iter()
-        .map(|job| fold_score(x, d, y, &assignment, job % folds, &per_c[job / folds]))
-        .collect();
+        .map(|job| fold_score(x, d, y, &assignment, job % folds, &per_c[job / folds], stop))
+        .collect::<Option<_>>()
+        .ok_or_else(|| interrupted("the cross-validation"))?;
     let mut scores = scores.into_iter();
     Ok(per_c
         .iter()
@@ -816,7 +860,24 @@ pub fn cross_validate(
     folds: usize,
     seed: u64,
 ) -> Result<CvScores, AnalysisError> {
-    let mut grid = cross_validate_grid(x, n_features, y, &[options.c], options, folds, seed)?;
+    cross_validate_or_stop(x, n_features, y, options, folds, seed, None)
+}
+
+/// [`cross_validate`], polling `stop` once per pass of each fold's solver
+/// ([`LinearSvm::fit_or_stop`]); `None` never stops.
+///
+/// # Errors
+/// As [`cross_validate`], and [`AnalysisError::Interrupted`].
+pub fn cross_validate_or_stop(
+    x: &[f64],
+    n_features: usize,
+    y: &[bool],
+    options: &SvmOptions,
+    folds: usize,
+    seed: u64,
+    stop: Option<Stop<'_>>,
+) -> Result<CvScores, AnalysisError> {
+    let mut grid = cross_validate_grid(x, n_features, y, &[options.c], options, folds, seed, stop)?;
     Ok(grid.remove(0))
 }
 
@@ -862,10 +923,28 @@ pub fn select_c(
     folds: usize,
     seed: u64,
 ) -> Result<CSelection, AnalysisError> {
+    select_c_or_stop(x, n_features, y, grid, options, folds, seed, None)
+}
+
+/// [`select_c`], polling `stop` as [`cross_validate_or_stop`] does.
+///
+/// # Errors
+/// As [`select_c`], and [`AnalysisError::Interrupted`].
+#[allow(clippy::too_many_arguments)]
+pub fn select_c_or_stop(
+    x: &[f64],
+    n_features: usize,
+    y: &[bool],
+    grid: &[f64],
+    options: &SvmOptions,
+    folds: usize,
+    seed: u64,
+    stop: Option<Stop<'_>>,
+) -> Result<CSelection, AnalysisError> {
     if grid.is_empty() {
         return Err(invalid("the grid of C values is empty"));
     }
-    let scores = cross_validate_grid(x, n_features, y, grid, options, folds, seed)?;
+    let scores = cross_validate_grid(x, n_features, y, grid, options, folds, seed, stop)?;
     Ok(CSelection::of_scores(scores))
 }
 

@@ -85,6 +85,9 @@ pub fn analysis_error(e: AnalysisError) -> PyErr {
         AnalysisError::InvalidInput(_)
         | AnalysisError::TooFewSamples(_)
         | AnalysisError::Model(_) => PyValueError::new_err(e.to_string()),
+        AnalysisError::Interrupted(_) => {
+            pyo3::exceptions::PyKeyboardInterrupt::new_err(e.to_string())
+        }
     }
 }
 

@@ -11,9 +11,50 @@ use pyo3::types::{PyDict, PyList};
 use vmsoft_analysis::svm::{self, default_c_grid, CSelection, CvScores, LinearSvm, SvmOptions};
 use vmsoft_analysis::AnalysisError;
 
-/// An analysis error as `ValueError` (the message names the input).
+/// An analysis error as `ValueError` (the message names the input), or a
+/// `KeyboardInterrupt` for a stopped computation.
 fn analysis_error(e: AnalysisError) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    match e {
+        AnalysisError::Interrupted(_) => {
+            pyo3::exceptions::PyKeyboardInterrupt::new_err(e.to_string())
+        }
+        e => PyValueError::new_err(e.to_string()),
+    }
+}
+
+/// Run `work` with the GIL released on a helper thread while this thread
+/// checks Python's signal handlers every 50 ms (they run only on the main
+/// thread): Ctrl-C raises the stop flag that `work` hands the solver,
+/// which stops within a pass ([`svm::Stop`]). Returns as soon as `work`
+/// ends.
+fn stoppable<T: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(svm::Stop<'_>) -> Result<T, AnalysisError> + Send,
+) -> PyResult<T> {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::mpsc::{channel, RecvTimeoutError};
+    let stop = AtomicBool::new(false);
+    let asked = || stop.load(Ordering::Relaxed);
+    let result = py.detach(|| {
+        std::thread::scope(|scope| {
+            let (done, finished) = channel();
+            scope.spawn(move || done.send(work(&asked)));
+            loop {
+                match finished.recv_timeout(std::time::Duration::from_millis(50)) {
+                    Ok(result) => return result,
+                    Err(RecvTimeoutError::Timeout) => {
+                        if Python::attach(|py| py.check_signals().is_err()) {
+                            stop.store(true, Ordering::Relaxed);
+                        }
+                    }
+                    Err(RecvTimeoutError::Disconnected) => {
+                        panic!("the SVM thread ended without a result")
+                    }
+                }
+            }
+        })
+    });
+    result.map_err(analysis_error)
 }
 
 /// A 2-d array-like of samples as a row-major copy: `(values, n_samples,
@@ -239,9 +280,9 @@ impl PyLinearSvm {
         let (values, n, d) = samples_arg("X", X)?;
         let (positive, classes) = labels_arg(y, n)?;
         let options = slf.borrow().options;
-        let model = py
-            .detach(move || LinearSvm::fit(&values, d, &positive, &options))
-            .map_err(analysis_error)?;
+        let model = stoppable(py, move |stop| {
+            LinearSvm::fit_or_stop(&values, d, &positive, &options, stop)
+        })?;
         slf.borrow_mut().fitted = Some(Fitted {
             model,
             classes: classes.unbind(),
@@ -460,9 +501,9 @@ pub fn cross_validate<'py>(
     let (values, n, d) = samples_arg("X", X)?;
     let (positive, _) = labels_arg(y, n)?;
     let options = cv_options(C, tol, max_iter, seed);
-    let scores = py
-        .detach(move || svm::cross_validate(&values, d, &positive, &options, folds, seed))
-        .map_err(analysis_error)?;
+    let scores = stoppable(py, move |stop| {
+        svm::cross_validate_or_stop(&values, d, &positive, &options, folds, seed, Some(stop))
+    })?;
     cv_dict(py, &scores)
 }
 
@@ -497,9 +538,18 @@ pub fn select_c<'py>(
     let (positive, _) = labels_arg(y, n)?;
     let grid = grid.unwrap_or_else(default_c_grid);
     let options = cv_options(1.0, tol, max_iter, seed);
-    let selection: CSelection = py
-        .detach(move || svm::select_c(&values, d, &positive, &grid, &options, folds, seed))
-        .map_err(analysis_error)?;
+    let selection: CSelection = stoppable(py, move |stop| {
+        svm::select_c_or_stop(
+            &values,
+            d,
+            &positive,
+            &grid,
+            &options,
+            folds,
+            seed,
+            Some(stop),
+        )
+    })?;
     let out = PyDict::new(py);
     out.set_item("best_c", selection.best_c)?;
     let list = PyList::empty(py);

@@ -16,9 +16,10 @@ use vmsoft_analysis::features::{features, FEATURE_NAMES, FEATURE_SET, N_FEATURES
 use vmsoft_analysis::rearrangements::hop_indicator;
 use vmsoft_analysis::softness::{SoftnessModel, TrainingRun, MODEL_FORMAT, MODEL_FORMAT_VERSION};
 use vmsoft_analysis::svm::{
-    cross_validate, default_c_grid, CSelection, LinearSvm, Standardizer, SvmOptions,
+    cross_validate_or_stop, default_c_grid, CSelection, LinearSvm, Standardizer, SvmOptions,
 };
 use vmsoft_analysis::training::{sample_balanced, FrameLabels, LabelRule, SampleRef};
+use vmsoft_analysis::AnalysisError;
 
 use crate::runs::RunData;
 use crate::{Progress, ProgressFn, StudyError};
@@ -182,6 +183,28 @@ pub fn build_training_set(
     })
 }
 
+/// A stop request for the SVM solver during `stage`: whether the progress
+/// callback, told `done` of `total` again, asks to stop (polled once per
+/// solver pass, so that Ctrl-C stops a long fit within a pass).
+fn stop_asked<'a>(
+    progress: Option<ProgressFn<'a>>,
+    stage: &'a str,
+    done: usize,
+    total: usize,
+) -> impl Fn() -> bool + Sync + 'a {
+    move || progress.is_some_and(|cb| !cb(&Progress { stage, done, total }))
+}
+
+/// An SVM error, or the study's own interruption if the solver was stopped.
+fn stopped(e: AnalysisError, stage: &str, done: usize, total: usize) -> StudyError {
+    match e {
+        AnalysisError::Interrupted(_) => StudyError::Interrupted(format!(
+            "{stage} stopped at {done}/{total}; nothing was written"
+        )),
+        e => e.into(),
+    }
+}
+
 /// Pass cap of the final fit (cross-validation fits keep the solver default).
 pub const FINAL_FIT_MAX_ITERATIONS: usize = 200_000;
 
@@ -232,17 +255,23 @@ pub fn fit_model(
             // One C at a time (each over its folds in parallel), the same
             // scores as `select_c`, so that progress shows and Ctrl-C stops.
             let mut scores = Vec::with_capacity(options.c_grid.len());
+            let total = options.c_grid.len();
             for (k, &c) in options.c_grid.iter().enumerate() {
                 let per_c = SvmOptions { c, ..svm };
-                scores.push(cross_validate(
-                    &set.features,
-                    N_FEATURES,
-                    &set.labels,
-                    &per_c,
-                    options.folds,
-                    options.seed,
-                )?);
-                crate::go_on(progress, "choosing C", k + 1, options.c_grid.len())?;
+                let stop = stop_asked(progress, "choosing C", k, total);
+                scores.push(
+                    cross_validate_or_stop(
+                        &set.features,
+                        N_FEATURES,
+                        &set.labels,
+                        &per_c,
+                        options.folds,
+                        options.seed,
+                        Some(&stop),
+                    )
+                    .map_err(|e| stopped(e, "choosing C", k, total))?,
+                );
+                crate::go_on(progress, "choosing C", k + 1, total)?;
             }
             let selection = CSelection::of_scores(scores);
             (
@@ -259,14 +288,16 @@ pub fn fit_model(
             .find(|s| s.c == c)
             .cloned()
             .expect("the chosen C is on the grid"),
-        None => cross_validate(
+        None => cross_validate_or_stop(
             &set.features,
             N_FEATURES,
             &set.labels,
             &svm,
             options.folds,
             options.seed,
-        )?,
+            Some(&stop_asked(progress, "cross-validation", 0, 1)),
+        )
+        .map_err(|e| stopped(e, "cross-validation", 0, 1))?,
     };
     if let Some(cb) = progress {
         cb(&Progress {
@@ -282,7 +313,9 @@ pub fn fit_model(
         max_iterations: FINAL_FIT_MAX_ITERATIONS,
         ..svm
     };
-    let fit = LinearSvm::fit(&z, N_FEATURES, &set.labels, &final_options)?;
+    let stop = stop_asked(progress, "final fit", 0, 1);
+    let fit = LinearSvm::fit_or_stop(&z, N_FEATURES, &set.labels, &final_options, &stop)
+        .map_err(|e| stopped(e, "final fit", 0, 1))?;
     crate::go_on(progress, "final fit", 1, 1)?;
     let training_runs = runs
         .iter()
