@@ -1054,8 +1054,11 @@ def load_report(path: PathLike) -> Report:
         if it is not a vmsoft analysis report.
     """
     path = os.fspath(path)
-    with open(path, encoding="utf-8") as f:
-        text = f.read()
+    try:
+        with open(path, encoding="utf-8") as f:
+            text = f.read()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a report (not UTF-8 text)") from None
     try:
         raw = _json.loads(text)
     except ValueError as e:

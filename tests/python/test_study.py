@@ -221,6 +221,8 @@ def test_analyze_matches_numpy(run: Path, trained, workdir: Path) -> None:
     assert isinstance(report, vmsoft.Report)
     assert report.format == "vmsoft-analysis-report"
     assert vmsoft.load_report(out) == report
+    with pytest.raises(ValueError, match="not a report"):
+        vmsoft.load_report(run)  # an HDF5 file: a bare UnicodeDecodeError before
     assert json.loads(out.read_text()) == report.to_dict()
     with pytest.raises(FileExistsError):
         vmsoft.analyze(run, model, out)

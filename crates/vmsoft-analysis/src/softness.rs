@@ -170,7 +170,8 @@ impl SoftnessModel {
         let version = head.get("format_version").and_then(|v| v.as_u64());
         if version != Some(MODEL_FORMAT_VERSION as u64) {
             return Err(AnalysisError::Model(format!(
-                "format_version {version:?} is not {MODEL_FORMAT_VERSION}: written by another vmsoft version"
+                "format_version {} is not {MODEL_FORMAT_VERSION}: written by another vmsoft version",
+                version.map_or("(missing)".to_string(), |v| v.to_string())
             )));
         }
         let model: Self =

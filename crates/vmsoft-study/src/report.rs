@@ -1231,14 +1231,23 @@ fn iso_report(
             iso.window, options.window.0, options.window.1
         ));
     }
-    let periodic_box = PeriodicBox::new(iso.box_size[0], iso.box_size[1])
-        .map_err(|e| StudyError::Input(format!("{}: box: {e}", iso.source)))?;
+    let periodic_box = PeriodicBox::new(iso.box_size[0], iso.box_size[1]).map_err(|e| {
+        StudyError::Input(format!(
+            "the isoconfigurational ensemble of {} (an --iso file): box: {e}",
+            iso.source
+        ))
+    })?;
     let per_frame: Vec<[Vec<f64>; 5]> = iso
         .positions
         .par_iter()
         .map(|pos| {
-            let tess = Tessellation::new(pos, periodic_box)
-                .map_err(|e| StudyError::Input(format!("{}: {e}", iso.source)))?;
+            let tess = Tessellation::new(pos, periodic_box).map_err(|e| {
+                // The positions are the ensemble file's, not the run's.
+                StudyError::Input(format!(
+                    "the isoconfigurational ensemble of {} (an --iso file): {e}",
+                    iso.source
+                ))
+            })?;
             Ok(quantities_of(&tess, model)?.0)
         })
         .collect::<Result<_, StudyError>>()?;
