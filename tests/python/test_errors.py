@@ -179,3 +179,22 @@ def test_box_messages_name_the_problem_readably() -> None:
         vmsoft.Box(1.0, 1e-12)
     b = vmsoft.Box(100.0, 1.0 / 3.0)
     assert abs(b.ly - 1.0 / 3.0) * 3.0 < 300 * 2.0**-46  # aspect ratio 300
+
+
+def test_negative_counts_are_value_errors_that_name_the_argument() -> None:
+    # pyo3 raised an unnamed OverflowError ("can't convert negative int to unsigned").
+    points, box = GOOD, vmsoft.Box.square(4.0)
+    sim = vmsoft.Simulation(points, box, temperature=1e-3)
+    calls = {
+        "n": lambda: sim.step(-1),
+        "max_iterations": lambda: sim.minimize(max_iterations=-1),
+        "seed": lambda: vmsoft.Simulation(points, box, seed=-1),
+        "max_iter": lambda: vmsoft.LinearSVM(max_iter=-1),
+        "random_state": lambda: vmsoft.LinearSVM(random_state=-1),
+        "folds": lambda: vmsoft.stratified_folds([True, False] * 5, -1),
+    }
+    for name, call in calls.items():
+        with pytest.raises(ValueError, match=f"{name} must be an integer from 0"):
+            call()
+    # Seeds keep the whole 64-bit range.
+    vmsoft.Simulation(points, box, seed=2**64 - 1, temperature=1e-3).step(1)

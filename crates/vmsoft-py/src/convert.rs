@@ -230,3 +230,21 @@ pub fn index_rows_to_array<'py, const K: usize>(
 ) -> PyResult<Bound<'py, PyArray2<i64>>> {
     rows_to_array(py, rows.iter().map(|r| r.map(i64::from)).collect())
 }
+
+/// An integer argument that must be `>= 0`, as `u64`: taken signed (an
+/// `i128` holds every seed) so that a negative value gets a `ValueError`
+/// naming the argument instead of pyo3's unnamed `OverflowError` ("can't
+/// convert negative int to unsigned").
+pub fn non_negative(name: &str, value: impl Into<i128>) -> PyResult<u64> {
+    let value = value.into();
+    u64::try_from(value).map_err(|_| {
+        PyValueError::new_err(format!(
+            "{name} must be an integer from 0 to 2**64 - 1, got {value}"
+        ))
+    })
+}
+
+/// [`non_negative`] as a `usize`.
+pub fn non_negative_usize(name: &str, value: impl Into<i128>) -> PyResult<usize> {
+    non_negative(name, value).map(|v| v as usize)
+}

@@ -537,9 +537,12 @@ pub fn simulate(
     set: Option<&Bound<'_, PyAny>>,
     force: bool,
     resume: bool,
-    threads: Option<usize>,
+    threads: Option<i64>,
     sections: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyRunSummary> {
+    let threads = threads
+        .map(|t| crate::convert::non_negative_usize("threads", t))
+        .transpose()?;
     let scene_file = scene.and_then(|s| s.extract::<PathBuf>().ok());
     if scene_file.is_some_and(|f| vmsoft_io::same_file(&f, &out)) {
         return Err(PyValueError::new_err(format!(

@@ -113,10 +113,11 @@ impl PySimulation {
         mu: f64,
         dt: f64,
         integrator: Option<&str>,
-        seed: u64,
+        seed: i128,
         log_t1: bool,
     ) -> PyResult<Self> {
         let r#box = r#box.0;
+        let seed = crate::convert::non_negative("seed", seed)?;
         let not_for = |name: &str| {
             PyValueError::new_err(format!(
                 "{name} does not apply to kind={kind:?} (only to kind=\"active\")"
@@ -211,7 +212,8 @@ impl PySimulation {
     ///     if the run blew up (non-finite forces, a step longer than a cell);
     ///     the system stays at the last good step.
     #[pyo3(signature = (n = 1))]
-    fn step(&mut self, py: Python<'_>, n: u64) -> PyResult<()> {
+    fn step(&mut self, py: Python<'_>, n: i64) -> PyResult<()> {
+        let n = crate::convert::non_negative("n", n)?;
         let sim = &mut self.inner;
         // The steps run on a worker of the pool (`Simulation::advance`), in
         // chunks that grow while they take well under the signal-check
@@ -269,8 +271,9 @@ impl PySimulation {
         &mut self,
         py: Python<'py>,
         tolerance: f64,
-        max_iterations: u64,
+        max_iterations: i64,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let max_iterations = crate::convert::non_negative("max_iterations", max_iterations)?;
         let sim = &mut self.inner;
         // In batches, as `step`: the signals are checked between them. A
         // Ctrl-C leaves the system where FIRE had brought it.

@@ -11,6 +11,8 @@ use pyo3::types::{PyDict, PyList};
 use vmsoft_analysis::svm::{self, default_c_grid, CSelection, CvScores, LinearSvm, SvmOptions};
 use vmsoft_analysis::AnalysisError;
 
+use crate::convert::{non_negative, non_negative_usize};
+
 /// An analysis error as `ValueError` (the message names the input), or a
 /// `KeyboardInterrupt` for a stopped computation.
 fn analysis_error(e: AnalysisError) -> PyErr {
@@ -243,12 +245,14 @@ impl PyLinearSvm {
     fn new(
         C: f64,
         tol: f64,
-        max_iter: usize,
+        max_iter: i64,
         fit_intercept: bool,
         intercept_scaling: f64,
         shrinking: bool,
-        random_state: u64,
+        random_state: i128,
     ) -> PyResult<Self> {
+        let max_iter = non_negative_usize("max_iter", max_iter)?;
+        let random_state = non_negative("random_state", random_state)?;
         let options = SvmOptions {
             c: C,
             tolerance: tol,
@@ -451,9 +455,13 @@ impl PyLinearSvm {
 pub fn stratified_folds<'py>(
     py: Python<'py>,
     y: &Bound<'py, PyAny>,
-    folds: usize,
-    seed: u64,
+    folds: i64,
+    seed: i128,
 ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+    let (folds, seed) = (
+        non_negative_usize("folds", folds)?,
+        non_negative("seed", seed)?,
+    );
     let n = y.len()?;
     let (positive, _) = labels_arg(y, n)?;
     let assignment = svm::stratified_folds(&positive, folds, seed).map_err(analysis_error)?;
@@ -493,11 +501,16 @@ pub fn cross_validate<'py>(
     X: &Bound<'py, PyAny>,
     y: &Bound<'py, PyAny>,
     C: f64,
-    folds: usize,
-    seed: u64,
+    folds: i64,
+    seed: i128,
     tol: f64,
-    max_iter: usize,
+    max_iter: i64,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let (folds, seed) = (
+        non_negative_usize("folds", folds)?,
+        non_negative("seed", seed)?,
+    );
+    let max_iter = non_negative_usize("max_iter", max_iter)?;
     let (values, n, d) = samples_arg("X", X)?;
     let (positive, _) = labels_arg(y, n)?;
     let options = cv_options(C, tol, max_iter, seed);
@@ -529,11 +542,16 @@ pub fn select_c<'py>(
     X: &Bound<'py, PyAny>,
     y: &Bound<'py, PyAny>,
     grid: Option<Vec<f64>>,
-    folds: usize,
-    seed: u64,
+    folds: i64,
+    seed: i128,
     tol: f64,
-    max_iter: usize,
+    max_iter: i64,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let (folds, seed) = (
+        non_negative_usize("folds", folds)?,
+        non_negative("seed", seed)?,
+    );
+    let max_iter = non_negative_usize("max_iter", max_iter)?;
     let (values, n, d) = samples_arg("X", X)?;
     let (positive, _) = labels_arg(y, n)?;
     let grid = grid.unwrap_or_else(default_c_grid);
