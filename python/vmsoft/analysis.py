@@ -553,10 +553,22 @@ def _frames(name: str, frames: npt.ArrayLike) -> np.ndarray:
     return array
 
 
+def _integers(name: str, values: npt.ArrayLike) -> list[int]:
+    """``values`` flattened to Python ints, refused unless each is a whole
+    number (``int()`` would truncate 1.9 to 1)."""
+    array = np.atleast_1d(np.asarray(values)).ravel()
+    if array.dtype.kind == "b" or array.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must be integers, got {array.dtype}")
+    if array.dtype.kind == "f" and not (np.isfinite(array) & (array == np.round(array))).all():
+        bad = array[~(np.isfinite(array) & (array == np.round(array)))][0]
+        raise ValueError(f"{name} must be whole numbers, got {bad}")
+    return [int(v) for v in array]
+
+
 def _lags(lags: Sequence[int] | None) -> list[int] | None:
     if lags is None:
         return None
-    out = [int(v) for v in np.asarray(lags).ravel()]
+    out = _integers("lags", lags)
     if any(v < 0 for v in out):
         raise ValueError("lags must be non-negative frame counts")
     return out
@@ -565,9 +577,7 @@ def _lags(lags: Sequence[int] | None) -> list[int] | None:
 def _edges(x: np.ndarray, bins: int, edges: npt.ArrayLike | None, binning: str) -> list[float]:
     if edges is not None:
         return [float(e) for e in _real("edges", edges).ravel()]
-    if int(bins) < 1:
-        raise ValueError(f"bins must be at least 1, got {bins}")
-    return _vmsoft._binning(x, int(bins), binning)
+    return _vmsoft._binning(x, _count("bins", bins, 1), binning)
 
 
 def _window(name: str, window: Sequence[float]) -> list[float]:
@@ -1220,7 +1230,7 @@ def isoconf(
     """
     if resume and force:
         raise ValueError("force=True and resume=True exclude each other")
-    frame_list = [int(f) for f in np.atleast_1d(np.asarray(frames)).ravel()]
+    frame_list = _integers("frames", frames)
     out = os.fspath(output)
     d = _vmsoft._isoconf(
         os.fspath(run),

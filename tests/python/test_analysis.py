@@ -421,3 +421,17 @@ def test_log_spaced_lags() -> None:
     assert vmsoft.log_spaced_lags(10, per_decade=4).tolist() == [1, 2, 3, 6, 10]
     lags = vmsoft.log_spaced_lags(5000)
     assert lags[0] == 1 and lags[-1] == 5000 and np.all(np.diff(lags) > 0)
+
+
+def test_fractional_counts_are_refused_not_truncated() -> None:
+    # bins=2.9 used 2 bins, lags=[1.9] lag 1.
+    x = np.random.default_rng(0).normal(size=100)
+    with pytest.raises(ValueError, match="bins must be an integer"):
+        vmsoft.information(x, x > 0, bins=2.9)
+    with pytest.raises(ValueError, match="bins must be an integer"):
+        vmsoft.histogram(x, bins=True)
+    frames = np.random.default_rng(1).uniform(0, 4, size=(5, 16, 2))
+    with pytest.raises(ValueError, match=r"lags must be whole numbers, got 1\.9"):
+        vmsoft.self_overlap(frames, 1.0, lags=[1.9])
+    whole = vmsoft.self_overlap(frames, 1.0, lags=[1.0, 2])
+    assert list(whole.lag_frames) == [1, 2]
