@@ -122,15 +122,7 @@ fn digest_of(checkpoint: &Checkpoint) -> u64 {
 /// without HDF5 reporting it) leaves the old checkpoint in place and an error.
 pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoError> {
     let tmp = path.with_extension("ckpt-tmp");
-    let file_error = |cause: std::io::Error| IoError::File {
-        path: tmp.display().to_string(),
-        cause,
-    };
-    // Never through a link someone left at that name.
-    match std::fs::remove_file(&tmp) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(file_error(e)),
-        _ => {}
-    }
+    crate::clear_temporary(&tmp)?;
     {
         let e = |what: &str| h5err(&tmp, what);
         let file = File::create(&tmp).map_err(e("cannot create checkpoint"))?;
@@ -176,9 +168,7 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
             .map_err(e("digest"))?;
         file.flush().map_err(e("flush"))?;
     }
-    std::fs::File::open(&tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(file_error)?;
+    crate::sync_to_disk(&tmp)?;
     match read_checkpoint(&tmp) {
         Ok(back) if back == *checkpoint => {}
         _ => {

@@ -79,19 +79,8 @@ pub fn write_isoconf(path: &Path, iso: &Isoconf) -> Result<(), IoError> {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".tmp-write");
     let tmp = path.with_file_name(name);
-    let file_error = |cause: std::io::Error| IoError::File {
-        path: tmp.display().to_string(),
-        cause,
-    };
-    match std::fs::remove_file(&tmp) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(file_error(e)),
-        _ => {}
-    }
-    let written = write_isoconf_to(&tmp, iso).and_then(|()| {
-        std::fs::File::open(&tmp)
-            .and_then(|f| f.sync_all())
-            .map_err(file_error)
-    });
+    crate::clear_temporary(&tmp)?;
+    let written = write_isoconf_to(&tmp, iso).and_then(|()| crate::sync_to_disk(&tmp));
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }

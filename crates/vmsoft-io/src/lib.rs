@@ -38,6 +38,30 @@ pub fn not_a_regular_file(path: &std::path::Path) -> Option<String> {
     }
 }
 
+/// Remove whatever a failed or killed writer left at the temporary name
+/// `tmp` (a file, or a link someone put there, which writing would follow)
+/// before a temporary file is created there.
+pub(crate) fn clear_temporary(tmp: &std::path::Path) -> Result<(), IoError> {
+    match std::fs::remove_file(tmp) {
+        Err(cause) if cause.kind() != std::io::ErrorKind::NotFound => Err(IoError::File {
+            path: tmp.display().to_string(),
+            cause,
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// Push `path`'s written data to the disk: on some file systems a full
+/// disk is reported only here.
+pub(crate) fn sync_to_disk(path: &std::path::Path) -> Result<(), IoError> {
+    std::fs::File::open(path)
+        .and_then(|f| f.sync_all())
+        .map_err(|cause| IoError::File {
+            path: path.display().to_string(),
+            cause,
+        })
+}
+
 /// Whether `a` and `b` are one file: by device and inode on Unix, so that
 /// hard links and symbolic links count, else by canonical path. False if
 /// either does not exist.
