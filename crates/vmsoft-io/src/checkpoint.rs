@@ -56,26 +56,12 @@ pub(crate) fn get<T: hdf5::H5Type>(
         .map_err(h5err(path, name))
 }
 
-/// A 64-bit digest of everything a checkpoint holds, in a fixed order, so
-/// that damaged bytes (a disk or copy error, a write that never reached the
-/// disk) are refused on reading instead of resuming a different run. Not a
-/// cryptographic hash: it detects accidents, not forgeries.
+/// A 64-bit digest ([`crate::Digest`]) of everything a checkpoint holds, in
+/// a fixed order, so that damaged bytes (a disk or copy error, a write that
+/// never reached the disk) are refused on reading instead of resuming a
+/// different run.
 fn digest_of(checkpoint: &Checkpoint) -> u64 {
-    struct Digest(u64);
-    impl Digest {
-        fn word(&mut self, w: u64) {
-            self.0 = (self.0 ^ w).wrapping_mul(0x9e37_79b9_7f4a_7c15);
-            self.0 ^= self.0 >> 29;
-        }
-        fn words(&mut self, words: impl ExactSizeIterator<Item = u64>) {
-            self.word(words.len() as u64);
-            words.for_each(|w| self.word(w));
-        }
-        fn text(&mut self, text: &str) {
-            self.words(text.bytes().map(u64::from));
-        }
-    }
-    let mut d = Digest(0x243f_6a88_85a3_08d3);
+    let mut d = crate::Digest::new();
     let (s, c) = (&checkpoint.state, checkpoint);
     let t = &s.triangulation;
     d.text(&c.scene);
@@ -113,7 +99,7 @@ fn digest_of(checkpoint: &Checkpoint) -> u64 {
         .map(u64::from)
         .collect();
     d.words(pending_cells.into_iter());
-    d.0
+    d.value()
 }
 
 /// Write `checkpoint` atomically to `path`: to a temporary file, which is

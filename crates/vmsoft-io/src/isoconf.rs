@@ -80,7 +80,16 @@ pub fn write_isoconf(path: &Path, iso: &Isoconf) -> Result<(), IoError> {
     name.push(".tmp-write");
     let tmp = path.with_file_name(name);
     crate::clear_temporary(&tmp)?;
-    let written = write_isoconf_to(&tmp, iso).and_then(|()| crate::sync_to_disk(&tmp));
+    let written = write_isoconf_to(&tmp, iso)
+        .and_then(|()| crate::sync_to_disk(&tmp))
+        .and_then(|()| match read_isoconf(&tmp) {
+            Ok(back) if back == *iso => Ok(()),
+            _ => Err(format_err(
+                &tmp,
+                "the ensemble did not read back as written (is the disk full?); the previous \
+                 file is kept",
+            )),
+        });
     if written.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
@@ -144,6 +153,10 @@ fn write_isoconf_to(tmp: &Path, iso: &Isoconf) -> Result<(), IoError> {
             .create("rearranged")
             .and_then(|d| d.write_raw(&rearranged))
             .map_err(e("rearranged"))?;
+        file.new_attr::<u64>()
+            .create("digest")
+            .and_then(|a| a.write_scalar(&digest_of(iso)))
+            .map_err(e("digest"))?;
         file.flush().map_err(e("flush"))?;
     }
     Ok(())
@@ -215,7 +228,7 @@ pub fn read_isoconf(path: &Path) -> Result<Isoconf, IoError> {
             format!("a cell rearranged in {bad} of {replicas} replicas"),
         ));
     }
-    Ok(Isoconf {
+    let iso = Isoconf {
         source: text("source")?,
         scene: text("scene")?,
         n,
@@ -238,5 +251,57 @@ pub fn read_isoconf(path: &Path) -> Result<Isoconf, IoError> {
             .map(<[u32]>::to_vec)
             .collect(),
         events,
-    })
+    };
+    // Files written before 2026-12-25 have no digest.
+    if let Ok(stored) = file.attr("digest").and_then(|a| a.read_scalar::<u64>()) {
+        if stored != digest_of(&iso) {
+            return Err(format_err(
+                path,
+                "the ensemble file is damaged (its contents do not match their digest): run \
+                 `vmsoft isoconf` again with --force",
+            ));
+        }
+    }
+    Ok(iso)
+}
+
+/// The digest ([`crate::Digest`]) of everything an ensemble file holds.
+fn digest_of(iso: &Isoconf) -> u64 {
+    let mut d = crate::Digest::new();
+    d.text(&iso.source);
+    d.text(&iso.scene);
+    d.text(ISOCONF_FORMAT);
+    for w in [iso.n as u64, iso.replicas as u64, iso.seed] {
+        d.word(w);
+    }
+    for v in [
+        iso.box_size[0],
+        iso.box_size[1],
+        iso.dt,
+        iso.effective_temperature,
+        iso.window,
+        iso.min_lifetime,
+    ] {
+        d.word(v.to_bits());
+    }
+    d.words(iso.frames_planned.iter().map(|&f| f as u64));
+    d.words(iso.frames.iter().map(|&f| f as u64));
+    d.words(iso.times.iter().map(|t| t.to_bits()));
+    d.words(iso.events.iter().copied());
+    let positions: Vec<u64> = iso
+        .positions
+        .iter()
+        .flatten()
+        .flatten()
+        .map(|v| v.to_bits())
+        .collect();
+    d.words(positions.into_iter());
+    let counts: Vec<u64> = iso
+        .rearranged
+        .iter()
+        .flatten()
+        .map(|&k| u64::from(k))
+        .collect();
+    d.words(counts.into_iter());
+    d.value()
 }

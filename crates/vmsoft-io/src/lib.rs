@@ -38,6 +38,36 @@ pub fn not_a_regular_file(path: &std::path::Path) -> Option<String> {
     }
 }
 
+/// A 64-bit digest of a sequence of values (a multiply-xorshift per 64-bit
+/// word), stored beside what a file holds so that damaged bytes are refused
+/// on reading. Not a cryptographic hash: it detects accidents, not forgeries.
+pub(crate) struct Digest(u64);
+
+impl Digest {
+    pub(crate) fn new() -> Self {
+        Self(0x243f_6a88_85a3_08d3)
+    }
+
+    pub(crate) fn word(&mut self, w: u64) {
+        self.0 = (self.0 ^ w).wrapping_mul(0x9e37_79b9_7f4a_7c15);
+        self.0 ^= self.0 >> 29;
+    }
+
+    /// A length, then the words.
+    pub(crate) fn words(&mut self, words: impl ExactSizeIterator<Item = u64>) {
+        self.word(words.len() as u64);
+        words.for_each(|w| self.word(w));
+    }
+
+    pub(crate) fn text(&mut self, text: &str) {
+        self.words(text.bytes().map(u64::from));
+    }
+
+    pub(crate) fn value(&self) -> u64 {
+        self.0
+    }
+}
+
 /// Remove whatever a failed or killed writer left at the temporary name
 /// `tmp` (a file, or a link someone put there, which writing would follow)
 /// before a temporary file is created there.
