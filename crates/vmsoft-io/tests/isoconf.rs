@@ -20,7 +20,11 @@ fn ensemble() -> Isoconf {
         frames: vec![0, 5],
         times: vec![0.0, 1.0],
         positions: (0..2)
-            .map(|f| (0..n).map(|i| [0.5 + i as f64 * 0.3, 0.25 * f as f64 + 0.1]).collect())
+            .map(|f| {
+                (0..n)
+                    .map(|i| [0.5 + i as f64 * 0.3, 0.25 * f as f64 + 0.1])
+                    .collect()
+            })
             .collect(),
         rearranged: vec![vec![0, 3, 20, 1], vec![2, 2, 0, 7]],
         events: vec![12, 9],
