@@ -314,6 +314,12 @@ def test_isoconf_reproducible_and_resumable(run: Path, trained, workdir: Path) -
             first = f[name][:1]
             del f[name]
             f[name] = first
+    # An edited file no longer matches its digest; without one (a file of an
+    # earlier build) it is read unchecked.
+    with pytest.raises(ValueError, match="damaged"):
+        vmsoft.load_isoconf(workdir / "iso_b.h5")
+    with h5py.File(workdir / "iso_b.h5", "r+") as f:
+        del f.attrs["digest"]
     partial = vmsoft.load_isoconf(workdir / "iso_b.h5")
     assert not partial.complete and partial.frames.tolist() == [5]
     resumed = vmsoft.isoconf(run, workdir / "iso_b.h5", **settings, resume=True)
