@@ -39,6 +39,11 @@ const MINIMIZE_BATCH: u64 = 16;
 /// ``points`` throughout. Each Delaunay edge flip is logged as a T1 event
 /// (see :meth:`take_t1_events`).
 ///
+/// :meth:`step` and :meth:`minimize` release the GIL, so other Python
+/// threads run meanwhile; the ``Simulation`` itself is busy until they
+/// return, and any use of it from another thread in that time raises
+/// ``RuntimeError: Already borrowed`` (run one simulation per thread).
+///
 /// Parameters
 /// ----------
 /// points : (N, 2) array_like of float
