@@ -253,14 +253,21 @@ pub fn check_distinct(paths: &[PathBuf]) -> Result<(), StudyError> {
 /// Load several runs, in the given order (HDF5 serialises reads anyway);
 /// a run given twice is refused ([`check_distinct`]).
 pub fn load_runs(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
+    load_each(paths, RunData::load)
+}
+
+/// `load` of every path, in order, after refusing an empty list and a run
+/// given twice ([`check_distinct`]), then copies of one run
+/// ([`check_not_copies`]).
+fn load_each(
+    paths: &[PathBuf],
+    load: impl Fn(&Path) -> Result<RunData, StudyError>,
+) -> Result<Vec<RunData>, StudyError> {
     if paths.is_empty() {
         return Err(StudyError::Input("no trajectories given".to_string()));
     }
     check_distinct(paths)?;
-    let runs: Vec<RunData> = paths
-        .iter()
-        .map(|p| RunData::load(p))
-        .collect::<Result<_, _>>()?;
+    let runs: Vec<RunData> = paths.iter().map(|p| load(p)).collect::<Result<_, _>>()?;
     check_not_copies(&runs)?;
     Ok(runs)
 }
@@ -285,16 +292,7 @@ pub fn check_not_copies(runs: &[RunData]) -> Result<(), StudyError> {
 /// The headers of several runs ([`RunData::load_header`]): what `train` and
 /// `analyze` take when the frames of every run would not fit in memory.
 pub fn load_run_headers(paths: &[PathBuf]) -> Result<Vec<RunData>, StudyError> {
-    if paths.is_empty() {
-        return Err(StudyError::Input("no trajectories given".to_string()));
-    }
-    check_distinct(paths)?;
-    let runs: Vec<RunData> = paths
-        .iter()
-        .map(|p| RunData::load_header(p))
-        .collect::<Result<_, _>>()?;
-    check_not_copies(&runs)?;
-    Ok(runs)
+    load_each(paths, RunData::load_header)
 }
 
 /// The run's `T`, or `T_eff = T + v0^2 / (2 mu Dr)` for an active run, from
