@@ -10,10 +10,16 @@
 //! that the host's slow and fast spells fall on both alike (`POOLS=1,1`
 //! compares a pool with itself, as a control); part = growth: whole steps
 //! of N cells and of 1024, alternated round by round, for the growth of the
-//! cost per cell with N.
+//! cost per cell with N; part = latency: the round trip of a cache line
+//! between two threads (on a VM, how far apart the host placed its two
+//! CPUs just then). With `PAIR=1`, the threads mode adds rounds in
+//! which two copies of the state step at once, each on its own thread: what
+//! the host's two CPUs give to independent work in the same spells, the
+//! ceiling of any two-thread speed-up there.
 
 #![allow(missing_docs)]
 
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 #[path = "../benches/support/thermal_state.rs"]
@@ -32,6 +38,9 @@ fn main() {
 }
 
 fn run() {
+    if std::env::args().nth(3).as_deref() == Some("latency") {
+        return cache_line_round_trips();
+    }
     let mut args = std::env::args().skip(1);
     let n: usize = args.next().map(|s| s.parse().unwrap()).unwrap_or(1024);
     let iterations: usize = args
@@ -68,7 +77,8 @@ fn run() {
     }
     if part == "threads" {
         let rounds = std::env::var("ROUNDS").map_or(20, |r| r.parse().unwrap());
-        compare_thread_counts(&mut state, iterations, rounds);
+        let mut copy = (std::env::var("PAIR").as_deref() == Ok("1")).then(|| ThermalState::new(n));
+        compare_thread_counts(&mut state, copy.as_mut(), iterations, rounds);
         return;
     }
     if part != "all" {
@@ -111,8 +121,16 @@ fn run() {
 /// in `POOLS`), `iterations` steps per pool per round, the order swapped
 /// every round. Prints each pool's minimum and quartiles in ns per cell and
 /// the spread of the rounds' speed-ups (the first pool's time over the
-/// second's).
-fn compare_thread_counts(state: &mut ThermalState, iterations: usize, rounds: usize) {
+/// second's). With `copy` (a second state), rounds of the two states
+/// stepped at once on two threads of their own as well: their throughput
+/// over the first pool's is what the host gives independent work, and the
+/// second pool's throughput over theirs is the efficiency of its threads.
+fn compare_thread_counts(
+    state: &mut ThermalState,
+    mut copy: Option<&mut ThermalState>,
+    iterations: usize,
+    rounds: usize,
+) {
     let n = state.tri.n_cells();
     let sizes: [usize; 2] = std::env::var("POOLS").map_or([1, 2], |p| {
         let sizes: Vec<usize> = p.split(',').map(|x| x.parse().unwrap()).collect();
@@ -128,25 +146,37 @@ fn compare_thread_counts(state: &mut ThermalState, iterations: usize, rounds: us
                 .unwrap()
         })
         .into();
-    let mut per_cell = [Vec::new(), Vec::new()];
+    let pair_pools: Vec<rayon::ThreadPool> = (0..2)
+        .map(|_| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .unwrap()
+        })
+        .collect();
+    let kinds = if copy.is_some() { 3 } else { 2 };
+    let mut per_cell = [Vec::new(), Vec::new(), Vec::new()];
     for round in 0..rounds {
-        let order = if round % 2 == 0 { [0, 1] } else { [1, 0] };
-        for p in order {
-            // Let the other pool's workers stop spinning and fall asleep.
+        for k in 0..kinds {
+            // Each kind of round first, last and between, in turn.
+            let p = (k + round) % kinds;
+            // Let the other pools' workers stop spinning and fall asleep.
             std::thread::sleep(Duration::from_millis(2));
-            let elapsed = pools[p].install(|| {
-                vmsoft::geometry::on_pool_worker(|| {
-                    // Untimed: the first step after the pause warms the
-                    // caches and the clock again.
-                    state.step();
-                    let t0 = Instant::now();
-                    for _ in 0..iterations {
-                        state.step();
+            let seconds = if p < 2 {
+                pools[p].install(|| timed_steps(state, iterations))
+            } else {
+                let copy = copy.as_deref_mut().unwrap();
+                let t0 = Instant::now();
+                std::thread::scope(|s| {
+                    let pairs = pair_pools.iter().zip([&mut *state, copy]);
+                    for (pool, state) in pairs {
+                        s.spawn(|| pool.install(|| timed_steps(state, iterations)));
                     }
-                    t0.elapsed()
-                })
-            });
-            per_cell[p].push(elapsed.as_secs_f64() / (iterations * n) as f64 * 1e9);
+                });
+                // Two states' steps in the wall time of both: per cell-step.
+                t0.elapsed().as_secs_f64() / 2.0
+            };
+            per_cell[p].push(seconds / (iterations * n) as f64 * 1e9);
         }
     }
     let speedups: Vec<f64> = per_cell[0]
@@ -154,9 +184,14 @@ fn compare_thread_counts(state: &mut ThermalState, iterations: usize, rounds: us
         .zip(&per_cell[1])
         .map(|(one, two)| one / two)
         .collect();
-    for (threads, times) in sizes.iter().zip(&per_cell) {
+    let labels = sizes.map(|threads| format!("threads={threads}"));
+    let labels = labels
+        .iter()
+        .map(String::as_str)
+        .chain(["two copies at once"]);
+    for (label, times) in labels.zip(&per_cell[..kinds]) {
         println!(
-            "N={n} threads={threads}: whole step min {:.1} quartiles {:.1} / {:.1} / {:.1} ns/cell \
+            "N={n} {label}: whole step min {:.1} quartiles {:.1} / {:.1} / {:.1} ns/cell \
              ({rounds} rounds of {iterations} steps)",
             quantile(times, 0.0),
             quantile(times, 0.25),
@@ -164,13 +199,81 @@ fn compare_thread_counts(state: &mut ThermalState, iterations: usize, rounds: us
             quantile(times, 0.75),
         );
     }
+    print_spread(&format!("N={n}: speed-up"), &speedups);
+    if copy.is_some() {
+        let ratios =
+            |a: &[f64], b: &[f64]| -> Vec<f64> { a.iter().zip(b).map(|(a, b)| a / b).collect() };
+        print_spread(
+            &format!("N={n}: two copies at once over one thread (the host's ceiling)"),
+            &ratios(&per_cell[0], &per_cell[2]),
+        );
+        print_spread(
+            &format!(
+                "N={n}: {} threads' throughput over the two copies'",
+                sizes[1]
+            ),
+            &ratios(&per_cell[2], &per_cell[1]),
+        );
+    }
+}
+
+/// `iterations` steps of `state` on the current pool's worker, after one
+/// untimed step (which warms the caches and the clock again after a pause);
+/// the seconds they took.
+fn timed_steps(state: &mut ThermalState, iterations: usize) -> f64 {
+    vmsoft::geometry::on_pool_worker(|| {
+        state.step();
+        let t0 = Instant::now();
+        for _ in 0..iterations {
+            state.step();
+        }
+        t0.elapsed().as_secs_f64()
+    })
+}
+
+/// A cache line passed back and forth between two threads, which the
+/// scheduler keeps on different CPUs while both spin: the round trip in ns,
+/// five times. About 60 ns when the host's two CPUs share a last-level
+/// cache; several hundred when they do not.
+fn cache_line_round_trips() {
+    #[repr(align(128))]
+    struct Line(AtomicU64);
+    const TRIPS: u64 = 200_000;
+    let line = Line(AtomicU64::new(0));
+    let wait_for = |value: u64| {
+        while line.0.load(Ordering::Acquire) != value {
+            std::hint::spin_loop();
+        }
+    };
+    for _ in 0..5 {
+        line.0.store(0, Ordering::SeqCst);
+        let t0 = Instant::now();
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                for trip in 0..TRIPS {
+                    wait_for(2 * trip + 1);
+                    line.0.store(2 * trip + 2, Ordering::Release);
+                }
+            });
+            for trip in 0..TRIPS {
+                line.0.store(2 * trip + 1, Ordering::Release);
+                wait_for(2 * trip + 2);
+            }
+        });
+        let round_trip = t0.elapsed().as_secs_f64() / TRIPS as f64 * 1e9;
+        println!("cache line round trip between two threads: {round_trip:.0} ns");
+    }
+}
+
+/// `label`, then the minimum, quartiles and maximum of per-round `values`.
+fn print_spread(label: &str, values: &[f64]) {
     println!(
-        "N={n}: speed-up, per round: min {:.2} quartiles {:.2} / {:.2} / {:.2} max {:.2}",
-        quantile(&speedups, 0.0),
-        quantile(&speedups, 0.25),
-        median(&speedups),
-        quantile(&speedups, 0.75),
-        quantile(&speedups, 1.0),
+        "{label}, per round: min {:.2} quartiles {:.2} / {:.2} / {:.2} max {:.2}",
+        quantile(values, 0.0),
+        quantile(values, 0.25),
+        median(values),
+        quantile(values, 0.75),
+        quantile(values, 1.0),
     );
 }
 
