@@ -9,6 +9,7 @@ use hdf5::File;
 use vmsoft_dynamics::SimulationState;
 use vmsoft_geometry::{TopologyCounters, TriangulationParts};
 
+use crate::headroom::{ensure_room, Reservation};
 use crate::trajectory::write_text_attr;
 use crate::{format_err, h5err, IoError};
 
@@ -109,52 +110,28 @@ fn digest_of(checkpoint: &Checkpoint) -> u64 {
 pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoError> {
     let tmp = path.with_extension("ckpt-tmp");
     crate::clear_temporary(&tmp)?;
-    {
-        let e = |what: &str| h5err(&tmp, what);
-        let file = File::create(&tmp).map_err(e("cannot create checkpoint"))?;
-        crate::close_on_exec(&file);
-        let s = &checkpoint.state;
-        let t = &s.triangulation;
-        write_text_attr(&file, &tmp, "scene", &checkpoint.scene)?;
-        write_text_attr(&file, &tmp, "noise_stream", &checkpoint.noise_stream)?;
-        let scalars: [(&str, u64); 6] = [
-            ("step", s.step),
-            ("frames_written", checkpoint.frames_written as u64),
-            ("events_written", checkpoint.events_written as u64),
-            ("flips", t.counters.flips),
-            ("substeps", t.counters.substeps),
-            ("rebuilds", t.counters.rebuilds),
-        ];
-        for (name, value) in scalars {
-            file.new_attr::<u64>()
-                .create(name)
-                .and_then(|a| a.write_scalar(&value))
-                .map_err(e(name))?;
-        }
-        put(&file, &tmp, "order", &s.order)?;
-        put(&file, &tmp, "images", s.images.as_flattened())?;
-        put(&file, &tmp, "angles", &s.angles)?;
-        put(&file, &tmp, "positions", t.positions.as_flattened())?;
-        put(&file, &tmp, "triangles", t.triangles.as_flattened())?;
-        let offsets: Vec<i32> = t.offsets.iter().flatten().flatten().copied().collect();
-        put(&file, &tmp, "offsets", &offsets)?;
-        put(&file, &tmp, "adjacency", t.adjacency.as_flattened())?;
-        put(&file, &tmp, "vertex_corner", &t.vertex_corner)?;
-        let pending_steps: Vec<u64> = checkpoint.pending_events.iter().map(|e| e.step).collect();
-        let pending_cells: Vec<u32> = checkpoint
-            .pending_events
-            .iter()
-            .flat_map(|e| [e.lost[0], e.lost[1], e.gained[0], e.gained[1]])
-            .collect();
-        put(&file, &tmp, "pending_t1_step", &pending_steps)?;
-        put(&file, &tmp, "pending_t1_cells", &pending_cells)?;
-        file.new_attr::<u64>()
-            .create("digest")
-            .and_then(|a| a.write_scalar(&digest_of(checkpoint)))
-            .map_err(e("digest"))?;
-        file.flush().map_err(e("flush"))?;
+    let what = if path.exists() {
+        "a new checkpoint (the previous one is kept)"
+    } else {
+        "the run's first checkpoint"
+    };
+    let written =
+        write_uncommitted(&tmp, checkpoint, what).and_then(|()| crate::sync_to_disk(&tmp));
+    if let Err(error) = written {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(match error {
+            // Named after the checkpoint: the temporary file is gone.
+            IoError::NoRoom {
+                what, bytes, why, ..
+            } => IoError::NoRoom {
+                path: path.display().to_string(),
+                what,
+                bytes,
+                why,
+            },
+            other => other,
+        });
     }
-    crate::sync_to_disk(&tmp)?;
     match read_checkpoint(&tmp) {
         Ok(back) if back == *checkpoint => {}
         _ => {
@@ -170,6 +147,76 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
         path: path.display().to_string(),
         cause,
     })
+}
+
+/// The bytes of values a checkpoint of `checkpoint` holds, about.
+fn checkpoint_bytes(checkpoint: &Checkpoint) -> u64 {
+    let s = &checkpoint.state;
+    let t = &s.triangulation;
+    let per_cell = 4 + 8 + 8 + 16 + 4; // order, images, angles, positions, vertex corner
+    let per_triangle = 12 + 24 + 12; // corners, offsets, adjacency
+    (per_cell * t.positions.len() + per_triangle * t.triangles.len()) as u64
+        + 24 * checkpoint.pending_events.len() as u64
+        + checkpoint.scene.len() as u64
+}
+
+/// Write `checkpoint` to the new file `tmp` and flush it, disk space for it
+/// (`what`, as an error names it) taken first ([`IoError::NoRoom`] if there
+/// is none).
+fn write_uncommitted(tmp: &Path, checkpoint: &Checkpoint, what: &str) -> Result<(), IoError> {
+    let e = |what: &str| h5err(tmp, what);
+    let bytes = 2 * checkpoint_bytes(checkpoint) + (1 << 20);
+    // Before HDF5 writes the file's first bytes, which on a full disk it
+    // reports only with its own message.
+    ensure_room(tmp, bytes, what)?;
+    let file = File::create(tmp).map_err(e("cannot create checkpoint"))?;
+    crate::close_on_exec(&file);
+    let reservation = Reservation::ahead_of(tmp, bytes, what)?;
+    let s = &checkpoint.state;
+    let t = &s.triangulation;
+    write_text_attr(&file, tmp, "scene", &checkpoint.scene)?;
+    write_text_attr(&file, tmp, "noise_stream", &checkpoint.noise_stream)?;
+    let scalars: [(&str, u64); 6] = [
+        ("step", s.step),
+        ("frames_written", checkpoint.frames_written as u64),
+        ("events_written", checkpoint.events_written as u64),
+        ("flips", t.counters.flips),
+        ("substeps", t.counters.substeps),
+        ("rebuilds", t.counters.rebuilds),
+    ];
+    for (name, value) in scalars {
+        file.new_attr::<u64>()
+            .create(name)
+            .and_then(|a| a.write_scalar(&value))
+            .map_err(e(name))?;
+    }
+    put(&file, tmp, "order", &s.order)?;
+    put(&file, tmp, "images", s.images.as_flattened())?;
+    put(&file, tmp, "angles", &s.angles)?;
+    put(&file, tmp, "positions", t.positions.as_flattened())?;
+    put(&file, tmp, "triangles", t.triangles.as_flattened())?;
+    let offsets: Vec<i32> = t.offsets.iter().flatten().flatten().copied().collect();
+    put(&file, tmp, "offsets", &offsets)?;
+    put(&file, tmp, "adjacency", t.adjacency.as_flattened())?;
+    put(&file, tmp, "vertex_corner", &t.vertex_corner)?;
+    let pending_steps: Vec<u64> = checkpoint.pending_events.iter().map(|e| e.step).collect();
+    let pending_cells: Vec<u32> = checkpoint
+        .pending_events
+        .iter()
+        .flat_map(|e| [e.lost[0], e.lost[1], e.gained[0], e.gained[1]])
+        .collect();
+    put(&file, tmp, "pending_t1_step", &pending_steps)?;
+    put(&file, tmp, "pending_t1_cells", &pending_cells)?;
+    file.new_attr::<u64>()
+        .create("digest")
+        .and_then(|a| a.write_scalar(&digest_of(checkpoint)))
+        .map_err(e("digest"))?;
+    file.flush().map_err(e("flush"))?;
+    // HDF5 closes the file (writing into the space taken) before the space
+    // past its end is given back.
+    drop(file);
+    drop(reservation);
+    Ok(())
 }
 
 /// Read a checkpoint written by [`write_checkpoint`].

@@ -7,6 +7,7 @@
 //! that is readable up to its last flushed frame.
 
 mod checkpoint;
+mod headroom;
 mod isoconf;
 mod trajectory;
 
@@ -141,6 +142,25 @@ pub enum IoError {
     Busy {
         /// The file concerned.
         path: String,
+    },
+    /// The disk has no room for the next write (it is full, a quota is used
+    /// up, or the write would pass the file-size limit), found before
+    /// writing: the file holds everything written before, whole, and a run
+    /// resumes from its checkpoint once there is room.
+    #[error(
+        "{path}: no room on the disk for {what} ({bytes} bytes; {why}). Nothing of it was \
+         written, and what the file held is whole: free space, then resume the run from its \
+         last checkpoint (or start it again if it has none)"
+    )]
+    NoRoom {
+        /// The file concerned.
+        path: String,
+        /// What was to be written.
+        what: String,
+        /// The bytes asked for.
+        bytes: u64,
+        /// Why they are not there.
+        why: String,
     },
     /// A file-system operation failed.
     #[error("{path}: {cause}")]

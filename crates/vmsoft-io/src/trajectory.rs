@@ -7,6 +7,7 @@ use hdf5::{Dataset, File};
 use ndarray::{ArrayView1, ArrayView2, ArrayView3};
 use vmsoft_dynamics::T1Event;
 
+use crate::headroom::ensure_room;
 use crate::{format_err, h5err, IoError, VMSOFT_VERSION};
 
 /// Which per-frame quantities a run stores (positions and images always go together).
@@ -85,6 +86,14 @@ pub struct TrajectoryWriter {
     t1_complete: Option<u64>,
     // Held, never read: see `guard_of`.
     _guard: Option<std::fs::File>,
+}
+
+/// The disk space a trajectory must have free before a write of `raw`
+/// bytes of values (`crate::headroom`): twice them (a compressed chunk can
+/// come out slightly larger than its values), and a mebibyte for HDF5's own
+/// records (index nodes, the attributes it rewrites).
+fn room_for(raw: u64) -> u64 {
+    2 * raw + (1 << 20)
 }
 
 const CHUNK_FRAMES: usize = 1;
@@ -535,10 +544,17 @@ impl TrajectoryWriter {
         self.events
     }
 
-    /// Append one frame and flush.
+    /// Append one frame and flush. A disk without room for it is found
+    /// first ([`IoError::NoRoom`]), and the file is then left as it was.
     pub fn write_frame(&mut self, frame: &Frame) -> Result<(), IoError> {
         let f = self.frames;
         let n = self.n;
+        let r = self.record;
+        let per_cell = u64::from(r.positions) * 24
+            + u64::from(r.polarization) * 8
+            + u64::from(r.shape_index) * 8;
+        let raw = 24 + per_cell * n as u64;
+        ensure_room(&self.path, room_for(raw), "the next frame")?;
         let err = |what: &str| h5err(&self.path, what);
         let grow = |name: &str| -> Result<Dataset, IoError> {
             let ds = self.dataset(&format!("frames/{name}"))?;
@@ -655,6 +671,7 @@ impl TrajectoryWriter {
         max_force: f64,
         iterations: u64,
     ) -> Result<(), IoError> {
+        ensure_room(&self.path, room_for(0), "the minimisation's outcome")?;
         let path = &self.path;
         set_scalar_attr(&self.file, path, "minimize_converged", u8::from(converged))?;
         set_scalar_attr(&self.file, path, "minimize_max_force", max_force)?;
@@ -666,12 +683,17 @@ impl TrajectoryWriter {
         if self.t1_complete == Some(steps) {
             return Ok(());
         }
+        ensure_room(&self.path, room_for(0), "the T1 log's extent")?;
         set_scalar_attr(&self.file, &self.path, T1_COMPLETE_ATTR, steps)?;
         self.t1_complete = Some(steps);
         self.file.flush().map_err(h5err(&self.path, "flush"))
     }
 
     fn append_t1(&mut self, events: &[T1Event]) -> Result<(), IoError> {
+        // A step, a time and four cells per event; the last chunk of each
+        // dataset, partly filled before, is written again whole.
+        let raw = 32 * (events.len() + CHUNK_EVENTS) as u64;
+        ensure_room(&self.path, room_for(raw), "the next T1 events")?;
         let (e0, e1) = (self.events, self.events + events.len());
         let err = |what: &str| h5err(&self.path, what);
         let steps: Vec<i64> = events.iter().map(|e| e.step as i64).collect();

@@ -42,6 +42,10 @@ pub fn os_error(source: &std::io::Error, message: String) -> PyErr {
     }
 }
 
+/// `ENOSPC` (a full disk, the same number on Linux, macOS and the BSDs),
+/// which `OSError` carries for a disk without room ([`IoError::NoRoom`]).
+const ENOSPC: i32 = 28;
+
 /// A file error: HDF5 and file-system failures as `OSError`, a file that is
 /// not a valid vmsoft file (or lacks the requested quantity) as `ValueError`.
 /// The message names the file.
@@ -50,6 +54,7 @@ pub fn io_error(e: IoError) -> PyErr {
         IoError::Hdf5 { .. } | IoError::Busy { .. } => PyOSError::new_err(e.to_string()),
         IoError::Format { .. } => PyValueError::new_err(e.to_string()),
         IoError::File { cause, .. } => os_error(cause, e.to_string()),
+        IoError::NoRoom { .. } => PyOSError::new_err((ENOSPC, e.to_string())),
     }
 }
 
