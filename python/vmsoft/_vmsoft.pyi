@@ -13,6 +13,7 @@ HEXAGON_SHAPE_INDEX: float
 GRID_BITS: int
 FEATURE_NAMES: tuple[str, ...]
 FEATURE_SET: str
+MAX_LAGS_PER_DECADE: int
 
 class GeometryError(ValueError): ...
 
@@ -426,9 +427,11 @@ def _train(
 def _build_training_set(
     runs: Sequence[str], labels: str, per_class: int, seed: int
 ) -> dict[str, Any]: ...
+def _save_text(path: str, text: str, force: bool) -> None: ...
 def _analyze(
     runs: Sequence[str],
     model: Softness,
+    model_file: str | None,
     isos: Sequence[str],
     options: str,
     output: str | None,

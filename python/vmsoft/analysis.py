@@ -55,6 +55,9 @@ from ._vmsoft import FeatureMismatchError, Softness
 
 PathLike = Union[str, "os.PathLike[str]"]
 
+# The densest log spacing of lags the library makes.
+_MAX_LAGS_PER_DECADE: int = _vmsoft.MAX_LAGS_PER_DECADE
+
 __all__ = [
     "ArrheniusBin",
     "ArrheniusFit",
@@ -467,18 +470,8 @@ class Report(Record):
 
 
 def _write_atomically(path: PathLike, text: str, force: bool) -> None:
-    path = os.fspath(path)
-    if os.path.exists(path) and not force:
-        raise FileExistsError(f"{path} exists: pass force=True to overwrite it")
-    directory, name = os.path.split(path)
-    tmp = os.path.join(directory, f".{name}.tmp-write")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
+    # As model files are written (through a symbolic link, say): one writer.
+    _vmsoft._save_text(os.fspath(path), text, bool(force))
 
 
 def _raw_of(value: Record | Mapping[str, Any]) -> dict[str, Any]:
@@ -581,9 +574,12 @@ def _edges(x: np.ndarray, bins: int, edges: npt.ArrayLike | None, binning: str) 
 
 
 def _window(name: str, window: Sequence[float]) -> list[float]:
-    values = [float(v) for v in window]
+    try:
+        values = [float(v) for v in window]
+    except (TypeError, ValueError):  # a single number, or not numbers
+        values = []
     if len(values) != 2:
-        raise ValueError(f"{name} must be a pair (a, b), got {window!r}")
+        raise ValueError(f"{name} must be a pair of numbers (a, b), got {window!r}")
     return values
 
 
@@ -667,9 +663,14 @@ def _label_rule(labels: str, **options: Any) -> str:
     return _json.dumps(rule)
 
 
-def _count(name: str, value: int, minimum: int) -> int:
-    if isinstance(value, bool) or int(value) != value or value < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+def _count(name: str, value: int, minimum: int, maximum: int | None = None) -> int:
+    rule = f">= {minimum}" if maximum is None else f"between {minimum} and {maximum}"
+    try:
+        whole = not isinstance(value, bool) and int(value) == value
+    except (TypeError, ValueError, OverflowError):  # None, a string, nan, inf
+        whole = False
+    if not whole or value < minimum or (maximum is not None and value > maximum):
+        raise ValueError(f"{name} must be an integer {rule}, got {value!r}")
     return int(value)
 
 
@@ -1011,6 +1012,8 @@ def analyze(
     >>> g.mean_rate, g.quantities[0].information.information  # doctest: +SKIP
     (0.33, 0.078)
     """
+    # A model read from a file is an input the output must not replace.
+    model_file = None if isinstance(model, Softness) else os.fspath(model)
     if not isinstance(model, Softness):
         model = Softness.load(model)
     options = {
@@ -1024,7 +1027,7 @@ def analyze(
         "seed": _count("seed", seed, 0),
         "overlap_cutoff": float(overlap_cutoff),
         "wave_number": float(wave_number),
-        "lags_per_decade": _count("lags_per_decade", lags_per_decade, 1),
+        "lags_per_decade": _count("lags_per_decade", lags_per_decade, 1, _MAX_LAGS_PER_DECADE),
         "isoconf_prior": float(isoconf_prior),
         "hop_window": float(hop_window),
         "hop_bins": _count("hop_bins", hop_bins, 2),
@@ -1037,6 +1040,7 @@ def analyze(
     text = _vmsoft._analyze(
         _paths("runs", runs),
         model,
+        model_file,
         [] if iso is None else _paths("iso", iso),
         _json.dumps(options),
         None if output is None else os.fspath(output),
@@ -1395,6 +1399,17 @@ def t1_participation(
         for mismatched lengths, a non-finite time, a cell index out of range
         or a negative ``min_lifetime``.
     """
+    cells = np.asarray(cells)
+    if cells.size and (
+        cells.dtype.kind not in "iu"
+        or cells.min() < np.iinfo(np.int32).min
+        or cells.max() > np.iinfo(np.int32).max
+    ):
+        # Checked before the cast to int32, which would wrap 2**32 + 2 to 2.
+        raise ValueError(
+            "cells must be integer cell indices (or -1) within int32, "
+            f"got dtype {cells.dtype} with values in [{cells.min()}, {cells.max()}]"
+        )
     cells = np.ascontiguousarray(cells, dtype=np.int32)
     if cells.ndim != 2 or (cells.size and cells.shape[1] != 4):
         raise ValueError(f"cells must have shape (E, 4), got {cells.shape}")
@@ -1841,7 +1856,9 @@ def log_spaced_lags(max_lag: int, per_decade: int = 10) -> np.ndarray:
         Strictly increasing, starting at 1; empty for ``max_lag = 0``.
     """
     lags = _vmsoft._log_spaced_lags(
-        _count("max_lag", max_lag, 0), _count("per_decade", per_decade, 0)
+        # The lags are returned as int64.
+        _count("max_lag", max_lag, 0, np.iinfo(np.int64).max),
+        _count("per_decade", per_decade, 0, _MAX_LAGS_PER_DECADE),
     )
     return np.array(lags, dtype=np.int64)
 

@@ -435,3 +435,35 @@ def test_fractional_counts_are_refused_not_truncated() -> None:
         vmsoft.self_overlap(frames, 1.0, lags=[1.9])
     whole = vmsoft.self_overlap(frames, 1.0, lags=[1.0, 2])
     assert list(whole.lag_frames) == [1, 2]
+
+
+@pytest.mark.parametrize("bins", [10**12, 2**64 - 1])
+def test_absurd_bin_counts_are_refused_not_allocated(bins: int) -> None:
+    # 10**12 bins asked for 8 TB and aborted the interpreter.
+    x, rearranged = np.array([1.0, 2.0, 3.0]), np.array([True, False, True])
+    for call in (
+        lambda: vmsoft.binned_rate(x, rearranged, bins=bins),
+        lambda: vmsoft.histogram(x, bins=bins),
+        lambda: vmsoft.rate_by_percentile(x, rearranged, bins=bins),
+    ):
+        with pytest.raises(ValueError, match="between 1 and 10000000 bins"):
+            call()
+
+
+def test_log_spaced_lags_are_bounded_and_quick() -> None:
+    with pytest.raises(ValueError, match="per_decade must be an integer between 0 and 1000"):
+        vmsoft.log_spaced_lags(1000, 10**9)
+    lags = vmsoft.log_spaced_lags(2**63 - 1)  # 2**64 - 1 ran for ever
+    assert lags[-1] == 2**63 - 1
+    assert len(lags) < 400 and np.all(np.diff(lags) > 0)
+    with pytest.raises(ValueError, match="max_lag must be an integer between 0 and"):
+        vmsoft.log_spaced_lags(2**64 - 1)
+    dense = vmsoft.log_spaced_lags(1000, 1000)  # every lag up to about 430
+    np.testing.assert_array_equal(dense[:430], np.arange(1, 431))
+    assert dense[-1] == 1000 and np.all(np.diff(dense) > 0)
+
+
+def test_t1_cells_beyond_int32_are_refused_not_wrapped() -> None:
+    times = np.array([1.0])
+    with pytest.raises(ValueError, match="within int32"):
+        vmsoft.t1_participation(3, times, np.array([[0, 1, 2**32 + 2, 2**33]]))

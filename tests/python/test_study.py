@@ -485,9 +485,45 @@ def test_an_output_that_is_an_input_or_a_run_given_twice_is_refused(
         ({"wave_number": -1.0}, "wave_number must be a finite number > 0"),
         ({"hop_window": 0.0}, "hop_window must be a finite number > 0"),
         ({"min_lifetime": -1.0}, "min_lifetime must be a finite number >= 0"),
+        # These hung: lags counted one by one with a counter that wrapped.
+        ({"lags_per_decade": 10**9}, "lags_per_decade must be an integer between 1 and 1000"),
+        ({"bins": float("nan")}, "bins must be an integer >= 2, got nan"),
+        ({"bins": None}, "bins must be an integer >= 2, got None"),
+        ({"window": 5}, r"window must be a pair of numbers \(a, b\), got 5"),
     ],
 )
 def test_analysis_options_out_of_range_are_named(run: Path, trained, option, message) -> None:
     model, _ = trained
     with pytest.raises(ValueError, match=message):
         vmsoft.analyze(run, model, **option)
+
+
+def test_an_analysis_never_replaces_its_model_file(run: Path, trained, tmp_path: Path) -> None:
+    # Given as a path, the model is an input: with force=True the report
+    # replaced it (the CLI refused the same command).
+    _, model_file = trained
+    copy = tmp_path / "m.json"
+    copy.write_text(model_file.read_text())
+    with pytest.raises(ValueError, match="is also an input"):
+        vmsoft.analyze(run, copy, output=copy, force=True)
+    assert vmsoft.Softness.load(copy).feature_names == trained[0].feature_names
+
+
+def test_a_report_is_saved_through_a_symbolic_link(run: Path, trained, tmp_path: Path) -> None:
+    report = vmsoft.analyze(run, trained[0])
+    target = tmp_path / "target.json"
+    target.write_text("{}")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    report.save(link, force=True)
+    assert link.is_symlink()
+    assert vmsoft.load_report(target).json == report.json
+    with pytest.raises(FileExistsError):
+        report.save(target)
+
+
+def test_an_isoconf_window_beyond_any_run_is_refused(run: Path, tmp_path: Path) -> None:
+    # 1e300 saturated the step count, which then wrapped: 49 steps were run
+    # and the file said 3.7e17.
+    with pytest.raises(ValueError, match="at most 1000000000 are run per replica"):
+        vmsoft.isoconf(run, tmp_path / "iso.h5", frames=[1], replicas=2, window=1e300)

@@ -68,6 +68,11 @@ pub struct Binning {
 }
 
 impl Binning {
+    /// The most bins [`Self::linear`] and [`Self::quantile`] make: ten
+    /// million, 80 MB of edges. A larger count is a mistake (a count of
+    /// 10^12 asked for 8 TB, and the allocation failure aborted the process).
+    pub const MAX_BINS: usize = 10_000_000;
+
     /// `bins` equal-width bins over `[min, max]`:
     /// `edges[j] = min + (max - min) j / bins`, with `edges[bins] = max`
     /// exactly.
@@ -77,8 +82,11 @@ impl Binning {
                 "linear binning needs finite min < max, got min = {min}, max = {max}"
             )));
         }
-        if bins == 0 {
-            return Err(invalid("linear binning needs at least one bin"));
+        if bins == 0 || bins > Self::MAX_BINS {
+            return Err(invalid(format!(
+                "linear binning needs between 1 and {} bins, got {bins}",
+                Self::MAX_BINS
+            )));
         }
         let mut edges: Vec<f64> = (0..=bins)
             .map(|j| min + (max - min) * (j as f64 / bins as f64))
@@ -99,8 +107,11 @@ impl Binning {
     /// merge it with the values below (a binary `x` would fall in one bin).
     /// Needs at least two distinct finite values.
     pub fn quantile(x: &[f64], bins: usize) -> Result<Self, AnalysisError> {
-        if bins == 0 {
-            return Err(invalid("quantile binning needs at least one bin"));
+        if bins == 0 || bins > Self::MAX_BINS {
+            return Err(invalid(format!(
+                "quantile binning needs between 1 and {} bins, got {bins}",
+                Self::MAX_BINS
+            )));
         }
         let mut sorted: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
         sorted.sort_by(f64::total_cmp);

@@ -355,24 +355,38 @@ pub fn mean_squared_displacement(
     })
 }
 
+/// The most lags per decade [`log_spaced_lags`] spaces (callers refuse
+/// more): at this density every lag up to about 430 is taken already, and
+/// the whole range of a `usize` needs under 20,000 lags.
+pub const MAX_LAGS_PER_DECADE: usize = 1000;
+
 /// Lags roughly evenly spaced in `log t`: `round(10^(j / per_decade))` for
 /// `j = 0, 1, ...`, duplicates removed, up to `max_lag`, and `max_lag`
 /// itself appended when the sequence does not hit it; starts at 1, strictly
-/// increasing, empty for `max_lag = 0`. `per_decade = 0` is taken as 1.
+/// increasing, empty for `max_lag = 0`. `per_decade = 0` is taken as 1, and
+/// more than [`MAX_LAGS_PER_DECADE`] as that many. The work is in
+/// proportion to the lags returned: runs of `j` that round to one lag are
+/// skipped (counting them one by one, 10^9 per decade never ended).
 pub fn log_spaced_lags(max_lag: usize, per_decade: usize) -> Vec<usize> {
-    let per_decade = per_decade.max(1) as f64;
+    let per_decade = per_decade.clamp(1, MAX_LAGS_PER_DECADE) as f64;
     let mut lags: Vec<usize> = Vec::new();
     if max_lag == 0 {
         return lags;
     }
-    for j in 0.. {
-        let lag = 10f64.powf(j as f64 / per_decade).round() as usize;
-        if lag > max_lag {
+    let mut j = 0u64;
+    loop {
+        let lag = 10f64.powf(j as f64 / per_decade).round();
+        if lag > max_lag as f64 {
             break;
         }
+        let lag = lag as usize;
         if lags.last() != Some(&lag) {
             lags.push(lag);
         }
+        // The first j that can round above `lag`: 10^(j / per_decade) >=
+        // lag + 1/2. Never less than j + 1, whatever the rounding of log10.
+        let next = (per_decade * (lag as f64 + 0.5).log10()).floor() as u64;
+        j = next.max(j + 1);
     }
     if lags.last() != Some(&max_lag) {
         lags.push(max_lag);

@@ -6,7 +6,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use vmsoft_analysis::relaxation::{
     bessel_j0, log_spaced_lags, mean_squared_displacement, relaxation_time,
-    self_intermediate_scattering, self_overlap, CageNeighbours, Correlator,
+    self_intermediate_scattering, self_overlap, CageNeighbours, Correlator, MAX_LAGS_PER_DECADE,
 };
 
 fn close(a: f64, b: f64, tol: f64) -> bool {
@@ -109,6 +109,47 @@ fn log_spaced_lags_are_unique_and_cover_the_range() {
     let lags = log_spaced_lags(123_456, 7);
     assert!(lags.windows(2).all(|w| w[0] < w[1]));
     assert_eq!((lags[0], *lags.last().unwrap()), (1, 123_456));
+}
+
+#[test]
+fn log_spaced_lags_skip_runs_of_one_lag_and_stay_bounded() {
+    // Against every j in turn (the definition), where that is affordable.
+    let one_by_one = |max_lag: usize, per_decade: usize| {
+        let mut lags: Vec<usize> = Vec::new();
+        for j in 0u64.. {
+            let lag = 10f64.powf(j as f64 / per_decade as f64).round() as usize;
+            if lag > max_lag {
+                break;
+            }
+            if lags.last() != Some(&lag) {
+                lags.push(lag);
+            }
+        }
+        if lags.last() != Some(&max_lag) {
+            lags.push(max_lag);
+        }
+        lags
+    };
+    for (max_lag, per_decade) in [
+        (100, 10),
+        (5000, 1),
+        (5000, 37),
+        (99_999, 200),
+        (3000, 1000),
+    ] {
+        assert_eq!(
+            log_spaced_lags(max_lag, per_decade),
+            one_by_one(max_lag, per_decade),
+            "max_lag {max_lag}, per_decade {per_decade}"
+        );
+    }
+    // These ran for ever (an i32 counter that wrapped) or for seconds.
+    let dense = log_spaced_lags(1000, 1_000_000_000);
+    assert_eq!(dense, one_by_one(1000, MAX_LAGS_PER_DECADE));
+    assert_eq!(dense[..430], (1..=430).collect::<Vec<_>>());
+    let whole = log_spaced_lags(usize::MAX, usize::MAX);
+    assert!(whole.len() < 20_000 && whole.windows(2).all(|w| w[0] < w[1]));
+    assert_eq!(*whole.last().unwrap(), usize::MAX);
 }
 
 #[test]

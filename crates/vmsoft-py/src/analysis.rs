@@ -38,7 +38,7 @@ use vmsoft_analysis::information::{
 use vmsoft_analysis::rearrangements::{filter_flip_backs, hop_indicator, Participation};
 use vmsoft_analysis::relaxation::{
     log_spaced_lags, mean_squared_displacement, relaxation_time, self_intermediate_scattering,
-    self_overlap, Correlator,
+    self_overlap, Correlator, MAX_LAGS_PER_DECADE,
 };
 use vmsoft_analysis::softness::SoftnessModel;
 use vmsoft_analysis::training::LabelRule;
@@ -634,11 +634,13 @@ fn _build_training_set<'py>(
 
 /// `vmsoft analyze`: the report as JSON text; written to `output` when given.
 #[pyfunction]
-#[pyo3(signature = (runs, model, isos, options, output, force))]
+#[pyo3(signature = (runs, model, model_file, isos, options, output, force))]
+#[allow(clippy::too_many_arguments)] // the Python wrapper's keywords, one to one
 fn _analyze(
     py: Python<'_>,
     runs: Vec<PathBuf>,
     model: &Bound<'_, PySoftness>,
+    model_file: Option<PathBuf>,
     isos: Vec<PathBuf>,
     options: &str,
     output: Option<PathBuf>,
@@ -647,8 +649,13 @@ fn _analyze(
     let options: AnalyzeOptions = from_json("analysis options", options)?;
     if let Some(path) = &output {
         check_output(path, force)?;
-        // The model object has no file; the runs and ensembles do.
-        let inputs: Vec<&Path> = runs.iter().chain(&isos).map(PathBuf::as_path).collect();
+        // The model's file, if it was read from one, is an input too.
+        let inputs: Vec<&Path> = runs
+            .iter()
+            .chain(&isos)
+            .chain(&model_file)
+            .map(PathBuf::as_path)
+            .collect();
         vmsoft_study::check_output_path(path, &inputs).map_err(study_error)?;
     }
     require_files(&isos)?;
@@ -962,8 +969,14 @@ fn _information(
 
 /// `(1/N) sum_i [H(mean_rate) - H(rates_i)]`.
 #[pyfunction]
-fn _information_of_rates(rates: PyReadonlyArray1<'_, f64>, mean_rate: f64) -> PyResult<f64> {
-    information_of_rates(slice1(&rates)?, mean_rate).map_err(analysis_error)
+fn _information_of_rates(
+    py: Python<'_>,
+    rates: PyReadonlyArray1<'_, f64>,
+    mean_rate: f64,
+) -> PyResult<f64> {
+    let rates = slice1(&rates)?;
+    py.detach(|| information_of_rates(rates, mean_rate))
+        .map_err(analysis_error)
 }
 
 /// `I_iso` with its finite-`M` estimates, as JSON.
@@ -1055,6 +1068,7 @@ fn _bootstrap_correlation(
 #[pyfunction]
 #[pyo3(signature = (x, y, sigma = None))]
 fn _weighted_linear_fit(
+    py: Python<'_>,
     x: PyReadonlyArray1<'_, f64>,
     y: PyReadonlyArray1<'_, f64>,
     sigma: Option<PyReadonlyArray1<'_, f64>>,
@@ -1063,7 +1077,10 @@ fn _weighted_linear_fit(
         Some(s) => Some(slice1(s)?),
         None => None,
     };
-    let fit = weighted_linear_fit(slice1(&x)?, slice1(&y)?, sigma).map_err(analysis_error)?;
+    let (x, y) = (slice1(&x)?, slice1(&y)?);
+    let fit = py
+        .detach(|| weighted_linear_fit(x, y, sigma))
+        .map_err(analysis_error)?;
     to_json(&fit)
 }
 
@@ -1141,17 +1158,30 @@ fn _mean_squared_displacement(
     to_json(&c)
 }
 
+/// Write `text` to `path` as the model and report files are written:
+/// refused if it exists unless `force`, through a symbolic link, atomically.
+#[pyfunction]
+fn _save_text(py: Python<'_>, path: PathBuf, text: &str, force: bool) -> PyResult<()> {
+    check_output(&path, force)?;
+    py.detach(|| write_atomically(&path, text))
+}
+
 /// Log-spaced lags `1 ..= max_lag`.
 #[pyfunction]
-fn _log_spaced_lags(max_lag: usize, per_decade: usize) -> Vec<usize> {
-    log_spaced_lags(max_lag, per_decade)
+fn _log_spaced_lags(py: Python<'_>, max_lag: usize, per_decade: usize) -> PyResult<Vec<usize>> {
+    if per_decade > MAX_LAGS_PER_DECADE {
+        return Err(PyValueError::new_err(format!(
+            "per_decade must be at most {MAX_LAGS_PER_DECADE}, got {per_decade}"
+        )));
+    }
+    Ok(py.detach(|| log_spaced_lags(max_lag, per_decade)))
 }
 
 /// `tau` where a correlator (its serde JSON) first falls to `threshold`.
 #[pyfunction]
-fn _relaxation_time(correlator: &str, threshold: f64) -> PyResult<Option<f64>> {
+fn _relaxation_time(py: Python<'_>, correlator: &str, threshold: f64) -> PyResult<Option<f64>> {
     let c: Correlator = from_json("correlator", correlator)?;
-    Ok(relaxation_time(&c, threshold))
+    Ok(py.detach(|| relaxation_time(&c, threshold)))
 }
 
 /// Add this module's classes and functions to `vmsoft._vmsoft`.
@@ -1186,6 +1216,8 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_self_intermediate_scattering, m)?)?;
     m.add_function(wrap_pyfunction!(_mean_squared_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(_log_spaced_lags, m)?)?;
+    m.add_function(wrap_pyfunction!(_save_text, m)?)?;
+    m.add("MAX_LAGS_PER_DECADE", MAX_LAGS_PER_DECADE)?;
     m.add_function(wrap_pyfunction!(_relaxation_time, m)?)?;
     Ok(())
 }

@@ -464,7 +464,9 @@ pub fn stratified_folds<'py>(
     );
     let n = y.len()?;
     let (positive, _) = labels_arg(y, n)?;
-    let assignment = svm::stratified_folds(&positive, folds, seed).map_err(analysis_error)?;
+    let assignment = py
+        .detach(|| svm::stratified_folds(&positive, folds, seed))
+        .map_err(analysis_error)?;
     Ok(PyArray1::from_vec(
         py,
         assignment.into_iter().map(|k| k as i64).collect(),

@@ -46,10 +46,15 @@ fn replica_seed(seed: u64, run_seed: u64, frame: i64, replica: usize) -> u64 {
     SplitMix64::stream(base, replica as u64).next_u64()
 }
 
+/// The most time steps one replica runs (its window and flip-back
+/// steps): about a day of one core at N = 1024.
+pub const MAX_REPLICA_STEPS: u64 = 1_000_000_000;
+
 /// Run one replica: which cells take part in a (kept) T1 during the first
 /// `steps` steps, and how many such events there were. With a flip-back
 /// filter the replica runs `extra` steps longer, so that a flip undone just
-/// after the window is recognised as in the trajectories.
+/// after the window is recognised as in the trajectories. `keep_going` is
+/// asked every 4096 steps whether to go on.
 fn run_replica(
     positions: &[[f64; 2]],
     periodic_box: PeriodicBox,
@@ -57,6 +62,7 @@ fn run_replica(
     dynamics: Dynamics,
     (steps, extra): (u64, u64),
     min_lifetime: f64,
+    keep_going: &dyn Fn() -> Result<(), StudyError>,
 ) -> Result<(Vec<bool>, u64), StudyError> {
     let mut sim = Simulation::new(positions, periodic_box, model, dynamics)
         .map_err(vmsoft_run::RunError::from)?;
@@ -66,6 +72,8 @@ fn run_replica(
         sim.step().map_err(vmsoft_run::RunError::from)?;
         if s % 4096 == 4095 {
             events.append(&mut sim.take_t1_events());
+            // A long window is not waited out after Ctrl-C.
+            keep_going()?;
         }
     }
     events.append(&mut sim.take_t1_events());
@@ -156,14 +164,26 @@ pub fn isoconf(
             source.display()
         )));
     }
-    let steps = (options.window / base.dt).round() as u64;
     if !(options.min_lifetime >= 0.0 && options.min_lifetime.is_finite()) {
         return Err(StudyError::Input(format!(
             "min_lifetime must be >= 0, got {}",
             options.min_lifetime
         )));
     }
-    let extra = (options.min_lifetime / base.dt).ceil() as u64;
+    // Bounded before the counts are integers: a window of 1e300 saturated
+    // the count of steps, which then wrapped when the flip-back steps were
+    // added (49 steps ran, and the file said 3.7e17).
+    let steps = (options.window / base.dt).round();
+    let extra = (options.min_lifetime / base.dt).ceil();
+    if steps + extra > MAX_REPLICA_STEPS as f64 {
+        return Err(StudyError::Input(format!(
+            "window + min_lifetime is {} time steps of {}; at most {MAX_REPLICA_STEPS} are run \
+             per replica",
+            steps + extra,
+            base.dt
+        )));
+    }
+    let (steps, extra) = (steps as u64, extra as u64);
     if steps == 0 {
         return Err(StudyError::Input(format!(
             "window {} is shorter than the time step {}",
@@ -224,6 +244,13 @@ pub fn isoconf(
     let periodic_box = PeriodicBox::new(traj.box_size[0], traj.box_size[1])
         .map_err(|e| StudyError::Input(format!("{}: box: {e}", source.display())))?;
     let total = planned.len() * options.replicas;
+    let interrupted = |frames_done: usize| {
+        StudyError::Interrupted(format!(
+            "{} holds {frames_done} of {} frames; resume to continue",
+            output.display(),
+            planned.len()
+        ))
+    };
     let done = std::sync::atomic::AtomicUsize::new(iso.frames.len() * options.replicas);
     for &frame in &planned {
         if iso.frames.contains(&frame) {
@@ -237,6 +264,18 @@ pub fn isoconf(
                     seed: replica_seed(options.seed, scene.run.seed, frame, r),
                     ..base
                 };
+                let keep_going = || match progress {
+                    Some(cb)
+                        if !cb(&Progress {
+                            stage: "replicas",
+                            done: done.load(std::sync::atomic::Ordering::Relaxed),
+                            total,
+                        }) =>
+                    {
+                        Err(interrupted(iso.frames.len()))
+                    }
+                    _ => Ok(()),
+                };
                 let out = run_replica(
                     &positions,
                     periodic_box,
@@ -244,6 +283,7 @@ pub fn isoconf(
                     dynamics,
                     (steps, extra),
                     options.min_lifetime,
+                    &keep_going,
                 )?;
                 let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                 if let Some(cb) = progress {
@@ -276,12 +316,7 @@ pub fn isoconf(
                 done: done.load(std::sync::atomic::Ordering::Relaxed),
                 total,
             }) {
-                return Err(StudyError::Interrupted(format!(
-                    "{} holds {} of {} frames; resume to continue",
-                    output.display(),
-                    iso.frames.len(),
-                    planned.len()
-                )));
+                return Err(interrupted(iso.frames.len()));
             }
         }
     }

@@ -28,7 +28,7 @@ use vmsoft_analysis::information::{
 use vmsoft_analysis::rearrangements::window_inside;
 use vmsoft_analysis::relaxation::{
     log_spaced_lags, mean_squared_displacement, relaxation_time, self_intermediate_scattering,
-    self_overlap, CageNeighbours, Correlator,
+    self_overlap, CageNeighbours, Correlator, MAX_LAGS_PER_DECADE,
 };
 use vmsoft_analysis::softness::SoftnessModel;
 use vmsoft_analysis::svm::CvScores;
@@ -917,6 +917,12 @@ pub fn analyze(
     }
     if options.stride == 0 {
         return Err(StudyError::Input("stride must be at least 1".to_string()));
+    }
+    if !(1..=MAX_LAGS_PER_DECADE).contains(&options.lags_per_decade) {
+        return Err(StudyError::Input(format!(
+            "lags_per_decade must be between 1 and {MAX_LAGS_PER_DECADE}, got {}",
+            options.lags_per_decade
+        )));
     }
     let families: Vec<String> = runs
         .iter()
