@@ -82,7 +82,9 @@ pub struct SystemSpec {
     pub ka: f64,
     /// Perimeter stiffness.
     pub kp: f64,
-    /// Box sides (default: square of area sum A0).
+    /// Box sides. `None`: the lattice's own box for `square` and `hexagonal`
+    /// starts (which refuse a box given here), an `.h5` start's stored box,
+    /// else a square of area sum A0 (docs/physics.md).
     pub box_size: Option<[f64; 2]>,
     /// Initial state.
     pub init: Init,
