@@ -168,7 +168,7 @@ pub struct Scene {
     pub run: RunSpec,
     /// `[output]`.
     pub output: OutputSpec,
-    /// `checkpoint.every` (0: no checkpoints).
+    /// `checkpoint.every` (0: none but those at the start, an interruption and the end).
     pub checkpoint_every: u64,
 }
 
