@@ -1,11 +1,19 @@
 //! vmsoft: a fast, exact, reproducible simulator of the 2D Voronoi model of
 //! dense tissue, with the softness analysis of T1 rearrangements.
 //!
-//! This facade re-exports the pipeline crates, in the order data flows:
+//! This facade re-exports two library crates, the simulation core, in the
+//! order data flows:
 //!
 //! 1. [`geometry`]: points on a torus -> exact periodic Delaunay triangulation
 //!    -> Voronoi cells;
 //! 2. [`dynamics`]: cells -> Voronoi-model energy and forces -> motion.
+//!
+//! The rest of the pipeline is not re-exported; use its crates directly:
+//! `vmsoft-io` (HDF5 trajectories and checkpoints), `vmsoft-run` (scenes and
+//! the run loop), `vmsoft-analysis` (the softness analysis on arrays) and
+//! `vmsoft-study` (`train`, `isoconf` and `analyze` from files). The root
+//! package also holds the cross-crate tests (`tests/`) and the benches
+//! (`benches/`).
 //!
 //! ```
 //! use vmsoft::geometry::{PeriodicBox, PeriodicTriangulation};

@@ -4,8 +4,8 @@
 //! structure tells about the rearrangements.
 //!
 //! The crate works on in-memory arrays only (positions, image counters, T1
-//! logs); reading trajectories and writing reports belongs to the callers
-//! (`vmsoft-run`, the CLI and the Python module). In the order of the study:
+//! logs); reading trajectories and writing reports belongs to `vmsoft-study`,
+//! which the CLI and the Python module call. In the order of the study:
 //!
 //! 1. [`rearrangements`]: per-cell T1 participation times from the engine's
 //!    exact flip log, with a flip-back filter, the rate `<P_R>`, and the hop

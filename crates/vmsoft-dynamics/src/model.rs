@@ -28,8 +28,11 @@ use crate::DynamicsError;
 
 /// Parameters of the Voronoi energy, per cell.
 ///
-/// Defaults `kA = kP = 1`, `A0 = 1`; the target perimeter is `P0 = p0 sqrt(A0)`
-/// from the target shape index `p0`.
+/// The type has no defaults: [`VoronoiModel::new`] and
+/// [`VoronoiModel::monodisperse`] take every value (the defaults `kA = kP = 1`,
+/// `A0 = 1` belong to scenes and to the Python `VoronoiModel`). Unlike there,
+/// where `p0` is the target shape index, the field `p0` here holds target
+/// perimeters `P0_i = p0_i sqrt(A0_i)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct VoronoiModel {
     /// Area stiffness `kA` (0 allowed: free particles when `kP = 0` too).
@@ -38,12 +41,15 @@ pub struct VoronoiModel {
     pub kp: f64,
     /// Preferred area `A0_i` of every cell.
     pub a0: Vec<f64>,
-    /// Preferred perimeter `P0_i` of every cell.
+    /// Target perimeter `P0_i` of every cell (a length, `p0_i sqrt(A0_i)`;
+    /// not the shape index `p0_i`).
     pub p0: Vec<f64>,
 }
 
 impl VoronoiModel {
-    /// A monodisperse model of `n` cells with target shape index `p0`.
+    /// A monodisperse model of `n` cells with target shape index
+    /// `shape_index`, preferred area `a0` and stiffnesses `ka`, `kp`; each
+    /// cell's target perimeter is `shape_index sqrt(a0)`.
     pub fn monodisperse(
         n: usize,
         shape_index: f64,
@@ -59,7 +65,10 @@ impl VoronoiModel {
         )
     }
 
-    /// A model with per-cell preferred areas and perimeters.
+    /// A model with stiffnesses `ka`, `kp` and, per cell, preferred areas `a0`
+    /// (`A0_i`) and target perimeters `p0` (`P0_i`, lengths: pass
+    /// `p0_i sqrt(A0_i)` for a shape index `p0_i`). Every value must be finite
+    /// and >= 0, and `a0` and `p0` of the same length.
     pub fn new(ka: f64, kp: f64, a0: Vec<f64>, p0: Vec<f64>) -> Result<Self, DynamicsError> {
         let check = |name: &str, v: f64| {
             if v.is_finite() && v >= 0.0 {
