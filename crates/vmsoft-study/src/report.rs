@@ -725,10 +725,14 @@ fn run_samples(
     ))
 }
 
-/// Relaxation functions of a group's runs, or why there are none.
+/// Relaxation functions of a group's runs, or why there are none. Reports
+/// `relaxation` progress (seven parts per run: the cages, then each
+/// correlator), since at thousands of frames this is the longest stage of
+/// an analysis (85 s of 106 at N = 1024 and 8000 frames).
 fn relaxation_of(
     runs: &[&RunData],
     options: &AnalyzeOptions,
+    progress: Option<ProgressFn>,
 ) -> Result<Result<RelaxationReport, String>, StudyError> {
     let intervals: Vec<Option<f64>> = runs.iter().map(|r| r.uniform_frame_interval()).collect();
     let Some(interval) = intervals[0] else {
@@ -751,7 +755,9 @@ fn relaxation_of(
         return Ok(Err("fewer than two frames".to_string()));
     }
     let mut sums: Vec<Option<Correlator>> = vec![None; 6];
-    for run in runs {
+    let parts = 7 * runs.len();
+    for (r, run) in runs.iter().enumerate() {
+        crate::go_on(progress, "relaxation", 7 * r, parts)?;
         let run = &*run.with_frames()?;
         let scale = (run.box_size[0] * run.box_size[1] / run.n as f64).sqrt();
         let frames: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
@@ -775,14 +781,20 @@ fn relaxation_of(
             .collect::<Result<_, StudyError>>()?;
         let k = options.wave_number / scale;
         let a = options.overlap_cutoff * scale;
-        let each = [
-            self_overlap(&frames, interval, a, &lags, None)?,
-            self_overlap(&frames, interval, a, &lags, Some(&cages))?,
-            self_intermediate_scattering(&frames, interval, k, &lags, None)?,
-            self_intermediate_scattering(&frames, interval, k, &lags, Some(&cages))?,
-            mean_squared_displacement(&frames, interval, &lags, None)?,
-            mean_squared_displacement(&frames, interval, &lags, Some(&cages))?,
+        type Part<'a> = &'a dyn Fn() -> Result<Correlator, vmsoft_analysis::AnalysisError>;
+        let correlators: [Part; 6] = [
+            &|| self_overlap(&frames, interval, a, &lags, None),
+            &|| self_overlap(&frames, interval, a, &lags, Some(&cages)),
+            &|| self_intermediate_scattering(&frames, interval, k, &lags, None),
+            &|| self_intermediate_scattering(&frames, interval, k, &lags, Some(&cages)),
+            &|| mean_squared_displacement(&frames, interval, &lags, None),
+            &|| mean_squared_displacement(&frames, interval, &lags, Some(&cages)),
         ];
+        let mut each = Vec::with_capacity(correlators.len());
+        for (j, correlator) in correlators.iter().enumerate() {
+            crate::go_on(progress, "relaxation", 7 * r + 1 + j, parts)?;
+            each.push(correlator()?);
+        }
         for (acc, c) in sums.iter_mut().zip(each) {
             match acc {
                 None => {
@@ -1051,7 +1063,7 @@ pub fn analyze(
             })
             .collect();
         let members: Vec<&RunData> = g.iter().map(|&r| &runs[r]).collect();
-        let (relaxation, relaxation_note) = match relaxation_of(&members, options)? {
+        let (relaxation, relaxation_note) = match relaxation_of(&members, options, progress)? {
             Ok(r) => (Some(r), None),
             Err(note) => (None, Some(note)),
         };
