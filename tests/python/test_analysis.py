@@ -467,3 +467,9 @@ def test_t1_cells_beyond_int32_are_refused_not_wrapped() -> None:
     times = np.array([1.0])
     with pytest.raises(ValueError, match="within int32"):
         vmsoft.t1_participation(3, times, np.array([[0, 1, 2**32 + 2, 2**33]]))
+
+
+def test_frames_without_cells_are_named_as_such() -> None:
+    # They were dropped, and the error said there were no frames.
+    with pytest.raises(ValueError, match=r"at least one cell, got shape \(3, 0, 2\)"):
+        vmsoft.mean_squared_displacement(np.zeros((3, 0, 2)), 1.0)

@@ -435,6 +435,8 @@ def test_minimize_example_run(tmp_path: Path) -> None:
     expected = vmsoft.Tessellation(t.positions(-1), box).shape_indices
     np.testing.assert_allclose(t.shape_index(-1), expected, rtol=1e-12)
     assert t.shape_index(0).shape == (64,)
+    with pytest.raises(IndexError):  # as positions(2) does
+        t.shape_index(2)
     with pytest.raises(ValueError, match="does not record t1"):
         _ = t.t1
     t.close()

@@ -138,11 +138,18 @@ fn frames_of(array: &PyReadonlyArray3<'_, f64>) -> PyResult<Vec<Vec<[f64; 2]>>> 
         )));
     }
     let n = shape[1];
+    if n == 0 {
+        // Else every frame vanished, and the error blamed the frames.
+        return Err(PyValueError::new_err(format!(
+            "frames must hold at least one cell, got shape ({}, 0, 2)",
+            shape[0]
+        )));
+    }
     let slice = array
         .as_slice()
         .map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(slice
-        .chunks_exact(2 * n.max(1))
+        .chunks_exact(2 * n)
         .take(shape[0])
         .map(|f| f.chunks_exact(2).map(|p| [p[0], p[1]]).collect())
         .collect())

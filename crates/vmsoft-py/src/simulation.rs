@@ -360,7 +360,13 @@ impl PySimulation {
     }
 
     #[setter]
-    fn set_noise_refinement(&mut self, refinement: u32) -> PyResult<()> {
+    fn set_noise_refinement(&mut self, refinement: i64) -> PyResult<()> {
+        let refinement = u32::try_from(refinement).map_err(|_| {
+            PyValueError::new_err(format!(
+                "noise_refinement must be an integer from 0 to {}, got {refinement}",
+                u32::MAX
+            ))
+        })?;
         self.inner
             .set_noise_refinement(refinement)
             .map_err(dynamics_error)

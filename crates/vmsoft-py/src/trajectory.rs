@@ -403,7 +403,8 @@ impl PyTrajectory {
         frame: isize,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
         self.require(self.record.shape_index, "shape_index")?;
-        let v = self.with(py, |t| t.shape_index(frame))?;
+        let k = self.frame_index(frame)? as isize;
+        let v = self.with(py, |t| t.shape_index(k))?;
         Ok(PyArray1::from_vec(py, v))
     }
 
