@@ -4,11 +4,12 @@
 //! For Euler-Maruyama and Leimkuhler-Matthews at several time steps, measures
 //! <E>/N, the mean shape index <q> and the MSD at t = 10 against a
 //! dt = 0.001 Leimkuhler-Matthews reference, and the wall time per unit of
-//! simulated time. Every run of one start shares the reference's Brownian
-//! path ([`Simulation::set_noise_refinement`]), so the per-start difference
-//! to the reference carries the time-step error with little of the
-//! trajectory's own variance; errors are the mean over starts of these paired
-//! differences with their standard error. Two controls show where the
+//! simulated time. Each start is a hexagonal lattice melted into the
+//! equilibrium fluid first ([`MELT_TIME`]). Every run of one start shares
+//! the reference's Brownian path ([`Simulation::set_noise_refinement`]), so
+//! the per-start difference to the reference carries the time-step error
+//! with little of the trajectory's own variance; errors are the mean over
+//! starts of these paired differences with their standard error. Two controls show where the
 //! resolution comes from: the same starts with their own noise (paired by
 //! start only), and fully independent runs (the combined standard error of
 //! two means). Starts run in parallel, one per thread; the wall times come
@@ -54,7 +55,24 @@ fn dynamics(integrator: Integrator, dt: f64, seed: u64) -> Dynamics {
     }
 }
 
-/// A hexagonal lattice of `n` unit-area cells, melted for 20 tau.
+/// How long each start is melted from the hexagonal lattice, and at what
+/// step (Leimkuhler-Matthews). The lattice is slow to forget at this state
+/// point. Over 16 starts (LM at dt = 0.01, the 100 tau after each melt time)
+/// <E>/N is 0.002924 after 20 tau, 0.003062 after 100, 0.003207 after 300
+/// and 0.003234 +- 0.000015 after 1000; from 1000 to 6000 tau it stays at
+/// 0.003240 +- 0.000002 with no resolved drift, and starts from FIRE-relaxed
+/// random points settle at the same value (0.003236 +- 0.000003): an
+/// equilibrium fluid, in which a cell takes some 500 tau to move one cell
+/// diameter, so the lattice needs several hundred tau to melt. A 20-tau
+/// melt measured an ageing state 10% below it. The deficit, 11% at 50 tau,
+/// 3.8% at 200 and 0.9% at 450, extrapolates to below 0.1% after 1000 tau
+/// (measured: 0.2% +- 0.5%). The melt's dt = 0.01 is accurate enough, since
+/// every run of a start begins from the same melted state, and takes a
+/// tenth of the steps of a melt at the reference's dt.
+const MELT_TIME: f64 = 1000.0;
+const MELT_DT: f64 = 0.01;
+
+/// A hexagonal lattice of `n` unit-area cells, melted for [`MELT_TIME`].
 fn melted_start(n: usize, model: &VoronoiModel, seed: u64) -> (Vec<[f64; 2]>, PeriodicBox) {
     let cols = (n as f64).sqrt() as usize;
     let a = (2.0 / 3f64.sqrt()).sqrt();
@@ -69,12 +87,10 @@ fn melted_start(n: usize, model: &VoronoiModel, seed: u64) -> (Vec<[f64; 2]>, Pe
             ]
         })
         .collect();
-    let melt = dynamics(Integrator::LeimkuhlerMatthews, REFERENCE_DT, 1000 + seed);
+    let melt = dynamics(Integrator::LeimkuhlerMatthews, MELT_DT, 1000 + seed);
     let mut sim = Simulation::new(&lattice, periodic_box, model, melt).unwrap();
     sim.set_t1_logging(false);
-    for _ in 0..(20.0 / REFERENCE_DT) as usize {
-        sim.step().unwrap();
-    }
+    sim.advance((MELT_TIME / MELT_DT).round() as u64).unwrap();
     (sim.positions(), periodic_box)
 }
 
@@ -185,16 +201,21 @@ fn mean_and_error(x: &[f64]) -> (f64, f64) {
     (m, (var / n).sqrt())
 }
 
-/// Wall seconds per unit of simulated time of an ordinary (uncoupled) run,
-/// the best of three (the machine is shared).
-fn seconds_per_tau(n: usize, model: &VoronoiModel, integrator: Integrator, dt: f64) -> f64 {
-    let (start, periodic_box) = melted_start(n, model, 0);
+/// Wall seconds per unit of simulated time of an ordinary (uncoupled) run
+/// from `start`, the best of three (the machine is shared).
+fn seconds_per_tau(
+    start: &[[f64; 2]],
+    periodic_box: PeriodicBox,
+    model: &VoronoiModel,
+    integrator: Integrator,
+    dt: f64,
+) -> f64 {
     let t_timed = 10.0;
     let best = (0..3)
         .map(|_| {
             let clock = Instant::now();
             let timed = measure(
-                &start,
+                start,
                 periodic_box,
                 model,
                 dynamics(integrator, dt, 0),
@@ -226,6 +247,8 @@ fn main() {
         .map(|seed| one_start(n, &model, seed, t_measure))
         .collect();
     let study_seconds = clock.elapsed().as_secs_f64();
+    // One melted start serves every timing run (the melt is not timed).
+    let (timing_start, timing_box) = melted_start(n, &model, 0);
 
     let pick = |o: &Observables, k: usize| [o.energy, o.shape, o.msd][k];
     let reference: Vec<[f64; 3]> = per_start
@@ -236,7 +259,8 @@ fn main() {
         [0, 1, 2].map(|k| mean_and_error(&reference.iter().map(|r| r[k]).collect::<Vec<_>>()));
     println!(
         "N = {n}, p0 = {P0}, T = {TEMPERATURE}, ka = kp = 1; {starts} starts x {t_measure} tau \
-         per point, coupled to the reference path; {study_seconds:.0} s on {} threads",
+         per point, coupled to the reference path; each start a lattice melted for {MELT_TIME} tau \
+         (LM, dt = {MELT_DT}); {study_seconds:.0} s on {} threads",
         rayon::current_num_threads()
     );
     println!(
@@ -266,7 +290,7 @@ fn main() {
             };
             let (results, control) = (collect(|r| &r.coupled), collect(|r| &r.own_noise));
             column += 1;
-            let wall = seconds_per_tau(n, &model, integrator, dt);
+            let wall = seconds_per_tau(&timing_start, timing_box, &model, integrator, dt);
             let (results, control) = match (results, control) {
                 (Ok(r), Ok(c)) => (r, c),
                 (Err(e), _) | (_, Err(e)) => {
