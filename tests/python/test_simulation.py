@@ -239,3 +239,18 @@ def test_noise_refinement_couples_runs_to_a_finer_path() -> None:
     assert np.abs(fine.unwrapped_positions - uncoupled.unwrapped_positions).max() > 0.01
     with pytest.raises(ValueError, match="at least 1"):
         coarse.noise_refinement = 0
+
+
+def test_relax_then_minimize_from_random_points() -> None:
+    # vmsoft simulate relaxes a random start before FIRE; Python can too.
+    points, box = random_configuration(256, seed=80)
+    sim = vmsoft.Simulation(points, box, vmsoft.VoronoiModel(box, p0=3.75), dt=0.01, seed=1)
+    before = sim.energy
+    target = 0.1 * np.sqrt(box.lx * box.ly / 256)
+    drift = sim.relax()
+    assert drift < target and sim.energy < before
+    assert sim.relax(target_drift=0.5 * drift) < 0.5 * drift
+    report = sim.minimize(tolerance=1e-8)
+    assert report["converged"] and report["max_force"] < 1e-8
+    with pytest.raises(ValueError, match="relaxation target must be > 0"):
+        sim.relax(target_drift=-1.0)

@@ -12,7 +12,7 @@ mod simulation;
 pub use model::{circumcentre_pullback, force_on, ForceWorkspace, VoronoiModel};
 pub use simulation::{
     Dynamics, Fire, Integrator, MinimizeReport, Motion, Relaxation, Simulation, SimulationState,
-    T1Event,
+    T1Event, RANDOM_START_RELAX_BUDGET,
 };
 
 use thiserror::Error;

@@ -179,6 +179,10 @@ impl Fire {
     }
 }
 
+/// The steepest-descent moves `vmsoft simulate` allows the relaxation of a
+/// random start ([`Simulation::random_start_target_drift`]).
+pub const RANDOM_START_RELAX_BUDGET: u64 = 20_000;
+
 /// A steepest-descent relaxation in progress ([`Simulation::start_relaxation`]).
 #[derive(Debug, Clone)]
 pub struct Relaxation {
@@ -934,6 +938,15 @@ impl Simulation {
         }
         self.step = start + fire.iterations;
         Ok(fire.finished)
+    }
+
+    /// The drift [`Self::relax`] takes a random start down to, as `vmsoft
+    /// simulate` does before any dynamics or FIRE: a tenth of the mean cell
+    /// spacing `sqrt(area / n)` per step. From raw random points FIRE can
+    /// stall far from a minimum (E/N near 0.7, forces of hundreds, in 2 of
+    /// 16 random sets of 256 cells).
+    pub fn random_start_target_drift(&self) -> f64 {
+        0.1 * (self.periodic_box().area() / self.n_cells() as f64).sqrt()
     }
 
     /// Relax a stiff start (such as uniform random points) by steepest descent

@@ -249,9 +249,67 @@ impl PySimulation {
         }
     }
 
+    /// Steepest descent with a backtracking step until the largest drift
+    /// ``mu |F| dt`` of one time step is below ``target_drift``, as
+    /// ``vmsoft simulate`` relaxes a random start before any dynamics or
+    /// minimisation (uniform random points hold slivers whose forces make the
+    /// first steps blow up, and can stall FIRE far from a minimum). The
+    /// energy decreases at every accepted move. The GIL is released.
+    ///
+    /// Parameters
+    /// ----------
+    /// target_drift : float, optional
+    ///     Default: a tenth of the mean cell spacing ``sqrt(area / n)``, the
+    ///     simulator's.
+    /// max_iterations : int, default 20000
+    ///
+    /// Returns
+    /// -------
+    /// float
+    ///     The largest drift left (it can stay above the target where edges
+    ///     vanish: the energy has kinks there).
+    ///
+    /// Raises
+    /// ------
+    /// KeyboardInterrupt
+    ///     on Ctrl-C, leaving the system where the descent had brought it.
+    #[pyo3(signature = (target_drift = None, max_iterations = vmsoft_dynamics::RANDOM_START_RELAX_BUDGET as i64))]
+    fn relax(
+        &mut self,
+        py: Python<'_>,
+        target_drift: Option<f64>,
+        max_iterations: i64,
+    ) -> PyResult<f64> {
+        let max_iterations = crate::convert::non_negative("max_iterations", max_iterations)?;
+        let sim = &mut self.inner;
+        let target = target_drift.unwrap_or_else(|| sim.random_start_target_drift());
+        let result = py.detach(move || {
+            let mut relaxation = sim.start_relaxation(target).map_err(StepStop::Dynamics)?;
+            let mut last_check = Instant::now();
+            while !sim
+                .continue_relaxation(&mut relaxation, max_iterations, MINIMIZE_BATCH)
+                .map_err(StepStop::Dynamics)?
+            {
+                if last_check.elapsed() >= SIGNAL_CHECK {
+                    last_check = Instant::now();
+                    Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
+                }
+            }
+            Ok(sim.largest_drift())
+        });
+        match result {
+            Ok(drift) => Ok(drift),
+            Err(StepStop::Dynamics(e)) => Err(dynamics_error(e)),
+            Err(StepStop::Signal(e)) => Err(e),
+        }
+    }
+
     /// FIRE energy minimisation (Bitzek et al., PRL 97, 170201, 2006) until
     /// ``max_i |F_i| < tolerance``; the energy never increases (a trial move
     /// that raises it is undone and the FIRE step halved). The GIL is released.
+    /// From uniform random points call :meth:`relax` first, as ``vmsoft
+    /// simulate`` does: FIRE alone stalled there in 2 of 16 random sets of
+    /// 256 cells (E/N near 0.7, forces of hundreds).
     ///
     /// Every trial move, and every undone one, advances :attr:`step_count`
     /// (and T1 events are logged with those steps); call :meth:`restart_clock`

@@ -67,7 +67,7 @@ pub struct RunSummary {
 const MINIMIZE_BATCH: u64 = 64;
 
 /// Steepest-descent moves allowed to relax a random start.
-const RELAX_BUDGET: u64 = 20_000;
+const RELAX_BUDGET: u64 = vmsoft_dynamics::RANDOM_START_RELAX_BUDGET;
 
 /// The dynamics `scene` asks for (its motion, mobility, time step and seed).
 pub fn dynamics_of(scene: &Scene) -> Dynamics {
@@ -227,7 +227,7 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         let mut sim = Simulation::new(&init.positions, init.periodic_box, &init.model, dynamics)?;
         if init.needs_relaxing {
             let spacing = (init.periodic_box.area() / n as f64).sqrt();
-            let mut relaxation = sim.start_relaxation(0.1 * spacing)?;
+            let mut relaxation = sim.start_relaxation(sim.random_start_target_drift())?;
             loop {
                 if let Some(cb) = options.progress.as_deref_mut() {
                     if !cb(&Progress {
