@@ -28,6 +28,7 @@ mod error;
 pub mod random;
 
 pub mod arrhenius;
+mod bessel_table;
 pub mod features;
 pub mod information;
 pub mod rearrangements;

@@ -107,13 +107,17 @@ pub struct Correlator {
 
 /// Bessel function of the first kind of order zero, `J0(x)`, absolute
 /// error below `5e-15` (tested on `[0, 60]` and beyond): the power series
-/// `sum_k (-x^2/4)^k / (k!)^2` for `|x| <= 2`; Miller's backward recurrence
-/// `J_{n-1} = (2n/x) J_n - J_{n+1}` normalised by
-/// `J0 + 2 sum_k J_2k = 1` for `2 < |x| < 25`; Hankel's asymptotic
-/// expansion `sqrt(2/(pi x)) [P cos(x - pi/4) - Q sin(x - pi/4)]` beyond.
+/// `sum_k (-x^2/4)^k / (k!)^2` for `|x| <= 2`; for `2 < |x| < 25`, a
+/// Chebyshev series of degree 12 on each unit interval, its coefficients
+/// computed in 50-digit arithmetic (`scripts/bessel_table.py`); Hankel's
+/// asymptotic expansion `sqrt(2/(pi x)) [P cos(x - pi/4) - Q sin(x - pi/4)]`
+/// beyond. The table replaced Miller's backward recurrence, whose
+/// `1.5 x + 40` steps (a division each) made this function 30-40% of a
+/// whole analysis of a long run.
 /// It is the angular average of `cos(k . r)` over directions of `k` in 2D:
 /// `(1/2pi) int cos(k r cos phi) dphi = J0(k r)`.
 pub fn bessel_j0(x: f64) -> f64 {
+    use crate::bessel_table::{J0_CHEBYSHEV, J0_TABLE_END, J0_TABLE_START};
     let x = x.abs();
     if x.is_nan() {
         return f64::NAN;
@@ -132,25 +136,18 @@ pub fn bessel_j0(x: f64) -> f64 {
             }
         }
         sum
-    } else if x < 25.0 {
-        // Start far above x, where J_m(x) is negligible; m even.
-        let m = 2 * ((1.5 * x) as usize / 2 + 20);
-        let (mut j_next, mut j) = (0.0f64, 1e-30f64);
-        let mut norm = 2.0 * j;
-        for n in (1..=m).rev() {
-            let j_prev = (2.0 * n as f64 / x) * j - j_next;
-            j_next = j;
-            j = j_prev;
-            if (n - 1) % 2 == 0 && n > 1 {
-                norm += 2.0 * j;
-            }
-            if j.abs() > 1e200 {
-                j *= 1e-200;
-                j_next *= 1e-200;
-                norm *= 1e-200;
-            }
+    } else if x < J0_TABLE_END {
+        // Clenshaw's recurrence on the unit interval that holds x.
+        let a = x.floor();
+        let c = &J0_CHEBYSHEV[(a - J0_TABLE_START) as usize];
+        let t = 2.0 * (x - a) - 1.0;
+        let (mut b1, mut b2) = (0.0f64, 0.0f64);
+        for &ck in c[1..].iter().rev() {
+            let b0 = 2.0 * t * b1 - b2 + ck;
+            b2 = b1;
+            b1 = b0;
         }
-        j / (norm + j)
+        t * b1 - b2 + c[0]
     } else {
         let y = 8.0 * x;
         let (mut p, mut q) = (1.0f64, 0.0f64);

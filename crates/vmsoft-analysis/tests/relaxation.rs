@@ -94,6 +94,17 @@ fn bessel_j0_values() {
     for x in [1.999_999, 2.000_001, 24.999_99, 25.000_01, 80.3, 1234.5] {
         assert!(close(bessel_j0(x), j0_by_quadrature(x), 5e-15), "x = {x}");
     }
+    // Inside and at both ends of every unit interval of the Chebyshev table
+    // (2 to 25), and at random points over it.
+    let mut rng = StdRng::seed_from_u64(5);
+    let ends = (2..=25).flat_map(|a| {
+        let a = a as f64;
+        [a - 1e-12, a, a + 1e-12, a + 0.5]
+    });
+    for x in ends.chain((0..4000).map(|_| rng.random_range(2.0..25.0))) {
+        let (a, b) = (bessel_j0(x), j0_by_quadrature(x));
+        assert!(close(a, b, 5e-15), "J0({x}) = {a}, quadrature {b}");
+    }
     assert_eq!(bessel_j0(f64::INFINITY), 0.0);
 }
 
