@@ -134,15 +134,17 @@ fn allocate_ahead(_: &std::fs::File, _: u64, _: u64) -> std::io::Result<()> {
 }
 
 /// The bytes an unprivileged process may still write on `path`'s file
-/// system, if it says.
+/// system, if it says (not if it reports a size of zero).
 #[cfg(unix)]
 fn free_bytes(path: &Path) -> Option<u64> {
     use std::os::unix::ffi::OsStrExt;
     let name = std::ffi::CString::new(path.as_os_str().as_bytes()).ok()?;
     // SAFETY: `stats` is written by the call, read only if it succeeded.
     let mut stats: libc::statvfs = unsafe { std::mem::zeroed() };
+    // A file system that reports no size at all (some FUSE ones) says
+    // nothing about its free space either.
     // SAFETY: `name` is a NUL-terminated path, `stats` a valid out-pointer.
-    if unsafe { libc::statvfs(name.as_ptr(), &mut stats) } != 0 {
+    if unsafe { libc::statvfs(name.as_ptr(), &mut stats) } != 0 || stats.f_blocks == 0 {
         return None;
     }
     #[allow(clippy::unnecessary_cast)] // the field types differ by platform
