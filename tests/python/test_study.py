@@ -527,3 +527,22 @@ def test_an_isoconf_window_beyond_any_run_is_refused(run: Path, tmp_path: Path) 
     # and the file said 3.7e17.
     with pytest.raises(ValueError, match="at most 1000000000 are run per replica"):
         vmsoft.isoconf(run, tmp_path / "iso.h5", frames=[1], replicas=2, window=1e300)
+
+
+def test_python_keyword_defaults_are_the_librarys() -> None:
+    # Each shell spells the defaults out; this keeps Python's equal to the
+    # library's (the CLI's are tied to them by its own tests).
+    import inspect
+
+    from vmsoft import _vmsoft
+
+    defaults = json.loads(_vmsoft._library_defaults())
+    analyze = inspect.signature(vmsoft.analyze).parameters
+    for name, value in defaults["analyze"].items():
+        given = analyze[name].default
+        if name == "window":
+            given, value = list(given), list(value)
+        assert given == pytest.approx(value), name
+    train = inspect.signature(vmsoft.train).parameters
+    for name, value in defaults["train"].items():
+        assert train[name].default == value, name

@@ -1173,6 +1173,19 @@ fn _save_text(py: Python<'_>, path: PathBuf, text: &str, force: bool) -> PyResul
     py.detach(|| write_atomically(&path, text))
 }
 
+/// The library's defaults of `vmsoft analyze` (`AnalyzeOptions`) as JSON,
+/// and those of `vmsoft train` that Python exposes, for the tests that
+/// keep Python's keyword defaults equal to them.
+#[pyfunction]
+fn _library_defaults() -> PyResult<String> {
+    let train = vmsoft_study::train::TrainOptions::default();
+    let defaults = serde_json::json!({
+        "analyze": AnalyzeOptions::default(),
+        "train": {"per_class": train.per_class, "folds": train.folds, "seed": train.seed},
+    });
+    Ok(defaults.to_string())
+}
+
 /// Log-spaced lags `1 ..= max_lag`.
 #[pyfunction]
 fn _log_spaced_lags(py: Python<'_>, max_lag: usize, per_decade: usize) -> PyResult<Vec<usize>> {
@@ -1224,6 +1237,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_mean_squared_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(_log_spaced_lags, m)?)?;
     m.add_function(wrap_pyfunction!(_save_text, m)?)?;
+    m.add_function(wrap_pyfunction!(_library_defaults, m)?)?;
     m.add("MAX_LAGS_PER_DECADE", MAX_LAGS_PER_DECADE)?;
     m.add_function(wrap_pyfunction!(_relaxation_time, m)?)?;
     Ok(())
