@@ -495,15 +495,20 @@ def _self_overlap(
     frame_interval: float,
     cutoff: float,
     lags: Sequence[int] | None = None,
+    origin_stride: int = 1,
 ) -> str: ...
 def _self_intermediate_scattering(
     frames: npt.NDArray[np.float64],
     frame_interval: float,
     k: float,
     lags: Sequence[int] | None = None,
+    origin_stride: int = 1,
 ) -> str: ...
 def _mean_squared_displacement(
-    frames: npt.NDArray[np.float64], frame_interval: float, lags: Sequence[int] | None = None
+    frames: npt.NDArray[np.float64],
+    frame_interval: float,
+    lags: Sequence[int] | None = None,
+    origin_stride: int = 1,
 ) -> str: ...
 def _log_spaced_lags(max_lag: int, per_decade: int) -> list[int]: ...
 def _relaxation_time(correlator: str, threshold: float) -> float | None: ...

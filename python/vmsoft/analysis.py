@@ -964,7 +964,8 @@ def analyze(
     min_lifetime : float, default 0.0
         Drop T1 flip-backs shorter than this.
     stride : int, default 1
-        Use every ``stride``-th frame as a time origin.
+        Use every ``stride``-th frame as a time origin, of the samples and
+        of the relaxation functions.
     bootstrap : int, default 200
         Bootstrap resamples of the isoconfigurational correlations.
     seed : int, default 0
@@ -1776,10 +1777,12 @@ def self_overlap(
     frame_interval: float,
     cutoff: float = 0.5,
     lags: Sequence[int] | None = None,
+    origin_stride: int = 1,
 ) -> Correlator:
     """Self-overlap ``Q(t) = < (1/N) sum_i Theta(a - |dr_i(t)|) >`` (paper
     Fig. "StrDyn", ``Q(tau_alpha) = 1/e``), ``a = cutoff``, averaged over
-    cells and every time origin, ``dr_i(t) = r_i(t0 + t) - r_i(t0)``.
+    cells and the time origins ``t0 = 0, s, 2s, ...`` (``s =
+    origin_stride``), ``dr_i(t) = r_i(t0 + t) - r_i(t0)``.
 
     Parameters
     ----------
@@ -1791,13 +1794,22 @@ def self_overlap(
     lags : sequence of int, optional
         Lags in frames (each < F); default log-spaced, 10 per decade, up to
         ``F - 1`` (:func:`log_spaced_lags`).
+    origin_stride : int, default 1
+        Use every ``origin_stride``-th frame as a time origin (1: all of
+        them); the work falls in proportion.
 
     Returns
     -------
     Correlator
     """
     f = _frames("frames", frames)
-    raw = _vmsoft._self_overlap(f, float(frame_interval), float(cutoff), _lags(lags))
+    raw = _vmsoft._self_overlap(
+        f,
+        float(frame_interval),
+        float(cutoff),
+        _lags(lags),
+        _count("origin_stride", origin_stride, 1),
+    )
     return Correlator(_json.loads(raw))
 
 
@@ -1806,13 +1818,14 @@ def self_intermediate_scattering(
     frame_interval: float,
     k: float = 2 * math.pi,
     lags: Sequence[int] | None = None,
+    origin_stride: int = 1,
 ) -> Correlator:
     """Self-intermediate scattering function averaged over the directions of
     ``k`` (exact in 2D): ``F_s(k, t) = < (1/N) sum_i J0(k |dr_i(t)|) >``.
 
     Parameters
     ----------
-    frames, frame_interval, lags
+    frames, frame_interval, lags, origin_stride
         As for :func:`self_overlap`.
     k : float, default 2 pi
         Wave number (``2 pi / sigma``, ``sigma ~ 1`` the cell spacing).
@@ -1822,19 +1835,28 @@ def self_intermediate_scattering(
     Correlator
     """
     f = _frames("frames", frames)
-    raw = _vmsoft._self_intermediate_scattering(f, float(frame_interval), float(k), _lags(lags))
+    raw = _vmsoft._self_intermediate_scattering(
+        f,
+        float(frame_interval),
+        float(k),
+        _lags(lags),
+        _count("origin_stride", origin_stride, 1),
+    )
     return Correlator(_json.loads(raw))
 
 
 def mean_squared_displacement(
-    frames: npt.ArrayLike, frame_interval: float, lags: Sequence[int] | None = None
+    frames: npt.ArrayLike,
+    frame_interval: float,
+    lags: Sequence[int] | None = None,
+    origin_stride: int = 1,
 ) -> Correlator:
     """Mean squared displacement ``< (1/N) sum_i |dr_i(t)|^2 >`` (``4 D t``
     for diffusion in 2D).
 
     Parameters
     ----------
-    frames, frame_interval, lags
+    frames, frame_interval, lags, origin_stride
         As for :func:`self_overlap`.
 
     Returns
@@ -1842,7 +1864,9 @@ def mean_squared_displacement(
     Correlator
     """
     f = _frames("frames", frames)
-    raw = _vmsoft._mean_squared_displacement(f, float(frame_interval), _lags(lags))
+    raw = _vmsoft._mean_squared_displacement(
+        f, float(frame_interval), _lags(lags), _count("origin_stride", origin_stride, 1)
+    )
     return Correlator(_json.loads(raw))
 
 

@@ -395,6 +395,22 @@ def test_msd_of_random_walks(walks: np.ndarray) -> None:
     np.testing.assert_allclose(msd.values[short], 4 * D * msd.lag_times[short], rtol=0.05)
 
 
+@pytest.mark.parametrize("stride", [2, 7, 299])
+def test_correlators_over_every_stride_th_origin(walks: np.ndarray, stride: int) -> None:
+    lags = [1, 5, 40, 299]
+    msd = vmsoft.mean_squared_displacement(walks, DT, lags=lags, origin_stride=stride)
+    q = vmsoft.self_overlap(walks, DT, cutoff=0.2, lags=lags, origin_stride=stride)
+    fs = vmsoft.self_intermediate_scattering(walks, DT, lags=lags, origin_stride=stride)
+    for j, lag in enumerate(lags):
+        d = displacements(walks, lag)[::stride]  # origins 0, s, 2s, ... with t0 + lag < F
+        assert msd.origins[j] == q.origins[j] == fs.origins[j] == len(d)
+        assert msd.values[j] == pytest.approx(np.mean(d**2), rel=1e-12)
+        assert q.values[j] == pytest.approx(np.mean(d < 0.2), rel=1e-12)
+        assert fs.values[j] == pytest.approx(np.mean(special.j0(2 * math.pi * d)), rel=1e-10)
+    with pytest.raises(ValueError, match="origin_stride must be an integer >= 1"):
+        vmsoft.mean_squared_displacement(walks, DT, origin_stride=0)
+
+
 def test_overlap_and_scattering_of_random_walks(walks: np.ndarray) -> None:
     lags = [1, 2, 5, 10, 20, 40]
     t = np.array(lags) * DT

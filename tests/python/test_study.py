@@ -285,6 +285,20 @@ def test_analyze_matches_numpy(run: Path, trained, workdir: Path) -> None:
 # ---------------------------------------------------------------------------
 
 
+def test_the_stride_thins_the_relaxation_origins_too(run: Path, trained) -> None:
+    whole = vmsoft.analyze(run, trained[0], bootstrap=0).group().relaxation
+    thin = vmsoft.analyze(run, trained[0], bootstrap=0, stride=3).group().relaxation
+    with vmsoft.Trajectory(run) as t:
+        unwrapped = np.array([t.unwrapped(f) for f in range(t.n_frames)])
+        interval = float(t.times[1] - t.times[0])
+    for stride, relaxation in ((1, whole), (3, thin)):
+        lags = relaxation.msd.lag_frames
+        msd = vmsoft.mean_squared_displacement(unwrapped, interval, lags, origin_stride=stride)
+        np.testing.assert_array_equal(relaxation.msd.origins, msd.origins)
+        np.testing.assert_allclose(relaxation.msd.values, msd.values, rtol=1e-12)
+    np.testing.assert_array_equal(thin.msd.origins, (whole.msd.origins + 2) // 3)
+
+
 def test_isoconf_reproducible_and_resumable(run: Path, trained, workdir: Path) -> None:
     h5py = pytest.importorskip("h5py")
     settings = {"frames": [5, -10], "replicas": 3, "window": 4.0, "seed": 7}

@@ -6,8 +6,9 @@
 //! already undone), `frames[t][i]` the position of cell `i` in frame `t`,
 //! with all frames equally spaced in time by `frame_interval` (in the
 //! simulation's time unit; a lag of `l` frames is the time `l *
-//! frame_interval`). Every correlator is averaged over all time origins
-//! `t0 = 0, ..., F - 1 - l` and over the `N` cells:
+//! frame_interval`). Every correlator is averaged over the `N` cells and
+//! over the time origins `t0 = 0, s, 2s, ... <= F - 1 - l`, every
+//! `s`-th frame (`origin_stride`; `s = 1` takes them all):
 //!
 //! - [`self_intermediate_scattering`]:
 //!   `F_s(k, t) = < (1/N) sum_i cos(k . dr_i(t)) >`, averaged over the
@@ -173,11 +174,17 @@ pub fn bessel_j0(x: f64) -> f64 {
     }
 }
 
+/// How many frames `0, stride, 2 stride, ...` lie in `0..frames`.
+fn origin_count(frames: usize, stride: usize) -> usize {
+    frames.div_ceil(stride)
+}
+
 /// Checks the trajectory and returns the number of cells.
 fn validate(
     frames: &[Vec<[f64; 2]>],
     frame_interval: f64,
     lags: &[usize],
+    origin_stride: usize,
     cage: Option<&[CageNeighbours]>,
 ) -> Result<usize, AnalysisError> {
     if frames.is_empty() {
@@ -208,10 +215,17 @@ fn validate(
             frames.len()
         )));
     }
+    if origin_stride == 0 {
+        return Err(invalid(
+            "relaxation: the origin stride must be at least 1, got 0".to_string(),
+        ));
+    }
     if let Some(cage) = cage {
-        if cage.len() != frames.len() {
+        let origins = origin_count(frames.len(), origin_stride);
+        if cage.len() != origins {
             return Err(invalid(format!(
-                "relaxation: {} cage neighbour lists for {} frames (need one per frame)",
+                "relaxation: {} cage neighbour lists for {origins} origin frames ({} frames, \
+                 every {origin_stride}-th; need one per origin frame)",
                 cage.len(),
                 frames.len()
             )));
@@ -223,34 +237,36 @@ fn validate(
     Ok(n)
 }
 
-/// Averages `f(dr)` over cells and time origins for every lag; parallel over
-/// time origins, combined in origin order (deterministic for any number of
-/// threads).
+/// Averages `f(dr)` over cells and the time origins `0, s, 2s, ...` for
+/// every lag; parallel over time origins, combined in origin order
+/// (deterministic for any number of threads).
 fn correlate<F>(
     frames: &[Vec<[f64; 2]>],
     frame_interval: f64,
     lags: &[usize],
+    origin_stride: usize,
     cage: Option<&[CageNeighbours]>,
     f: F,
 ) -> Result<Correlator, AnalysisError>
 where
     F: Fn(f64, f64) -> f64 + Sync,
 {
-    let n = validate(frames, frame_interval, lags, cage)?;
+    let n = validate(frames, frame_interval, lags, origin_stride, cage)?;
     let mut values = Vec::with_capacity(lags.len());
     let mut origins = Vec::with_capacity(lags.len());
     for &lag in lags {
-        let n_origins = frames.len() - lag;
+        let n_origins = origin_count(frames.len() - lag, origin_stride);
         let per_origin: Vec<f64> = (0..n_origins)
             .into_par_iter()
-            .map(|t0| {
+            .map(|o| {
+                let t0 = o * origin_stride;
                 let (a, b) = (&frames[t0], &frames[t0 + lag]);
                 let sum: f64 = match cage {
                     None => (0..n)
                         .map(|i| f(b[i][0] - a[i][0], b[i][1] - a[i][1]))
                         .sum(),
                     Some(cage) => {
-                        let nb = &cage[t0];
+                        let nb = &cage[o];
                         let dr: Vec<[f64; 2]> = (0..n)
                             .map(|i| [b[i][0] - a[i][0], b[i][1] - a[i][1]])
                             .collect();
@@ -289,11 +305,13 @@ where
 /// Self-intermediate scattering function (`docs/physics.md` sec. 8):
 /// `F_s(k, t) = < (1/N) sum_i J0(k |dr_i(t)|) >`, the 2D average of
 /// `cos(k . dr_i)` over the directions of a wave vector of modulus `k`,
-/// averaged over cells and all time origins. `frames` are unwrapped
+/// averaged over cells and time origins. `frames` are unwrapped
 /// positions spaced by `frame_interval`; `lags` in frames (each smaller than
 /// the number of frames; give them increasing for [`relaxation_time`]);
-/// `cage`, when given, holds one [`CageNeighbours`] per frame (the
-/// neighbours at that frame, used when it is a time origin) and switches to
+/// the time origins are frames `0, s, 2s, ...` with `s = origin_stride`
+/// (at least 1; `s` times fewer origins, `s` times less work);
+/// `cage`, when given, holds one [`CageNeighbours`] per origin frame
+/// (`ceil(F / s)` of them: the neighbours at frames `0, s, 2s, ...`) and switches to
 /// cage-relative displacements (cells without neighbours keep their own
 /// displacement). The usual `k = 2 pi / sigma` with `sigma` the cell
 /// spacing (`~1` at unit density).
@@ -302,14 +320,20 @@ pub fn self_intermediate_scattering(
     frame_interval: f64,
     k: f64,
     lags: &[usize],
+    origin_stride: usize,
     cage: Option<&[CageNeighbours]>,
 ) -> Result<Correlator, AnalysisError> {
     if !k.is_finite() {
         return Err(invalid(format!("wave number must be finite, got {k}")));
     }
-    correlate(frames, frame_interval, lags, cage, |dx, dy| {
-        bessel_j0(k * (dx * dx + dy * dy).sqrt())
-    })
+    correlate(
+        frames,
+        frame_interval,
+        lags,
+        origin_stride,
+        cage,
+        |dx, dy| bessel_j0(k * (dx * dx + dy * dy).sqrt()),
+    )
 }
 
 /// Self-overlap (paper Fig. "StrDyn"(c), `Q(tau_alpha) = 1/e`):
@@ -322,6 +346,7 @@ pub fn self_overlap(
     frame_interval: f64,
     cutoff: f64,
     lags: &[usize],
+    origin_stride: usize,
     cage: Option<&[CageNeighbours]>,
 ) -> Result<Correlator, AnalysisError> {
     if !(cutoff.is_finite() && cutoff > 0.0) {
@@ -330,13 +355,20 @@ pub fn self_overlap(
         )));
     }
     let a2 = cutoff * cutoff;
-    correlate(frames, frame_interval, lags, cage, |dx, dy| {
-        if dx * dx + dy * dy < a2 {
-            1.0
-        } else {
-            0.0
-        }
-    })
+    correlate(
+        frames,
+        frame_interval,
+        lags,
+        origin_stride,
+        cage,
+        |dx, dy| {
+            if dx * dx + dy * dy < a2 {
+                1.0
+            } else {
+                0.0
+            }
+        },
+    )
 }
 
 /// Mean squared displacement `< (1/N) sum_i |dr_i(t)|^2 >` (`4 D t` for
@@ -345,11 +377,17 @@ pub fn mean_squared_displacement(
     frames: &[Vec<[f64; 2]>],
     frame_interval: f64,
     lags: &[usize],
+    origin_stride: usize,
     cage: Option<&[CageNeighbours]>,
 ) -> Result<Correlator, AnalysisError> {
-    correlate(frames, frame_interval, lags, cage, |dx, dy| {
-        dx * dx + dy * dy
-    })
+    correlate(
+        frames,
+        frame_interval,
+        lags,
+        origin_stride,
+        cage,
+        |dx, dy| dx * dx + dy * dy,
+    )
 }
 
 /// The most lags per decade [`log_spaced_lags`] spaces (callers refuse

@@ -170,9 +170,9 @@ fn random_walks_match_the_gaussian_forms() {
     let mut lags = vec![0];
     lags.extend(log_spaced_lags(200, 8));
     let k = std::f64::consts::PI;
-    let fs = self_intermediate_scattering(&frames, dt, k, &lags, None).unwrap();
-    let q = self_overlap(&frames, dt, 0.5, &lags, None).unwrap();
-    let msd = mean_squared_displacement(&frames, dt, &lags, None).unwrap();
+    let fs = self_intermediate_scattering(&frames, dt, k, &lags, 1, None).unwrap();
+    let q = self_overlap(&frames, dt, 0.5, &lags, 1, None).unwrap();
+    let msd = mean_squared_displacement(&frames, dt, &lags, 1, None).unwrap();
     assert_eq!(fs.lag_frames, lags);
     assert!(!fs.cage_relative);
     for (j, &lag) in lags.iter().enumerate() {
@@ -225,8 +225,8 @@ fn cage_relative_displacements_remove_a_common_drift() {
     let cages = ring_cages(cells, n_frames);
     let k = std::f64::consts::PI;
     let lags = [5, 20, 60];
-    let plain = self_intermediate_scattering(&frames, dt, k, &lags, None).unwrap();
-    let caged = self_intermediate_scattering(&frames, dt, k, &lags, Some(&cages)).unwrap();
+    let plain = self_intermediate_scattering(&frames, dt, k, &lags, 1, None).unwrap();
+    let caged = self_intermediate_scattering(&frames, dt, k, &lags, 1, Some(&cages)).unwrap();
     assert!(caged.cage_relative);
     // Only the independent noise remains: relative displacements of
     // variance (1 + 1/4) 2 D t per component.
@@ -243,14 +243,14 @@ fn cage_relative_displacements_remove_a_common_drift() {
         "plain F_s {:?}",
         plain.values
     );
-    let q = self_overlap(&frames, dt, 0.5, &lags, Some(&cages)).unwrap();
+    let q = self_overlap(&frames, dt, 0.5, &lags, 1, Some(&cages)).unwrap();
     assert!(q.values.iter().all(|&v| v > 0.99));
 
     // Without drift: dr_i minus the mean of 4 independent neighbours has
     // variance (1 + 1/4) times that of dr_i.
     let d = 0.01;
     let frames = random_walks(cells, n_frames, d, 0.0, dt, 4);
-    let msd = mean_squared_displacement(&frames, dt, &[10, 30], Some(&cages)).unwrap();
+    let msd = mean_squared_displacement(&frames, dt, &[10, 30], 1, Some(&cages)).unwrap();
     for (j, t) in [10.0, 30.0].iter().enumerate() {
         let expected = 1.25 * 4.0 * d * t;
         assert!(
@@ -261,8 +261,8 @@ fn cage_relative_displacements_remove_a_common_drift() {
     }
     // Cells without neighbours keep their own displacement.
     let empty = vec![CageNeighbours::from_lists(&vec![Vec::new(); cells]); n_frames];
-    let own = mean_squared_displacement(&frames, dt, &[10], None).unwrap();
-    let lonely = mean_squared_displacement(&frames, dt, &[10], Some(&empty)).unwrap();
+    let own = mean_squared_displacement(&frames, dt, &[10], 1, None).unwrap();
+    let lonely = mean_squared_displacement(&frames, dt, &[10], 1, Some(&empty)).unwrap();
     assert_eq!(own.values, lonely.values);
 }
 
@@ -277,7 +277,7 @@ fn correlators_do_not_depend_on_the_thread_count() {
             .build()
             .unwrap()
             .install(|| {
-                self_intermediate_scattering(&frames, 1.0, 2.0, &lags, Some(&cages)).unwrap()
+                self_intermediate_scattering(&frames, 1.0, 2.0, &lags, 1, Some(&cages)).unwrap()
             })
     };
     let (one, two) = (run(1), run(2));
@@ -321,19 +321,85 @@ fn relaxation_time_of_an_exponential() {
 #[test]
 fn invalid_trajectories_are_errors() {
     let frames = random_walks(10, 5, 0.01, 0.0, 1.0, 6);
-    assert!(self_overlap(&frames, 1.0, 0.5, &[5], None).is_err());
-    assert!(self_overlap(&frames, 0.0, 0.5, &[1], None).is_err());
-    assert!(self_overlap(&frames, 1.0, 0.0, &[1], None).is_err());
-    assert!(self_overlap(&[], 1.0, 0.5, &[], None).is_err());
+    assert!(self_overlap(&frames, 1.0, 0.5, &[5], 1, None).is_err());
+    assert!(self_overlap(&frames, 0.0, 0.5, &[1], 1, None).is_err());
+    assert!(self_overlap(&frames, 1.0, 0.0, &[1], 1, None).is_err());
+    assert!(self_overlap(&[], 1.0, 0.5, &[], 1, None).is_err());
     let mut ragged = frames.clone();
     ragged[3].pop();
-    assert!(mean_squared_displacement(&ragged, 1.0, &[1], None).is_err());
+    assert!(mean_squared_displacement(&ragged, 1.0, &[1], 1, None).is_err());
     let cages = ring_cages(10, 4);
-    assert!(mean_squared_displacement(&frames, 1.0, &[1], Some(&cages)).is_err());
+    assert!(mean_squared_displacement(&frames, 1.0, &[1], 1, Some(&cages)).is_err());
     let mut bad = ring_cages(10, 5);
     bad[2].cells[0] = 10;
-    assert!(mean_squared_displacement(&frames, 1.0, &[1], Some(&bad)).is_err());
+    assert!(mean_squared_displacement(&frames, 1.0, &[1], 1, Some(&bad)).is_err());
     let wrong_rows = vec![ring_cages(9, 1).remove(0); 5];
-    assert!(mean_squared_displacement(&frames, 1.0, &[1], Some(&wrong_rows)).is_err());
-    assert!(self_intermediate_scattering(&frames, 1.0, f64::NAN, &[1], None).is_err());
+    assert!(mean_squared_displacement(&frames, 1.0, &[1], 1, Some(&wrong_rows)).is_err());
+    assert!(self_intermediate_scattering(&frames, 1.0, f64::NAN, &[1], 1, None).is_err());
+}
+
+/// Cage lists that differ from frame to frame: cell `i`'s neighbours at
+/// frame `t` are `i + 1 + (t mod 3)` and `i + 2 + (t mod 3)` (mod `cells`).
+fn shifting_cages(cells: usize, frames: impl Iterator<Item = usize>) -> Vec<CageNeighbours> {
+    frames
+        .map(|t| {
+            let lists: Vec<Vec<u32>> = (0..cells)
+                .map(|i| (1..=2).map(|o| ((i + o + t % 3) % cells) as u32).collect())
+                .collect();
+            CageNeighbours::from_lists(&lists)
+        })
+        .collect()
+}
+
+#[test]
+fn strided_origins_average_over_every_stride_th_frame() {
+    let (cells, n_frames, dt) = (40, 23, 0.5);
+    let frames = random_walks(cells, n_frames, 0.02, 0.01, dt, 9);
+    let lags = [1, 4, 10, 22];
+    for stride in [1, 2, 5, 22, 40] {
+        let origins: Vec<usize> = (0..n_frames).step_by(stride).collect();
+        let cages = shifting_cages(cells, origins.iter().copied());
+        let plain = mean_squared_displacement(&frames, dt, &lags, stride, None).unwrap();
+        let caged = mean_squared_displacement(&frames, dt, &lags, stride, Some(&cages)).unwrap();
+        for (j, &lag) in lags.iter().enumerate() {
+            // By hand: the origins t0 = 0, s, 2s, ... with t0 + lag < F.
+            let used: Vec<usize> = origins
+                .iter()
+                .copied()
+                .filter(|&t0| t0 + lag < n_frames)
+                .collect();
+            assert!(!used.is_empty());
+            assert_eq!(plain.origins[j], used.len(), "stride {stride}, lag {lag}");
+            assert_eq!(caged.origins[j], used.len());
+            let (mut own, mut relative) = (0.0, 0.0);
+            for &t0 in &used {
+                let dr = |i: usize| {
+                    let (a, b) = (frames[t0][i], frames[t0 + lag][i]);
+                    [b[0] - a[0], b[1] - a[1]]
+                };
+                for i in 0..cells {
+                    let d = dr(i);
+                    own += d[0] * d[0] + d[1] * d[1];
+                    let nb: Vec<usize> = (1..=2).map(|o| (i + o + t0 % 3) % cells).collect();
+                    let mx = nb.iter().map(|&k| dr(k)[0]).sum::<f64>() / 2.0;
+                    let my = nb.iter().map(|&k| dr(k)[1]).sum::<f64>() / 2.0;
+                    relative += (d[0] - mx).powi(2) + (d[1] - my).powi(2);
+                }
+            }
+            let norm = (used.len() * cells) as f64;
+            assert!(close(plain.values[j], own / norm, 1e-12 * own / norm));
+            assert!(close(
+                caged.values[j],
+                relative / norm,
+                1e-12 * relative / norm
+            ));
+        }
+    }
+    // A stride of 0, and cage lists for every frame where every other one
+    // is an origin, are refused, naming the problem.
+    let err = self_overlap(&frames, dt, 0.5, &[1], 0, None).unwrap_err();
+    assert!(err.to_string().contains("origin stride"), "{err}");
+    let every_frame = shifting_cages(cells, 0..n_frames);
+    let err = self_overlap(&frames, dt, 0.5, &[1], 2, Some(&every_frame)).unwrap_err();
+    assert!(err.to_string().contains("12 origin frames"), "{err}");
 }

@@ -155,7 +155,8 @@ pub struct AnalyzeArgs {
     /// Drop T1 flip-backs shorter than this (time units).
     #[arg(long, default_value_t = 0.0)]
     min_lifetime: f64,
-    /// Use every k-th frame as a time origin.
+    /// Use every k-th frame as a time origin (of the samples and of the
+    /// relaxation functions).
     #[arg(long, default_value_t = 1)]
     stride: usize,
     /// Bootstrap resamples for correlation errors.

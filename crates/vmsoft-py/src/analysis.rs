@@ -1114,53 +1114,58 @@ fn lags_of(frames: usize, lags: Option<Vec<usize>>) -> Vec<usize> {
 
 /// `Q(t)`, as JSON.
 #[pyfunction]
-#[pyo3(signature = (frames, frame_interval, cutoff, lags = None))]
+#[pyo3(signature = (frames, frame_interval, cutoff, lags = None, origin_stride = 1))]
 fn _self_overlap(
     py: Python<'_>,
     frames: PyReadonlyArray3<'_, f64>,
     frame_interval: f64,
     cutoff: f64,
     lags: Option<Vec<usize>>,
+    origin_stride: usize,
 ) -> PyResult<String> {
     let frames = frames_of(&frames)?;
     let lags = lags_of(frames.len(), lags);
     let c = py
-        .detach(|| self_overlap(&frames, frame_interval, cutoff, &lags, None))
+        .detach(|| self_overlap(&frames, frame_interval, cutoff, &lags, origin_stride, None))
         .map_err(analysis_error)?;
     to_json(&c)
 }
 
 /// `F_s(k, t)`, as JSON.
 #[pyfunction]
-#[pyo3(signature = (frames, frame_interval, k, lags = None))]
+#[pyo3(signature = (frames, frame_interval, k, lags = None, origin_stride = 1))]
 fn _self_intermediate_scattering(
     py: Python<'_>,
     frames: PyReadonlyArray3<'_, f64>,
     frame_interval: f64,
     k: f64,
     lags: Option<Vec<usize>>,
+    origin_stride: usize,
 ) -> PyResult<String> {
     let frames = frames_of(&frames)?;
     let lags = lags_of(frames.len(), lags);
     let c = py
-        .detach(|| self_intermediate_scattering(&frames, frame_interval, k, &lags, None))
+        .detach(|| {
+            self_intermediate_scattering(&frames, frame_interval, k, &lags, origin_stride, None)
+        })
         .map_err(analysis_error)?;
     to_json(&c)
 }
 
 /// Mean squared displacement, as JSON.
 #[pyfunction]
-#[pyo3(signature = (frames, frame_interval, lags = None))]
+#[pyo3(signature = (frames, frame_interval, lags = None, origin_stride = 1))]
 fn _mean_squared_displacement(
     py: Python<'_>,
     frames: PyReadonlyArray3<'_, f64>,
     frame_interval: f64,
     lags: Option<Vec<usize>>,
+    origin_stride: usize,
 ) -> PyResult<String> {
     let frames = frames_of(&frames)?;
     let lags = lags_of(frames.len(), lags);
     let c = py
-        .detach(|| mean_squared_displacement(&frames, frame_interval, &lags, None))
+        .detach(|| mean_squared_displacement(&frames, frame_interval, &lags, origin_stride, None))
         .map_err(analysis_error)?;
     to_json(&c)
 }

@@ -77,7 +77,8 @@ pub struct AnalyzeOptions {
     pub percentile_bins: usize,
     /// Drop T1 flip-backs shorter than this.
     pub min_lifetime: f64,
-    /// Use every `stride`-th frame as a time origin.
+    /// Use every `stride`-th frame as a time origin, of the samples and of
+    /// the relaxation functions.
     pub stride: usize,
     /// Bootstrap resamples of each correlation.
     pub bootstrap: usize,
@@ -761,7 +762,10 @@ fn relaxation_of(
         let run = &*run.with_frames()?;
         let scale = (run.box_size[0] * run.box_size[1] / run.n as f64).sqrt();
         let frames: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
+        let stride = options.stride.max(1);
         let cages: Vec<CageNeighbours> = (0..run.n_frames())
+            .step_by(stride)
+            .collect::<Vec<_>>()
             .into_par_iter()
             .map(|f| {
                 let tess = run.tessellation(f)?;
@@ -783,12 +787,12 @@ fn relaxation_of(
         let a = options.overlap_cutoff * scale;
         type Part<'a> = &'a dyn Fn() -> Result<Correlator, vmsoft_analysis::AnalysisError>;
         let correlators: [Part; 6] = [
-            &|| self_overlap(&frames, interval, a, &lags, None),
-            &|| self_overlap(&frames, interval, a, &lags, Some(&cages)),
-            &|| self_intermediate_scattering(&frames, interval, k, &lags, None),
-            &|| self_intermediate_scattering(&frames, interval, k, &lags, Some(&cages)),
-            &|| mean_squared_displacement(&frames, interval, &lags, None),
-            &|| mean_squared_displacement(&frames, interval, &lags, Some(&cages)),
+            &|| self_overlap(&frames, interval, a, &lags, stride, None),
+            &|| self_overlap(&frames, interval, a, &lags, stride, Some(&cages)),
+            &|| self_intermediate_scattering(&frames, interval, k, &lags, stride, None),
+            &|| self_intermediate_scattering(&frames, interval, k, &lags, stride, Some(&cages)),
+            &|| mean_squared_displacement(&frames, interval, &lags, stride, None),
+            &|| mean_squared_displacement(&frames, interval, &lags, stride, Some(&cages)),
         ];
         let mut each = Vec::with_capacity(correlators.len());
         for (j, correlator) in correlators.iter().enumerate() {
