@@ -515,3 +515,22 @@ def test_bidisperse_cell_targets_are_stored_and_give_the_stored_energy(tmp_path:
     with vmsoft.Trajectory(old) as t:
         np.testing.assert_array_equal(t.target_area, area)
         np.testing.assert_array_equal(t.target_perimeter, perimeter)
+
+
+@pytest.mark.parametrize(
+    ("init", "lattice"),
+    [
+        ("square", lambda: vmsoft.lattice.square(8, 8)),
+        ("hexagonal", lambda: vmsoft.lattice.hexagonal(8, 8)),
+    ],
+)
+def test_scene_lattices_number_their_cells_as_the_python_ones(
+    init, lattice, tmp_path: Path
+) -> None:
+    out = tmp_path / f"{init}.h5"
+    scene = {"system": {"n": 64, "init": init}, "run": {"steps": 1}, "output": {"every": 1}}
+    vmsoft.simulate(scene, out)
+    points, box = lattice()
+    with vmsoft.Trajectory(out) as t:
+        np.testing.assert_allclose(t.box, [box.lx, box.ly], rtol=1e-12)
+        np.testing.assert_allclose(t.positions(0), points, rtol=0, atol=1e-12)

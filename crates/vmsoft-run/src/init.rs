@@ -95,8 +95,10 @@ pub fn initial_state(scene: &Scene) -> Result<InitialState, RunError> {
             }
             let a = mean_area.sqrt();
             let b = box_of([m as f64 * a; 2])?;
+            // Cell k in column k % m of row k / m: x runs fastest, as in the
+            // hexagonal lattice and `vmsoft.lattice.square`.
             let pts = (0..n)
-                .map(|k| [((k / m) as f64 + 0.5) * a, ((k % m) as f64 + 0.5) * a])
+                .map(|k| [((k % m) as f64 + 0.5) * a, ((k / m) as f64 + 0.5) * a])
                 .collect();
             (b, pts, false)
         }

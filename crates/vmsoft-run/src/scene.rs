@@ -31,7 +31,8 @@ pub enum Init {
     Random,
     /// A triangular lattice (hexagonal cells) in its own rectangular box.
     Hexagonal,
-    /// A square lattice (needs a square number of cells).
+    /// A square lattice (needs a square number of cells), cell `k` in
+    /// column `k % m` of row `k / m` (`m = sqrt(n)`).
     Square,
     /// Positions from a file: `.npy` (float64, shape (N, 2)), text with two
     /// columns, or a frame of an earlier vmsoft trajectory (`.h5`). A scene
