@@ -100,7 +100,8 @@ pub struct Correlator {
     pub lag_times: Vec<f64>,
     /// The correlator at each lag, averaged over cells and time origins.
     pub values: Vec<f64>,
-    /// Number of time origins averaged at each lag, `F - lag`.
+    /// Number of time origins averaged at each lag, `ceil((F - lag) / s)`
+    /// for an origin stride `s` (`F - lag` with every frame an origin).
     pub origins: Vec<usize>,
     /// Whether cage-relative displacements were used.
     pub cage_relative: bool,
@@ -230,8 +231,8 @@ fn validate(
                 frames.len()
             )));
         }
-        for (t, c) in cage.iter().enumerate() {
-            c.validate(n, t)?;
+        for (o, c) in cage.iter().enumerate() {
+            c.validate(n, o * origin_stride)?;
         }
     }
     Ok(n)

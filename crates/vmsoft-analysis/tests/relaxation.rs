@@ -402,4 +402,9 @@ fn strided_origins_average_over_every_stride_th_frame() {
     let every_frame = shifting_cages(cells, 0..n_frames);
     let err = self_overlap(&frames, dt, 0.5, &[1], 2, Some(&every_frame)).unwrap_err();
     assert!(err.to_string().contains("12 origin frames"), "{err}");
+    // A bad list is named by its frame, not by its place among the origins.
+    let mut bad = shifting_cages(cells, (0..n_frames).step_by(5));
+    bad[2].cells[0] = cells as u32;
+    let err = self_overlap(&frames, dt, 0.5, &[1], 5, Some(&bad)).unwrap_err();
+    assert!(err.to_string().contains("frame 10:"), "{err}");
 }
