@@ -75,9 +75,12 @@ def _datasets(path: Path) -> dict[str, np.ndarray]:
     return values
 
 
+# A checkpoint asks for more room than a frame, so with one after every frame
+# (every 5 steps) it is the first write refused; with one every 2000 steps the
+# frames meet the full disk first.
 @pytest.mark.parametrize(
     ("kib", "checkpoint_every", "what"),
-    [(1500, 2000, "the next frame"), (1500, 500, "checkpoint")],
+    [(1500, 2000, "for the next frame"), (1500, 5, "for a new checkpoint")],
 )
 def test_a_full_disk_stops_the_run_whole_and_resumable(
     small_disk, reference, kib: int, checkpoint_every: int, what: str

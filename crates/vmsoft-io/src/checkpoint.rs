@@ -136,16 +136,20 @@ pub fn write_checkpoint(path: &Path, checkpoint: &Checkpoint) -> Result<(), IoEr
         Ok(back) if back == *checkpoint => {}
         _ => {
             let _ = std::fs::remove_file(&tmp);
+            // Named after the checkpoint: the temporary file is gone.
             return Err(format_err(
-                &tmp,
-                "the checkpoint did not read back as written (is the disk full?); \
+                path,
+                "the new checkpoint did not read back as written (is the disk full?); \
                  the previous checkpoint is kept",
             ));
         }
     }
-    std::fs::rename(&tmp, path).map_err(|cause| IoError::File {
-        path: path.display().to_string(),
-        cause,
+    std::fs::rename(&tmp, path).map_err(|cause| {
+        let _ = std::fs::remove_file(&tmp);
+        IoError::File {
+            path: path.display().to_string(),
+            cause,
+        }
     })
 }
 
