@@ -105,3 +105,14 @@ def test_a_full_disk_stops_the_run_whole_and_resumable(
     assert resumed.keys() == reference.keys()
     for name, values in reference.items():
         np.testing.assert_array_equal(resumed[name], values, err_msg=name)
+
+
+def test_a_full_disk_behind_a_symbolic_link_is_found(small_disk, tmp_path: Path) -> None:
+    # The link's directory has room; the disk the writes go to has not.
+    disk = small_disk(1500)
+    link = tmp_path / "link.h5"
+    link.symlink_to(disk / "run.h5")
+    with pytest.raises(OSError, match="no room on the disk for the next frame") as caught:
+        vmsoft.simulate(SCENE, link)
+    assert caught.value.errno == errno.ENOSPC
+    assert 0 < len(_datasets(disk / "run.h5")["frames/step"]) < 801

@@ -44,11 +44,14 @@ pub(crate) fn ensure_room(path: &Path, bytes: u64, what: &str) -> Result<(), IoE
             )));
         }
     }
+    // The file itself where it exists: statvfs follows a symbolic link to
+    // the file system the writes go to, which its directory may not be on.
     let directory = match path.parent() {
         Some(parent) if !parent.as_os_str().is_empty() => parent,
         _ => Path::new("."),
     };
-    match free_bytes(directory) {
+    let on_disk = if path.exists() { path } else { directory };
+    match free_bytes(on_disk) {
         Some(free) if free < bytes => Err(no_room(format!("{free} bytes are free"))),
         _ => Ok(()),
     }
