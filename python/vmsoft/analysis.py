@@ -1401,16 +1401,24 @@ def t1_participation(
         or a negative ``min_lifetime``.
     """
     cells = np.asarray(cells)
-    if cells.size and (
-        cells.dtype.kind not in "iu"
-        or cells.min() < np.iinfo(np.int32).min
-        or cells.max() > np.iinfo(np.int32).max
-    ):
-        # Checked before the cast to int32, which would wrap 2**32 + 2 to 2.
-        raise ValueError(
-            "cells must be integer cell indices (or -1) within int32, "
-            f"got dtype {cells.dtype} with values in [{cells.min()}, {cells.max()}]"
+    if cells.size:
+        # Checked before the cast to int32, which would wrap 2**32 + 2 to 2;
+        # whole floats (as np.loadtxt reads a saved log) are indices too.
+        numeric = cells.dtype.kind in "iuf"
+        whole = numeric and (
+            cells.dtype.kind in "iu"
+            or bool(np.all(np.isfinite(cells) & (cells == np.round(cells))))
         )
+        if not whole:
+            detail = " with values that are not whole numbers" if numeric else ""
+            raise ValueError(
+                f"cells must be integer cell indices (or -1), got dtype {cells.dtype}{detail}"
+            )
+        low, high = cells.min(), cells.max()
+        if low < np.iinfo(np.int32).min or high > np.iinfo(np.int32).max:
+            raise ValueError(
+                f"cells must be cell indices (or -1) within int32, got values in [{low}, {high}]"
+            )
     cells = np.ascontiguousarray(cells, dtype=np.int32)
     if cells.ndim != 2 or (cells.size and cells.shape[1] != 4):
         raise ValueError(f"cells must have shape (E, 4), got {cells.shape}")

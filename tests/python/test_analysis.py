@@ -483,6 +483,23 @@ def test_t1_cells_beyond_int32_are_refused_not_wrapped() -> None:
     times = np.array([1.0])
     with pytest.raises(ValueError, match="within int32"):
         vmsoft.t1_participation(3, times, np.array([[0, 1, 2**32 + 2, 2**33]]))
+    with pytest.raises(ValueError, match="within int32"):
+        vmsoft.t1_participation(3, times, np.array([[0.0, 1.0, 2.0**32 + 2, 1.0]]))
+
+
+def test_t1_cells_read_back_as_floats_are_indices_and_other_values_are_named() -> None:
+    times = np.array([1.0, 2.0])
+    cells = np.array([[0, 1, 2, 3], [2, 3, 0, -1]])
+    as_ints = vmsoft.t1_participation(4, times, cells)
+    as_floats = vmsoft.t1_participation(4, times, cells.astype(float))  # as np.loadtxt reads them
+    np.testing.assert_array_equal(as_floats.start, as_ints.start)
+    np.testing.assert_array_equal(as_floats.kept, as_ints.kept)
+    with pytest.raises(ValueError, match="not whole numbers"):
+        vmsoft.t1_participation(4, times, cells + 0.5)
+    with pytest.raises(ValueError, match="not whole numbers"):
+        vmsoft.t1_participation(4, times, np.where(cells == 3, np.nan, cells))
+    with pytest.raises(ValueError, match="got dtype <U"):
+        vmsoft.t1_participation(4, times, cells.astype(str))
 
 
 def test_frames_without_cells_are_named_as_such() -> None:
