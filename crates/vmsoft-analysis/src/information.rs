@@ -114,7 +114,9 @@ impl Binning {
             )));
         }
         let mut sorted: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
-        sorted.sort_by(f64::total_cmp);
+        // Values equal under `total_cmp` are equal bit for bit, so any
+        // sort gives the same array, for any number of threads.
+        sorted.par_sort_unstable_by(f64::total_cmp);
         let n = sorted.len();
         if n < 2 || sorted[0] == sorted[n - 1] {
             return Err(AnalysisError::TooFewSamples(format!(
@@ -558,19 +560,21 @@ pub fn information_of_rates(rates: &[f64], mean_rate: f64) -> Result<f64, Analys
 /// total order of `f64::total_cmp`.
 fn average_ranks(x: &[f64]) -> Vec<f64> {
     let n = x.len();
-    let mut order: Vec<usize> = (0..n).collect();
     // `+ 0.0` maps -0.0 to 0.0, so signed zeros tie as they compare equal.
-    let key = |i: usize| x[i] + 0.0;
-    order.sort_by(|&a, &b| key(a).total_cmp(&key(b)));
+    // Keys sorted beside their indices (not indices by a key read through
+    // them: at millions of samples those reads missed the cache); how ties
+    // are ordered does not matter, as they share one rank.
+    let mut order: Vec<(f64, usize)> = x.iter().map(|&v| v + 0.0).zip(0..).collect();
+    order.par_sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
     let mut ranks = vec![0.0; n];
     let mut start = 0;
     while start < n {
         let mut end = start + 1;
-        while end < n && key(order[end]).total_cmp(&key(order[start])) == Ordering::Equal {
+        while end < n && order[end].0.total_cmp(&order[start].0) == Ordering::Equal {
             end += 1;
         }
         let rank = 0.5 * ((start + end - 1) as f64);
-        for &i in &order[start..end] {
+        for &(_, i) in &order[start..end] {
             ranks[i] = rank;
         }
         start = end;
