@@ -21,6 +21,7 @@
 //! all three accept cage neighbours and then use the cage-relative
 //! displacement `dr_i - (1/|C_i|) sum_{j in C_i} dr_j` over the same
 //! interval, `C_i` the Voronoi neighbours of `i` at the time origin.
+//! [`relaxation_functions`] computes all of them in one pass;
 //! [`relaxation_time`] reads `tau_alpha` off a correlator.
 
 use rayon::prelude::*;
@@ -107,9 +108,29 @@ pub struct Correlator {
     pub cage_relative: bool,
 }
 
+/// `1 / (k!)^2` for `k = 0, ..., 11`, correctly rounded: the coefficients of
+/// `J0(x)` as a power series in `-x^2 / 4`.
+const J0_SERIES: [f64; 12] = [
+    1.0,
+    1.0,
+    0.25,
+    0.027777777777777776,
+    0.001736111111111111,
+    6.944444444444444e-05,
+    1.9290123456790124e-06,
+    3.936759889140842e-08,
+    6.151187326782565e-10,
+    7.594058428126624e-12,
+    7.594058428126623e-14,
+    6.276081345559193e-16,
+];
+
 /// Bessel function of the first kind of order zero, `J0(x)`, absolute
 /// error below `5e-15` (tested on `[0, 60]` and beyond): the power series
-/// `sum_k (-x^2/4)^k / (k!)^2` for `|x| <= 2`; for `2 < |x| < 25`, a
+/// `sum_k (-x^2/4)^k / (k!)^2` for `|x| <= 2`, its first twelve terms by
+/// Horner's rule (the next is below `5e-18` there; a fixed number of
+/// steps with no division, where a loop that stopped on a small term was
+/// slower by its divisions and its mispredicted exits); for `2 < |x| < 25`, a
 /// Chebyshev series of degree 12 on each unit interval, its coefficients
 /// computed in 50-digit arithmetic (`scripts/bessel_table.py`); Hankel's
 /// asymptotic expansion `sqrt(2/(pi x)) [P cos(x - pi/4) - Q sin(x - pi/4)]`
@@ -128,16 +149,9 @@ pub fn bessel_j0(x: f64) -> f64 {
         return 0.0;
     }
     if x <= 2.0 {
-        let q = -0.25 * x * x;
-        let (mut term, mut sum) = (1.0f64, 1.0f64);
-        for k in 1..40 {
-            term *= q / ((k * k) as f64);
-            sum += term;
-            if term.abs() < 1e-17 {
-                break;
-            }
-        }
-        sum
+        let v = -0.25 * x * x;
+        let (last, rest) = J0_SERIES.split_last().expect("twelve terms");
+        rest.iter().rev().fold(*last, |p, &c| p * v + c)
     } else if x < J0_TABLE_END {
         // Clenshaw's recurrence on the unit interval that holds x.
         let a = x.floor();
@@ -389,6 +403,121 @@ pub fn mean_squared_displacement(
         cage,
         |dx, dy| dx * dx + dy * dy,
     )
+}
+
+/// The three relaxation functions, plain and (with cage neighbours)
+/// cage-relative, as [`relaxation_functions`] computes them in one pass.
+#[derive(Debug, Clone)]
+pub struct RelaxationFunctions {
+    /// [`self_overlap`].
+    pub overlap: Correlator,
+    /// [`self_intermediate_scattering`].
+    pub scattering: Correlator,
+    /// [`mean_squared_displacement`].
+    pub msd: Correlator,
+    /// The three cage-relative, `[overlap, scattering, msd]`, when cage
+    /// neighbours were given.
+    pub cage_relative: Option<[Correlator; 3]>,
+}
+
+/// [`self_overlap`] (cut-off `cutoff`), [`self_intermediate_scattering`]
+/// (wave number `k`) and [`mean_squared_displacement`], and with `cage`
+/// their cage-relative forms as well, in one pass over the time origins
+/// and cells: each displacement, and each cage's mean displacement, is
+/// formed once instead of once per function (six passes with cages). The
+/// values are those of the separate functions bit for bit; the arguments
+/// as theirs.
+pub fn relaxation_functions(
+    frames: &[Vec<[f64; 2]>],
+    frame_interval: f64,
+    cutoff: f64,
+    k: f64,
+    lags: &[usize],
+    origin_stride: usize,
+    cage: Option<&[CageNeighbours]>,
+) -> Result<RelaxationFunctions, AnalysisError> {
+    if !(cutoff.is_finite() && cutoff > 0.0) {
+        return Err(invalid(format!(
+            "overlap cutoff must be finite and positive, got {cutoff}"
+        )));
+    }
+    if !k.is_finite() {
+        return Err(invalid(format!("wave number must be finite, got {k}")));
+    }
+    let n = validate(frames, frame_interval, lags, origin_stride, cage)?;
+    let a2 = cutoff * cutoff;
+    // Per cell: [overlap, scattering, msd] of a displacement, with the
+    // same operations as the separate functions' closures.
+    let terms = |dx: f64, dy: f64| {
+        let r2 = dx * dx + dy * dy;
+        [
+            if r2 < a2 { 1.0 } else { 0.0 },
+            bessel_j0(k * r2.sqrt()),
+            r2,
+        ]
+    };
+    let parts = if cage.is_some() { 6 } else { 3 };
+    let mut values = vec![Vec::with_capacity(lags.len()); parts];
+    let mut origins = Vec::with_capacity(lags.len());
+    for &lag in lags {
+        let n_origins = origin_count(frames.len() - lag, origin_stride);
+        let per_origin: Vec<[f64; 6]> = (0..n_origins)
+            .into_par_iter()
+            .map_init(Vec::new, |dr: &mut Vec<[f64; 2]>, o| {
+                let t0 = o * origin_stride;
+                let (a, b) = (&frames[t0], &frames[t0 + lag]);
+                dr.clear();
+                dr.extend((0..n).map(|i| [b[i][0] - a[i][0], b[i][1] - a[i][1]]));
+                // Sums start at -0.0, as `Iterator::sum` of f64 does.
+                let mut sums = [-0.0; 6];
+                for i in 0..n {
+                    let own = terms(dr[i][0], dr[i][1]);
+                    for (s, v) in sums.iter_mut().zip(own) {
+                        *s += v;
+                    }
+                    if let Some(cage) = cage {
+                        let list = cage[o].neighbours(i);
+                        let relative = if list.is_empty() {
+                            own
+                        } else {
+                            let (mut mx, mut my) = (0.0, 0.0);
+                            for &j in list {
+                                mx += dr[j as usize][0];
+                                my += dr[j as usize][1];
+                            }
+                            let inv = 1.0 / list.len() as f64;
+                            terms(dr[i][0] - mx * inv, dr[i][1] - my * inv)
+                        };
+                        for (s, v) in sums[3..].iter_mut().zip(relative) {
+                            *s += v;
+                        }
+                    }
+                }
+                sums.map(|s| s / n as f64)
+            })
+            .collect();
+        for (c, v) in values.iter_mut().enumerate() {
+            v.push(per_origin.iter().map(|p| p[c]).sum::<f64>() / n_origins as f64);
+        }
+        origins.push(n_origins);
+    }
+    let correlator = |values: Vec<f64>, cage_relative: bool| Correlator {
+        lag_frames: lags.to_vec(),
+        lag_times: lags.iter().map(|&l| l as f64 * frame_interval).collect(),
+        values,
+        origins: origins.clone(),
+        cage_relative,
+    };
+    let mut values = values.into_iter();
+    let mut next = |cage_relative| correlator(values.next().unwrap_or_default(), cage_relative);
+    let (overlap, scattering, msd) = (next(false), next(false), next(false));
+    let cage_relative = cage.map(|_| [next(true), next(true), next(true)]);
+    Ok(RelaxationFunctions {
+        overlap,
+        scattering,
+        msd,
+        cage_relative,
+    })
 }
 
 /// The most lags per decade [`log_spaced_lags`] spaces (callers refuse

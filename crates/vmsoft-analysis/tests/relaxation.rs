@@ -5,7 +5,7 @@
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use vmsoft_analysis::relaxation::{
-    bessel_j0, log_spaced_lags, mean_squared_displacement, relaxation_time,
+    bessel_j0, log_spaced_lags, mean_squared_displacement, relaxation_functions, relaxation_time,
     self_intermediate_scattering, self_overlap, CageNeighbours, Correlator, MAX_LAGS_PER_DECADE,
 };
 
@@ -407,4 +407,45 @@ fn strided_origins_average_over_every_stride_th_frame() {
     bad[2].cells[0] = cells as u32;
     let err = self_overlap(&frames, dt, 0.5, &[1], 5, Some(&bad)).unwrap_err();
     assert!(err.to_string().contains("frame 10:"), "{err}");
+}
+
+#[test]
+fn one_pass_gives_the_separate_functions_bit_for_bit() {
+    let (cells, n_frames, dt) = (50, 40, 0.25);
+    // Large moves too, so that J0 is evaluated on all its branches.
+    let frames = random_walks(cells, n_frames, 0.5, 0.2, dt, 4);
+    let lags = log_spaced_lags(n_frames - 1, 7);
+    let (a, k) = (0.4, 5.0);
+    for stride in [1, 3] {
+        let cages = shifting_cages(cells, (0..n_frames).step_by(stride));
+        let bits = |c: &Correlator| c.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        for cage in [None, Some(&cages[..])] {
+            let all = relaxation_functions(&frames, dt, a, k, &lags, stride, cage).unwrap();
+            let overlap = self_overlap(&frames, dt, a, &lags, stride, cage).unwrap();
+            let scattering =
+                self_intermediate_scattering(&frames, dt, k, &lags, stride, cage).unwrap();
+            let msd = mean_squared_displacement(&frames, dt, &lags, stride, cage).unwrap();
+            let [o, s, m] = match (&all.cage_relative, cage) {
+                (Some(c), Some(_)) => [&c[0], &c[1], &c[2]],
+                (None, None) => [&all.overlap, &all.scattering, &all.msd],
+                _ => panic!("cage-relative functions exactly when cages are given"),
+            };
+            for (fused, separate) in [(o, &overlap), (s, &scattering), (m, &msd)] {
+                assert_eq!(bits(fused), bits(separate), "stride {stride}");
+                assert_eq!(fused.origins, separate.origins);
+                assert_eq!(fused.lag_frames, separate.lag_frames);
+                assert_eq!(fused.cage_relative, separate.cage_relative);
+            }
+            if cage.is_some() {
+                // The plain ones come out of the same pass unchanged.
+                let plain = self_overlap(&frames, dt, a, &lags, stride, None).unwrap();
+                assert_eq!(bits(&all.overlap), bits(&plain));
+                let plain = mean_squared_displacement(&frames, dt, &lags, stride, None).unwrap();
+                assert_eq!(bits(&all.msd), bits(&plain));
+            }
+        }
+    }
+    assert!(relaxation_functions(&frames, dt, 0.0, k, &lags, 1, None).is_err());
+    assert!(relaxation_functions(&frames, dt, a, f64::INFINITY, &lags, 1, None).is_err());
+    assert!(relaxation_functions(&frames, dt, a, k, &lags, 0, None).is_err());
 }

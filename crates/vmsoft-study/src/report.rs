@@ -27,8 +27,8 @@ use vmsoft_analysis::information::{
 };
 use vmsoft_analysis::rearrangements::window_inside;
 use vmsoft_analysis::relaxation::{
-    log_spaced_lags, mean_squared_displacement, relaxation_time, self_intermediate_scattering,
-    self_overlap, CageNeighbours, Correlator, MAX_LAGS_PER_DECADE,
+    log_spaced_lags, relaxation_functions, relaxation_time, CageNeighbours, Correlator,
+    MAX_LAGS_PER_DECADE,
 };
 use vmsoft_analysis::softness::SoftnessModel;
 use vmsoft_analysis::svm::CvScores;
@@ -785,20 +785,35 @@ fn relaxation_of(
             .collect::<Result<_, StudyError>>()?;
         let k = options.wave_number / scale;
         let a = options.overlap_cutoff * scale;
-        type Part<'a> = &'a dyn Fn() -> Result<Correlator, vmsoft_analysis::AnalysisError>;
-        let correlators: [Part; 6] = [
-            &|| self_overlap(&frames, interval, a, &lags, stride, None),
-            &|| self_overlap(&frames, interval, a, &lags, stride, Some(&cages)),
-            &|| self_intermediate_scattering(&frames, interval, k, &lags, stride, None),
-            &|| self_intermediate_scattering(&frames, interval, k, &lags, stride, Some(&cages)),
-            &|| mean_squared_displacement(&frames, interval, &lags, stride, None),
-            &|| mean_squared_displacement(&frames, interval, &lags, stride, Some(&cages)),
-        ];
-        let mut each = Vec::with_capacity(correlators.len());
-        for (j, correlator) in correlators.iter().enumerate() {
+        // The lags in six parts, for progress: one pass of
+        // `relaxation_functions` over all six correlators per part.
+        let mut each: [Option<Correlator>; 6] = Default::default();
+        for (j, part) in lags.chunks(lags.len().div_ceil(6)).enumerate() {
             crate::go_on(progress, "relaxation", 7 * r + 1 + j, parts)?;
-            each.push(correlator()?);
+            let f = relaxation_functions(&frames, interval, a, k, part, stride, Some(&cages))?;
+            let [overlap_cage, scattering_cage, msd_cage] =
+                f.cage_relative.expect("cage neighbours were given");
+            let six = [
+                f.overlap,
+                overlap_cage,
+                f.scattering,
+                scattering_cage,
+                f.msd,
+                msd_cage,
+            ];
+            for (acc, c) in each.iter_mut().zip(six) {
+                match acc {
+                    None => *acc = Some(c),
+                    Some(acc) => {
+                        acc.lag_frames.extend(c.lag_frames);
+                        acc.lag_times.extend(c.lag_times);
+                        acc.values.extend(c.values);
+                        acc.origins.extend(c.origins);
+                    }
+                }
+            }
         }
+        let each = each.map(|c| c.expect("at least one part of the lags"));
         for (acc, c) in sums.iter_mut().zip(each) {
             match acc {
                 None => {
