@@ -15,7 +15,7 @@
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use std::time::{Duration, Instant};
-use vmsoft::geometry::on_pool_worker;
+use vmsoft::geometry::kernel::on_pool_worker;
 
 #[path = "support/thermal_state.rs"]
 mod thermal_state;

@@ -33,7 +33,7 @@ fn main() {
         run();
     } else {
         // On a worker of the pool, as `Simulation::advance` steps.
-        vmsoft::geometry::on_pool_worker(run);
+        vmsoft::geometry::kernel::on_pool_worker(run);
     }
 }
 
@@ -221,7 +221,7 @@ fn compare_thread_counts(
 /// untimed step (which warms the caches and the clock again after a pause);
 /// the seconds they took.
 fn timed_steps(state: &mut ThermalState, iterations: usize) -> f64 {
-    vmsoft::geometry::on_pool_worker(|| {
+    vmsoft::geometry::kernel::on_pool_worker(|| {
         state.step();
         let t0 = Instant::now();
         for _ in 0..iterations {

@@ -19,9 +19,10 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
+use vmsoft_geometry::kernel::{parallel, DisjointSlices, PARALLEL_GRAIN};
 use vmsoft_geometry::{
-    parallel, wide_lanes, CellFans, CircumcentreFrame, DisjointSlices, FanSlots, FanSlotsMut,
-    KernelBuild, PeriodicTriangulation, PARALLEL_GRAIN,
+    wide_lanes, CellFans, CircumcentreFrame, FanSlots, FanSlotsMut, KernelBuild,
+    PeriodicTriangulation,
 };
 
 use crate::DynamicsError;

@@ -14,9 +14,10 @@
 //! memory locality; every input and output uses the caller's order.
 
 use rayon::prelude::*;
+use vmsoft_geometry::kernel::{on_pool_worker, parallel, PARALLEL_GRAIN};
 use vmsoft_geometry::{
-    hilbert_order, on_pool_worker, parallel, wide_lanes, FanSlots, PeriodicBox,
-    PeriodicTriangulation, TriangulationParts, NO_CELL, PARALLEL_GRAIN,
+    hilbert_order, wide_lanes, FanSlots, PeriodicBox, PeriodicTriangulation, TriangulationParts,
+    NO_CELL,
 };
 
 use crate::model::{exceeds, force_on};
@@ -483,7 +484,7 @@ impl Simulation {
 
     /// Advance `steps` time steps ([`Self::step`]), stopping at the first
     /// error. The steps run on a worker of the current rayon pool
-    /// ([`vmsoft_geometry::on_pool_worker`]): called in a loop from the main
+    /// ([`vmsoft_geometry::kernel::on_pool_worker`]): called in a loop from the main
     /// thread, [`Self::step`] would wake the pool for every pass. Between
     /// the steps, each cell's force is summed from its corner forces as the
     /// next step moves it, in its candidate pass, rather than in a pass of

@@ -186,7 +186,7 @@ fn run_steps(threads: usize, steps: usize) -> (Vec<[f64; 2]>, Vec<vmsoft_dynamic
     // Large enough that every pass of a step runs on the pool (from 2048 cells,
     // twice `PARALLEL_GRAIN`) in several chunks, and prefetches (from 8192).
     let n = 9000;
-    assert!(vmsoft_geometry::prefetch_pays(n));
+    assert!(vmsoft_geometry::kernel::prefetch_pays(n));
     let b = PeriodicBox::square((n as f64).sqrt()).unwrap();
     let model = VoronoiModel::monodisperse(n, 3.8, 1.0, 1.0, 1.0).unwrap();
     rayon::ThreadPoolBuilder::new()

@@ -42,7 +42,15 @@ pub use triangulation::{
     CellFans, CircumcentreFrame, EdgeFlip, FanSlots, FanSlotsMut, PeriodicTriangulation,
     TopologyCounters, TriangulationParts, UpdateReport, NO_CELL,
 };
-pub use voronoi::{
-    circumcentre_from_origin, on_pool_worker, parallel, prefetch, prefetch_pays, DisjointSlices,
-    Tessellation, VoronoiGeometry, PARALLEL_GRAIN,
-};
+pub use voronoi::{circumcentre_from_origin, Tessellation, VoronoiGeometry};
+
+/// The thread and memory helpers of the geometry's per-cell and
+/// per-triangle passes, for the force passes of `vmsoft-dynamics` that run
+/// over the same arrays: one chunking ([`kernel::PARALLEL_GRAIN`], so
+/// results do not depend on the thread count), disjoint writes from
+/// parallel chunks, and software prefetch on large systems.
+pub mod kernel {
+    pub use crate::voronoi::{
+        on_pool_worker, parallel, prefetch, prefetch_pays, DisjointSlices, PARALLEL_GRAIN,
+    };
+}
