@@ -510,5 +510,14 @@ def _mean_squared_displacement(
     lags: Sequence[int] | None = None,
     origin_stride: int = 1,
 ) -> str: ...
+def _relaxation_functions(
+    frames: npt.NDArray[np.float64],
+    frame_interval: float,
+    cutoff: float,
+    k: float,
+    lags: Sequence[int] | None = None,
+    origin_stride: int = 1,
+    cage_pairs: Sequence[npt.NDArray[np.int64]] | None = None,
+) -> str: ...
 def _log_spaced_lags(max_lag: int, per_decade: int) -> list[int]: ...
 def _relaxation_time(correlator: str, threshold: float) -> float | None: ...

@@ -24,7 +24,8 @@ Building blocks, on NumPy arrays: :func:`hop_indicator`, :func:`t1_participation
 :func:`rate_by_percentile`, :func:`pearson`, :func:`spearman`,
 :func:`bootstrap_correlation`, :func:`weighted_linear_fit`, :func:`arrhenius`,
 :func:`self_overlap`, :func:`self_intermediate_scattering`,
-:func:`mean_squared_displacement`, :func:`log_spaced_lags`, :func:`relaxation_time`.
+:func:`mean_squared_displacement`, :func:`relaxation_functions` (all three, and their
+cage-relative forms, in one pass), :func:`log_spaced_lags`, :func:`relaxation_time`.
 
 Structured results (:class:`Report`, :class:`BinnedRate`, :class:`Information`,
 ...) are read-only :class:`Record` objects: fields are attributes, numeric lists
@@ -94,6 +95,7 @@ __all__ = [
     "pearson",
     "percentile_ranks",
     "rate_by_percentile",
+    "relaxation_functions",
     "relaxation_time",
     "self_intermediate_scattering",
     "self_overlap",
@@ -1876,6 +1878,69 @@ def mean_squared_displacement(
         f, float(frame_interval), _lags(lags), _count("origin_stride", origin_stride, 1)
     )
     return Correlator(_json.loads(raw))
+
+
+def relaxation_functions(
+    frames: npt.ArrayLike,
+    frame_interval: float,
+    cutoff: float = 0.5,
+    k: float = 2 * math.pi,
+    lags: Sequence[int] | None = None,
+    origin_stride: int = 1,
+    cage_pairs: Sequence[npt.ArrayLike] | None = None,
+) -> Record:
+    """:func:`self_overlap`, :func:`self_intermediate_scattering` and
+    :func:`mean_squared_displacement` in one pass, and with ``cage_pairs``
+    their cage-relative forms: displacements relative to the mean
+    displacement of the cell's Voronoi neighbours at the time origin, which
+    removes the long-wavelength (Mermin-Wagner) fluctuations of 2D. The
+    values are those of the separate functions bit for bit, and those of
+    :func:`analyze`'s ``relaxation`` for the same cages.
+
+    Parameters
+    ----------
+    frames, frame_interval, lags, origin_stride
+        As for :func:`self_overlap`.
+    cutoff : float, default 0.5
+        The overlap's ``a``.
+    k : float, default 2 pi
+        The scattering function's wave number.
+    cage_pairs : sequence of (M, 2) array_like of int, optional
+        One array per time origin (frames ``0, s, 2s, ...``, ``s =
+        origin_stride``): the neighbour pairs at that frame, e.g.
+        ``Tessellation(positions, box).neighbor_pairs``.
+
+    Returns
+    -------
+    Record
+        ``overlap``, ``scattering``, ``msd`` (:class:`Correlator`), and
+        ``overlap_cage``, ``scattering_cage``, ``msd_cage`` (``None``
+        without ``cage_pairs``).
+    """
+    f = _frames("frames", frames)
+    cages = None
+    if cage_pairs is not None:
+        cages = []
+        for o, pairs in enumerate(cage_pairs):
+            array = np.asarray(pairs)
+            if array.size == 0:
+                array = array.reshape(0, 2)
+            if array.ndim != 2 or array.shape[1] != 2 or array.dtype.kind not in "iu":
+                raise ValueError(
+                    f"cage_pairs[{o}] must be an (M, 2) array of cell indices, "
+                    f"got shape {array.shape} of {array.dtype}"
+                )
+            cages.append(np.ascontiguousarray(array, dtype=np.int64))
+    raw = _vmsoft._relaxation_functions(
+        f,
+        float(frame_interval),
+        float(cutoff),
+        float(k),
+        _lags(lags),
+        _count("origin_stride", origin_stride, 1),
+        cages,
+    )
+    return Record(_json.loads(raw))
 
 
 def log_spaced_lags(max_lag: int, per_decade: int = 10) -> np.ndarray:

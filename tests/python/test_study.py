@@ -6,6 +6,7 @@ their error cases."""
 from __future__ import annotations
 
 import json
+import math
 import pickle
 import re
 import signal
@@ -297,6 +298,42 @@ def test_the_stride_thins_the_relaxation_origins_too(run: Path, trained) -> None
         np.testing.assert_array_equal(relaxation.msd.origins, msd.origins)
         np.testing.assert_allclose(relaxation.msd.values, msd.values, rtol=1e-12)
     np.testing.assert_array_equal(thin.msd.origins, (whole.msd.origins + 2) // 3)
+
+
+def test_relaxation_functions_with_cages_are_the_reports(run: Path, trained) -> None:
+    relaxation = vmsoft.analyze(run, trained[0], bootstrap=0, stride=4).group().relaxation
+    with vmsoft.Trajectory(run) as t:
+        box = vmsoft.Box(*t.box)
+        unwrapped = np.array([t.unwrapped(f) for f in range(t.n_frames)])
+        pairs = [
+            vmsoft.Tessellation(t.positions(f), box).neighbor_pairs for f in range(0, t.n_frames, 4)
+        ]
+        scale = math.sqrt(box.lx * box.ly / unwrapped.shape[1])
+    lags = relaxation.msd.lag_frames
+    args = (unwrapped, relaxation.frame_interval, 0.5 * scale, 2 * math.pi / scale, lags, 4)
+    mine = vmsoft.relaxation_functions(*args, cage_pairs=pairs)
+    for name in ("overlap", "scattering", "msd", "overlap_cage", "scattering_cage", "msd_cage"):
+        # The report pools runs as sums weighted by their origins: one ulp.
+        np.testing.assert_allclose(
+            mine[name].values, relaxation[name].values, rtol=1e-15, err_msg=name
+        )
+        np.testing.assert_array_equal(mine[name].origins, relaxation[name].origins)
+    assert mine.msd_cage.cage_relative and not mine.msd.cage_relative
+    # The cage-relative MSD is smaller: it takes out the neighbours' common motion.
+    assert np.all(mine.msd_cage.values[-3:] < mine.msd.values[-3:])
+    plain = vmsoft.relaxation_functions(*args)
+    assert plain.overlap_cage is None
+    bad = pairs[1].copy()
+    bad[0, 1] = 64
+    np.testing.assert_array_equal(plain.overlap.values, mine.overlap.values)
+    with pytest.raises(
+        ValueError, match=r"cage_pairs\[1\]: cell index 64 out of range for 64 cells"
+    ):
+        vmsoft.relaxation_functions(*args, cage_pairs=[pairs[0], bad, *pairs[2:]])
+    with pytest.raises(ValueError, match="origin frames"):
+        vmsoft.relaxation_functions(*args, cage_pairs=pairs[:-1])
+    with pytest.raises(ValueError, match=r"cage_pairs\[0\] must be an \(M, 2\) array"):
+        vmsoft.relaxation_functions(*args, cage_pairs=[p[:, :1] for p in pairs])
 
 
 def test_isoconf_reproducible_and_resumable(run: Path, trained, workdir: Path) -> None:

@@ -37,8 +37,8 @@ use vmsoft_analysis::information::{
 };
 use vmsoft_analysis::rearrangements::{filter_flip_backs, hop_indicator, Participation};
 use vmsoft_analysis::relaxation::{
-    log_spaced_lags, mean_squared_displacement, relaxation_time, self_intermediate_scattering,
-    self_overlap, Correlator, MAX_LAGS_PER_DECADE,
+    log_spaced_lags, mean_squared_displacement, relaxation_functions, relaxation_time,
+    self_intermediate_scattering, self_overlap, CageNeighbours, Correlator, MAX_LAGS_PER_DECADE,
 };
 use vmsoft_analysis::softness::SoftnessModel;
 use vmsoft_analysis::training::LabelRule;
@@ -1170,6 +1170,107 @@ fn _mean_squared_displacement(
     to_json(&c)
 }
 
+/// The cage neighbours of one origin frame from its Delaunay neighbour
+/// pairs `(M, 2)`: each cell's distinct neighbours, ascending.
+fn cage_of_pairs(
+    pairs: &PyReadonlyArray2<'_, i64>,
+    n: usize,
+    origin: usize,
+) -> PyResult<CageNeighbours> {
+    let shape = pairs.shape();
+    if shape[1] != 2 {
+        return Err(PyValueError::new_err(format!(
+            "cage_pairs[{origin}] must have shape (M, 2), got ({}, {})",
+            shape[0], shape[1]
+        )));
+    }
+    let mut lists: Vec<Vec<u32>> = vec![Vec::new(); n];
+    for row in pairs.as_array().rows() {
+        let cell = |v: i64| {
+            usize::try_from(v).ok().filter(|&c| c < n).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "cage_pairs[{origin}]: cell index {v} out of range for {n} cells"
+                ))
+            })
+        };
+        let (i, j) = (cell(row[0])?, cell(row[1])?);
+        if i != j {
+            lists[i].push(j as u32);
+            lists[j].push(i as u32);
+        }
+    }
+    for list in &mut lists {
+        list.sort_unstable();
+        list.dedup();
+    }
+    Ok(CageNeighbours::from_lists(&lists))
+}
+
+/// The three relaxation functions, and with cage pairs their cage-relative
+/// forms, as JSON (`relaxation_functions`).
+#[derive(Serialize)]
+struct RelaxationJson {
+    overlap: Correlator,
+    scattering: Correlator,
+    msd: Correlator,
+    overlap_cage: Option<Correlator>,
+    scattering_cage: Option<Correlator>,
+    msd_cage: Option<Correlator>,
+}
+
+/// `Q(t)`, `F_s(k, t)` and the MSD in one pass, with cage-relative forms
+/// when `cage_pairs` (one neighbour-pair array per origin frame) is given.
+#[pyfunction]
+#[pyo3(signature = (frames, frame_interval, cutoff, k, lags = None, origin_stride = 1, cage_pairs = None))]
+#[allow(clippy::too_many_arguments)]
+fn _relaxation_functions(
+    py: Python<'_>,
+    frames: PyReadonlyArray3<'_, f64>,
+    frame_interval: f64,
+    cutoff: f64,
+    k: f64,
+    lags: Option<Vec<usize>>,
+    origin_stride: usize,
+    cage_pairs: Option<Vec<PyReadonlyArray2<'_, i64>>>,
+) -> PyResult<String> {
+    let frames = frames_of(&frames)?;
+    let lags = lags_of(frames.len(), lags);
+    let n = frames[0].len();
+    let cages = cage_pairs
+        .map(|all| {
+            all.iter()
+                .enumerate()
+                .map(|(o, pairs)| cage_of_pairs(pairs, n, o))
+                .collect::<PyResult<Vec<_>>>()
+        })
+        .transpose()?;
+    let f = py
+        .detach(|| {
+            relaxation_functions(
+                &frames,
+                frame_interval,
+                cutoff,
+                k,
+                &lags,
+                origin_stride,
+                cages.as_deref(),
+            )
+        })
+        .map_err(analysis_error)?;
+    let [overlap_cage, scattering_cage, msd_cage] = match f.cage_relative {
+        Some([o, s, m]) => [Some(o), Some(s), Some(m)],
+        None => [None, None, None],
+    };
+    to_json(&RelaxationJson {
+        overlap: f.overlap,
+        scattering: f.scattering,
+        msd: f.msd,
+        overlap_cage,
+        scattering_cage,
+        msd_cage,
+    })
+}
+
 /// Write `text` to `path` as the model and report files are written:
 /// refused if it exists unless `force`, through a symbolic link, atomically.
 #[pyfunction]
@@ -1238,6 +1339,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(_weighted_linear_fit, m)?)?;
     m.add_function(wrap_pyfunction!(_arrhenius, m)?)?;
     m.add_function(wrap_pyfunction!(_self_overlap, m)?)?;
+    m.add_function(wrap_pyfunction!(_relaxation_functions, m)?)?;
     m.add_function(wrap_pyfunction!(_self_intermediate_scattering, m)?)?;
     m.add_function(wrap_pyfunction!(_mean_squared_displacement, m)?)?;
     m.add_function(wrap_pyfunction!(_log_spaced_lags, m)?)?;
