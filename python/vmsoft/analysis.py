@@ -1923,13 +1923,20 @@ def relaxation_functions(
         cages = []
         for o, pairs in enumerate(cage_pairs):
             array = np.asarray(pairs)
-            if array.size == 0:
-                array = array.reshape(0, 2)
-            if array.ndim != 2 or array.shape[1] != 2 or array.dtype.kind not in "iu":
+            if array.shape == (0,):  # [] (NumPy reads it as float64): no pairs
+                array = np.empty((0, 2), dtype=np.int64)
+            if array.ndim != 2 or array.shape[1] != 2:
                 raise ValueError(
                     f"cage_pairs[{o}] must be an (M, 2) array of cell indices, "
-                    f"got shape {array.shape} of {array.dtype}"
+                    f"got shape {array.shape}"
                 )
+            if array.size and array.dtype.kind not in "iu":
+                raise ValueError(
+                    f"cage_pairs[{o}] must hold integer cell indices, got dtype {array.dtype}"
+                )
+            if array.size and array.dtype.kind == "u" and array.max() > np.iinfo(np.int64).max:
+                # The cast to int64 would wrap it to a negative index.
+                raise ValueError(f"cage_pairs[{o}]: cell index {array.max()} out of range")
             cages.append(np.ascontiguousarray(array, dtype=np.int64))
     raw = _vmsoft._relaxation_functions(
         f,

@@ -318,6 +318,8 @@ def test_relaxation_functions_with_cages_are_the_reports(run: Path, trained) -> 
             mine[name].values, relaxation[name].values, rtol=1e-15, err_msg=name
         )
         np.testing.assert_array_equal(mine[name].origins, relaxation[name].origins)
+        np.testing.assert_array_equal(relaxation[name].lag_frames, lags)
+        np.testing.assert_allclose(relaxation[name].lag_times, lags * relaxation.frame_interval)
     assert mine.msd_cage.cage_relative and not mine.msd.cage_relative
     # The cage-relative MSD is smaller: it takes out the neighbours' common motion.
     assert np.all(mine.msd_cage.values[-3:] < mine.msd.values[-3:])
@@ -334,6 +336,20 @@ def test_relaxation_functions_with_cages_are_the_reports(run: Path, trained) -> 
         vmsoft.relaxation_functions(*args, cage_pairs=pairs[:-1])
     with pytest.raises(ValueError, match=r"cage_pairs\[0\] must be an \(M, 2\) array"):
         vmsoft.relaxation_functions(*args, cage_pairs=[p[:, :1] for p in pairs])
+    with pytest.raises(ValueError, match=r"cage_pairs\[0\] must be an \(M, 2\) array"):
+        vmsoft.relaxation_functions(*args, cage_pairs=[np.empty((0, 3), int), *pairs[1:]])
+    with pytest.raises(ValueError, match=r"cage_pairs\[0\] must hold integer cell indices"):
+        vmsoft.relaxation_functions(*args, cage_pairs=[pairs[0] + 0.5, *pairs[1:]])
+    huge = pairs[0].astype(np.uint64)
+    huge[0, 0] = 2**63
+    with pytest.raises(ValueError, match=r"cage_pairs\[0\]: cell index 9223372036854775808"):
+        vmsoft.relaxation_functions(*args, cage_pairs=[huge, *pairs[1:]])
+    # An origin without pairs (every cell keeps its own displacement) is allowed.
+    lonely = vmsoft.relaxation_functions(*args, cage_pairs=[[], *pairs[1:]])
+    assert lonely.msd_cage.values[0] != mine.msd_cage.values[0]
+    # No frames: named, not a panic.
+    with pytest.raises(ValueError, match="no frames"):
+        vmsoft.relaxation_functions(np.zeros((0, 3, 2)), 1.0, cage_pairs=[])
 
 
 def test_isoconf_reproducible_and_resumable(run: Path, trained, workdir: Path) -> None:

@@ -417,7 +417,14 @@ fn one_pass_gives_the_separate_functions_bit_for_bit() {
     let lags = log_spaced_lags(n_frames - 1, 7);
     let (a, k) = (0.4, 5.0);
     for stride in [1, 3] {
-        let cages = shifting_cages(cells, (0..n_frames).step_by(stride));
+        let mut cages = shifting_cages(cells, (0..n_frames).step_by(stride));
+        // Cell 0 without neighbours at the first origin: it keeps its own
+        // displacement there.
+        let mut lists: Vec<Vec<u32>> = (0..cells)
+            .map(|i| cages[0].neighbours(i).to_vec())
+            .collect();
+        lists[0].clear();
+        cages[0] = CageNeighbours::from_lists(&lists);
         let bits = |c: &Correlator| c.values.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
         for cage in [None, Some(&cages[..])] {
             let all = relaxation_functions(&frames, dt, a, k, &lags, stride, cage).unwrap();

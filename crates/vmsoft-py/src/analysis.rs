@@ -1235,8 +1235,11 @@ fn _relaxation_functions(
 ) -> PyResult<String> {
     let frames = frames_of(&frames)?;
     let lags = lags_of(frames.len(), lags);
-    let n = frames[0].len();
+    // No frames: no cells to check the pairs against; the library names
+    // the empty trajectory.
+    let n = frames.first().map_or(0, Vec::len);
     let cages = cage_pairs
+        .filter(|_| n > 0)
         .map(|all| {
             all.iter()
                 .enumerate()

@@ -727,9 +727,10 @@ fn run_samples(
 }
 
 /// Relaxation functions of a group's runs, or why there are none. Reports
-/// `relaxation` progress (seven parts per run: the cages, then each
-/// correlator), since at thousands of frames this is the longest stage of
-/// an analysis (85 s of 106 at N = 1024 and 8000 frames).
+/// `relaxation` progress (seven parts per run: the cages, then up to six
+/// parts of the lags), since at thousands of frames this is a long stage
+/// of an analysis (85 s of 106 at N = 1024 and 8000 frames before session
+/// 20's speed-ups).
 fn relaxation_of(
     runs: &[&RunData],
     options: &AnalyzeOptions,
