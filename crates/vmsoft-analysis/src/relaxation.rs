@@ -252,6 +252,59 @@ fn validate(
     Ok(n)
 }
 
+/// Refuses an overlap cut-off that is not finite and positive.
+fn check_cutoff(cutoff: f64) -> Result<(), AnalysisError> {
+    if cutoff.is_finite() && cutoff > 0.0 {
+        Ok(())
+    } else {
+        Err(invalid(format!(
+            "overlap cutoff must be finite and positive, got {cutoff}"
+        )))
+    }
+}
+
+/// Refuses a wave number that is not finite.
+fn check_wave_number(k: f64) -> Result<(), AnalysisError> {
+    if k.is_finite() {
+        Ok(())
+    } else {
+        Err(invalid(format!("wave number must be finite, got {k}")))
+    }
+}
+
+/// Cell `i`'s displacement relative to the mean displacement of its cage
+/// `list` (its own, for an empty cage).
+#[inline]
+fn relative_to_cage(dr: &[[f64; 2]], i: usize, list: &[u32]) -> [f64; 2] {
+    if list.is_empty() {
+        return dr[i];
+    }
+    let (mut mx, mut my) = (0.0, 0.0);
+    for &j in list {
+        mx += dr[j as usize][0];
+        my += dr[j as usize][1];
+    }
+    let inv = 1.0 / list.len() as f64;
+    [dr[i][0] - mx * inv, dr[i][1] - my * inv]
+}
+
+/// A correlator's record from its values at `lags`.
+fn correlator_of(
+    lags: &[usize],
+    frame_interval: f64,
+    values: Vec<f64>,
+    origins: Vec<usize>,
+    cage_relative: bool,
+) -> Correlator {
+    Correlator {
+        lag_frames: lags.to_vec(),
+        lag_times: lags.iter().map(|&l| l as f64 * frame_interval).collect(),
+        values,
+        origins,
+        cage_relative,
+    }
+}
+
 /// Averages `f(dr)` over cells and the time origins `0, s, 2s, ...` for
 /// every lag; parallel over time origins, combined in origin order
 /// (deterministic for any number of threads).
@@ -287,17 +340,8 @@ where
                             .collect();
                         (0..n)
                             .map(|i| {
-                                let list = nb.neighbours(i);
-                                if list.is_empty() {
-                                    return f(dr[i][0], dr[i][1]);
-                                }
-                                let (mut mx, mut my) = (0.0, 0.0);
-                                for &j in list {
-                                    mx += dr[j as usize][0];
-                                    my += dr[j as usize][1];
-                                }
-                                let inv = 1.0 / list.len() as f64;
-                                f(dr[i][0] - mx * inv, dr[i][1] - my * inv)
+                                let [dx, dy] = relative_to_cage(&dr, i, nb.neighbours(i));
+                                f(dx, dy)
                             })
                             .sum()
                     }
@@ -308,13 +352,13 @@ where
         values.push(per_origin.iter().sum::<f64>() / n_origins as f64);
         origins.push(n_origins);
     }
-    Ok(Correlator {
-        lag_frames: lags.to_vec(),
-        lag_times: lags.iter().map(|&l| l as f64 * frame_interval).collect(),
+    Ok(correlator_of(
+        lags,
+        frame_interval,
         values,
         origins,
-        cage_relative: cage.is_some(),
-    })
+        cage.is_some(),
+    ))
 }
 
 /// Self-intermediate scattering function (`docs/physics.md` sec. 8):
@@ -338,9 +382,7 @@ pub fn self_intermediate_scattering(
     origin_stride: usize,
     cage: Option<&[CageNeighbours]>,
 ) -> Result<Correlator, AnalysisError> {
-    if !k.is_finite() {
-        return Err(invalid(format!("wave number must be finite, got {k}")));
-    }
+    check_wave_number(k)?;
     correlate(
         frames,
         frame_interval,
@@ -364,11 +406,7 @@ pub fn self_overlap(
     origin_stride: usize,
     cage: Option<&[CageNeighbours]>,
 ) -> Result<Correlator, AnalysisError> {
-    if !(cutoff.is_finite() && cutoff > 0.0) {
-        return Err(invalid(format!(
-            "overlap cutoff must be finite and positive, got {cutoff}"
-        )));
-    }
+    check_cutoff(cutoff)?;
     let a2 = cutoff * cutoff;
     correlate(
         frames,
@@ -436,14 +474,8 @@ pub fn relaxation_functions(
     origin_stride: usize,
     cage: Option<&[CageNeighbours]>,
 ) -> Result<RelaxationFunctions, AnalysisError> {
-    if !(cutoff.is_finite() && cutoff > 0.0) {
-        return Err(invalid(format!(
-            "overlap cutoff must be finite and positive, got {cutoff}"
-        )));
-    }
-    if !k.is_finite() {
-        return Err(invalid(format!("wave number must be finite, got {k}")));
-    }
+    check_cutoff(cutoff)?;
+    check_wave_number(k)?;
     let n = validate(frames, frame_interval, lags, origin_stride, cage)?;
     let a2 = cutoff * cutoff;
     // Per cell: [overlap, scattering, msd] of a displacement, with the
@@ -480,13 +512,8 @@ pub fn relaxation_functions(
                         let relative = if list.is_empty() {
                             own
                         } else {
-                            let (mut mx, mut my) = (0.0, 0.0);
-                            for &j in list {
-                                mx += dr[j as usize][0];
-                                my += dr[j as usize][1];
-                            }
-                            let inv = 1.0 / list.len() as f64;
-                            terms(dr[i][0] - mx * inv, dr[i][1] - my * inv)
+                            let [dx, dy] = relative_to_cage(dr, i, list);
+                            terms(dx, dy)
                         };
                         for (s, v) in sums[3..].iter_mut().zip(relative) {
                             *s += v;
@@ -501,12 +528,8 @@ pub fn relaxation_functions(
         }
         origins.push(n_origins);
     }
-    let correlator = |values: Vec<f64>, cage_relative: bool| Correlator {
-        lag_frames: lags.to_vec(),
-        lag_times: lags.iter().map(|&l| l as f64 * frame_interval).collect(),
-        values,
-        origins: origins.clone(),
-        cage_relative,
+    let correlator = |values: Vec<f64>, cage_relative: bool| {
+        correlator_of(lags, frame_interval, values, origins.clone(), cage_relative)
     };
     let mut values = values.into_iter();
     let mut next = |cage_relative| correlator(values.next().unwrap_or_default(), cage_relative);
