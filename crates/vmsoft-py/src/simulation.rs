@@ -91,6 +91,20 @@ enum StepStop {
     Signal(PyErr),
 }
 
+/// Runs `batch` until it reports that it is done, checking for Ctrl-C (and
+/// other signals) between batches every [`SIGNAL_CHECK`]. Called without
+/// the GIL (inside `py.detach`): it takes the GIL only for those checks.
+fn in_batches(mut batch: impl FnMut() -> Result<bool, DynamicsError>) -> Result<(), StepStop> {
+    let mut last_check = Instant::now();
+    while !batch().map_err(StepStop::Dynamics)? {
+        if last_check.elapsed() >= SIGNAL_CHECK {
+            last_check = Instant::now();
+            Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
+        }
+    }
+    Ok(())
+}
+
 fn kind_name(motion: &Motion) -> &'static str {
     match motion {
         Motion::Thermal { .. } => "thermal",
@@ -285,16 +299,9 @@ impl PySimulation {
         let target = target_drift.unwrap_or_else(|| sim.random_start_target_drift());
         let result = py.detach(move || {
             let mut relaxation = sim.start_relaxation(target).map_err(StepStop::Dynamics)?;
-            let mut last_check = Instant::now();
-            while !sim
-                .continue_relaxation(&mut relaxation, max_iterations, MINIMIZE_BATCH)
-                .map_err(StepStop::Dynamics)?
-            {
-                if last_check.elapsed() >= SIGNAL_CHECK {
-                    last_check = Instant::now();
-                    Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
-                }
-            }
+            in_batches(|| {
+                sim.continue_relaxation(&mut relaxation, max_iterations, MINIMIZE_BATCH)
+            })?;
             Ok(sim.largest_drift())
         });
         match result {
@@ -342,16 +349,7 @@ impl PySimulation {
         // Ctrl-C leaves the system where FIRE had brought it.
         let result = py.detach(move || {
             let mut fire = sim.start_fire(tolerance).map_err(StepStop::Dynamics)?;
-            let mut last_check = Instant::now();
-            while !sim
-                .continue_fire(&mut fire, max_iterations, MINIMIZE_BATCH)
-                .map_err(StepStop::Dynamics)?
-            {
-                if last_check.elapsed() >= SIGNAL_CHECK {
-                    last_check = Instant::now();
-                    Python::attach(|py| py.check_signals()).map_err(StepStop::Signal)?;
-                }
-            }
+            in_batches(|| sim.continue_fire(&mut fire, max_iterations, MINIMIZE_BATCH))?;
             Ok(sim.fire_report(&fire))
         });
         match result {
