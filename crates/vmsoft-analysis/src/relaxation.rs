@@ -305,9 +305,94 @@ fn correlator_of(
     }
 }
 
+/// Per lag, the averages over cells and the time origins `0, s, 2s, ...`
+/// of `K` terms of each displacement: of the displacements themselves
+/// (`plain`, empty unless asked for) and of the cage-relative ones
+/// (`caged`, empty without cages).
+struct Averages<const K: usize> {
+    plain: [Vec<f64>; K],
+    caged: [Vec<f64>; K],
+    origins: Vec<usize>,
+}
+
+/// [`Averages`] of `terms(dr)` for `frames` of `n` cells (checked by
+/// [`validate`]); parallel over time origins, combined in origin order
+/// (deterministic for any number of threads). Each sum starts at -0.0 and
+/// adds cells in order, as `Iterator::sum` does, so the separate functions
+/// and [`relaxation_functions`] agree bit for bit.
+fn correlate_terms<const K: usize, F>(
+    frames: &[Vec<[f64; 2]>],
+    n: usize,
+    lags: &[usize],
+    origin_stride: usize,
+    cage: Option<&[CageNeighbours]>,
+    plain: bool,
+    terms: F,
+) -> Averages<K>
+where
+    F: Fn(f64, f64) -> [f64; K] + Sync,
+{
+    let mut averages = Averages {
+        plain: std::array::from_fn(|_| Vec::new()),
+        caged: std::array::from_fn(|_| Vec::new()),
+        origins: Vec::with_capacity(lags.len()),
+    };
+    for &lag in lags {
+        let n_origins = origin_count(frames.len() - lag, origin_stride);
+        let per_origin: Vec<([f64; K], [f64; K])> = (0..n_origins)
+            .into_par_iter()
+            .map_init(Vec::new, |dr: &mut Vec<[f64; 2]>, o| {
+                let t0 = o * origin_stride;
+                let (a, b) = (&frames[t0], &frames[t0 + lag]);
+                dr.clear();
+                dr.extend((0..n).map(|i| [b[i][0] - a[i][0], b[i][1] - a[i][1]]));
+                let (mut own_sums, mut cage_sums) = ([-0.0; K], [-0.0; K]);
+                for i in 0..n {
+                    let own = plain.then(|| terms(dr[i][0], dr[i][1]));
+                    if let Some(own) = own {
+                        for (s, v) in own_sums.iter_mut().zip(own) {
+                            *s += v;
+                        }
+                    }
+                    if let Some(cage) = cage {
+                        let list = cage[o].neighbours(i);
+                        let relative = match own {
+                            Some(own) if list.is_empty() => own,
+                            _ => {
+                                let [dx, dy] = relative_to_cage(dr, i, list);
+                                terms(dx, dy)
+                            }
+                        };
+                        for (s, v) in cage_sums.iter_mut().zip(relative) {
+                            *s += v;
+                        }
+                    }
+                }
+                (
+                    own_sums.map(|s| s / n as f64),
+                    cage_sums.map(|s| s / n as f64),
+                )
+            })
+            .collect();
+        for c in 0..K {
+            let mean = |caged: bool| {
+                let term = |p: &([f64; K], [f64; K])| if caged { p.1[c] } else { p.0[c] };
+                per_origin.iter().map(term).sum::<f64>() / n_origins as f64
+            };
+            if plain {
+                averages.plain[c].push(mean(false));
+            }
+            if cage.is_some() {
+                averages.caged[c].push(mean(true));
+            }
+        }
+        averages.origins.push(n_origins);
+    }
+    averages
+}
+
 /// Averages `f(dr)` over cells and the time origins `0, s, 2s, ...` for
-/// every lag; parallel over time origins, combined in origin order
-/// (deterministic for any number of threads).
+/// every lag, cage-relative with `cage`.
 fn correlate<F>(
     frames: &[Vec<[f64; 2]>],
     frame_interval: f64,
@@ -320,43 +405,25 @@ where
     F: Fn(f64, f64) -> f64 + Sync,
 {
     let n = validate(frames, frame_interval, lags, origin_stride, cage)?;
-    let mut values = Vec::with_capacity(lags.len());
-    let mut origins = Vec::with_capacity(lags.len());
-    for &lag in lags {
-        let n_origins = origin_count(frames.len() - lag, origin_stride);
-        let per_origin: Vec<f64> = (0..n_origins)
-            .into_par_iter()
-            .map(|o| {
-                let t0 = o * origin_stride;
-                let (a, b) = (&frames[t0], &frames[t0 + lag]);
-                let sum: f64 = match cage {
-                    None => (0..n)
-                        .map(|i| f(b[i][0] - a[i][0], b[i][1] - a[i][1]))
-                        .sum(),
-                    Some(cage) => {
-                        let nb = &cage[o];
-                        let dr: Vec<[f64; 2]> = (0..n)
-                            .map(|i| [b[i][0] - a[i][0], b[i][1] - a[i][1]])
-                            .collect();
-                        (0..n)
-                            .map(|i| {
-                                let [dx, dy] = relative_to_cage(&dr, i, nb.neighbours(i));
-                                f(dx, dy)
-                            })
-                            .sum()
-                    }
-                };
-                sum / n as f64
-            })
-            .collect();
-        values.push(per_origin.iter().sum::<f64>() / n_origins as f64);
-        origins.push(n_origins);
-    }
+    let averages = correlate_terms(
+        frames,
+        n,
+        lags,
+        origin_stride,
+        cage,
+        cage.is_none(),
+        |dx, dy| [f(dx, dy)],
+    );
+    let [values] = if cage.is_some() {
+        averages.caged
+    } else {
+        averages.plain
+    };
     Ok(correlator_of(
         lags,
         frame_interval,
         values,
-        origins,
+        averages.origins,
         cage.is_some(),
     ))
 }
@@ -488,53 +555,13 @@ pub fn relaxation_functions(
             r2,
         ]
     };
-    let parts = if cage.is_some() { 6 } else { 3 };
-    let mut values = vec![Vec::with_capacity(lags.len()); parts];
-    let mut origins = Vec::with_capacity(lags.len());
-    for &lag in lags {
-        let n_origins = origin_count(frames.len() - lag, origin_stride);
-        let per_origin: Vec<[f64; 6]> = (0..n_origins)
-            .into_par_iter()
-            .map_init(Vec::new, |dr: &mut Vec<[f64; 2]>, o| {
-                let t0 = o * origin_stride;
-                let (a, b) = (&frames[t0], &frames[t0 + lag]);
-                dr.clear();
-                dr.extend((0..n).map(|i| [b[i][0] - a[i][0], b[i][1] - a[i][1]]));
-                // Sums start at -0.0, as `Iterator::sum` of f64 does.
-                let mut sums = [-0.0; 6];
-                for i in 0..n {
-                    let own = terms(dr[i][0], dr[i][1]);
-                    for (s, v) in sums.iter_mut().zip(own) {
-                        *s += v;
-                    }
-                    if let Some(cage) = cage {
-                        let list = cage[o].neighbours(i);
-                        let relative = if list.is_empty() {
-                            own
-                        } else {
-                            let [dx, dy] = relative_to_cage(dr, i, list);
-                            terms(dx, dy)
-                        };
-                        for (s, v) in sums[3..].iter_mut().zip(relative) {
-                            *s += v;
-                        }
-                    }
-                }
-                sums.map(|s| s / n as f64)
-            })
-            .collect();
-        for (c, v) in values.iter_mut().enumerate() {
-            v.push(per_origin.iter().map(|p| p[c]).sum::<f64>() / n_origins as f64);
-        }
-        origins.push(n_origins);
-    }
-    let correlator = |values: Vec<f64>, cage_relative: bool| {
-        correlator_of(lags, frame_interval, values, origins.clone(), cage_relative)
+    let averages = correlate_terms(frames, n, lags, origin_stride, cage, true, terms);
+    let origins = averages.origins;
+    let correlators = |values: [Vec<f64>; 3], cage_relative: bool| {
+        values.map(|v| correlator_of(lags, frame_interval, v, origins.clone(), cage_relative))
     };
-    let mut values = values.into_iter();
-    let mut next = |cage_relative| correlator(values.next().unwrap_or_default(), cage_relative);
-    let (overlap, scattering, msd) = (next(false), next(false), next(false));
-    let cage_relative = cage.map(|_| [next(true), next(true), next(true)]);
+    let [overlap, scattering, msd] = correlators(averages.plain, false);
+    let cage_relative = cage.map(|_| correlators(averages.caged, true));
     Ok(RelaxationFunctions {
         overlap,
         scattering,
