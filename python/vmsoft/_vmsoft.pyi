@@ -436,6 +436,7 @@ def _analyze(
     model_file: str | None,
     isos: Sequence[str],
     options: str,
+    max_memory: int | None,
     output: str | None,
     force: bool,
 ) -> str: ...

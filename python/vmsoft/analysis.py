@@ -924,6 +924,7 @@ def analyze(
     isoconf_prior: float = 0.5,
     hop_window: float = 5.0,
     hop_bins: int = 40,
+    max_memory: float | None = None,
     force: bool = False,
 ) -> Report:
     """Everything the paper measures, like ``vmsoft analyze``.
@@ -983,6 +984,12 @@ def analyze(
         Half-width ``w`` of the hop indicator behind ``hop_distribution``.
     hop_bins : int, default 40
         Bins of ``log10(P_h / T)``.
+    max_memory : float, optional
+        The most memory the analysis may take, in GiB; by default what the
+        machine and the process's control group (a batch job's limit) have
+        available. An analysis that would need more (all samples are held
+        until the end) is refused before it starts, naming the ``stride``
+        that would fit.
     force : bool, default False
         Overwrite an existing ``output``.
 
@@ -999,8 +1006,9 @@ def analyze(
     FeatureMismatchError
         (a ``ValueError``) if the model was trained on another feature layout.
     ValueError
-        for a trajectory without positions or T1 log, an empty window, and a
-        window longer than every run (no time origin).
+        for a trajectory without positions or T1 log, an empty window, a
+        window longer than every run (no time origin), and an analysis that
+        would need more memory than ``max_memory`` (or than is available).
 
     Notes
     -----
@@ -1040,12 +1048,19 @@ def analyze(
         values = value if isinstance(value, list) else [value]
         if any(isinstance(v, float) and not math.isfinite(v) for v in values):
             raise ValueError(f"{key} must be finite, got {value!r}")
+    budget = None
+    if max_memory is not None:
+        gib = float(max_memory)
+        if not (math.isfinite(gib) and gib > 0):
+            raise ValueError(f"max_memory must be a positive number of GiB, got {max_memory!r}")
+        budget = min(int(gib * 2**30), 2**64 - 1)
     text = _vmsoft._analyze(
         _paths("runs", runs),
         model,
         model_file,
         [] if iso is None else _paths("iso", iso),
         _json.dumps(options),
+        budget,
         None if output is None else os.fspath(output),
         bool(force),
     )

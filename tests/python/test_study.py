@@ -589,6 +589,28 @@ def test_a_report_is_saved_through_a_symbolic_link(run: Path, trained, tmp_path:
         report.save(target)
 
 
+def test_an_analysis_beyond_its_memory_budget_names_a_stride_that_fits(
+    run: Path, trained
+) -> None:
+    model, _ = trained
+    with pytest.raises(ValueError, match="max_memory must be a positive number of GiB"):
+        vmsoft.analyze(run, model, max_memory=0)
+    with pytest.raises(ValueError, match="no stride fits") as tiny:
+        vmsoft.analyze(run, model, max_memory=1e-6)
+    need = float(re.search(r"would need about ([0-9.]+) MiB", str(tiny.value)).group(1))
+    floor = float(re.search(r"alone need about ([0-9.]+) MiB", str(tiny.value)).group(1))
+    assert floor < need
+    # Between what one origin per run needs and what every origin does.
+    budget = (floor + need) / 2 / 1024
+    with pytest.raises(ValueError, match=r"--stride (\d+) \(a time origin every") as tight:
+        vmsoft.analyze(run, model, max_memory=budget, bootstrap=0)
+    stride = int(re.search(r"--stride (\d+)", str(tight.value)).group(1))
+    assert stride > 1
+    report = vmsoft.analyze(run, model, max_memory=budget, stride=stride, bootstrap=0)
+    assert report.to_dict()["settings"]["stride"] == stride
+    assert "memory_budget" not in report.to_dict()["settings"]
+
+
 def test_an_isoconf_window_beyond_any_run_is_refused(run: Path, tmp_path: Path) -> None:
     # 1e300 saturated the step count, which then wrapped: 49 steps were run
     # and the file said 3.7e17.

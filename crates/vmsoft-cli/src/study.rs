@@ -165,6 +165,11 @@ pub struct AnalyzeArgs {
     /// Seed of the bootstrap.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// The most memory the analysis may take, in GiB (default: what the
+    /// machine and this job's control group have available). An analysis
+    /// that needs more is refused before it starts, with the --stride that fits.
+    #[arg(long, value_name = "GIB")]
+    max_memory: Option<f64>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -174,6 +179,14 @@ pub struct AnalyzeArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     quiet: bool,
+}
+
+/// `--max-memory` in bytes: a positive, finite number of GiB.
+fn memory_budget(gib: f64) -> Result<u64> {
+    if !(gib.is_finite() && gib > 0.0) {
+        bail!("--max-memory must be a positive number of GiB, got {gib}");
+    }
+    Ok((gib * (1u64 << 30) as f64).min(u64::MAX as f64) as u64)
 }
 
 /// Use `threads` worker threads for the whole process.
@@ -500,6 +513,7 @@ pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
         stride: args.stride,
         bootstrap: args.bootstrap,
         seed: args.seed,
+        memory_budget: args.max_memory.map(memory_budget).transpose()?,
         ..AnalyzeOptions::default()
     };
     let runs = load_run_headers(&args.runs)?;

@@ -193,6 +193,17 @@ fn a_small_study_end_to_end() {
             "1",
             "information bins must be between 2 and",
         ),
+        (
+            "--max-memory",
+            "0",
+            "--max-memory must be a positive number of GiB",
+        ),
+        (
+            "--max-memory",
+            "nan",
+            "--max-memory must be a positive number of GiB",
+        ),
+        ("--max-memory", "0.001", "no stride fits"),
     ] {
         fails_with(
             &["analyze", a, "--model", m, "-o", o, option, value],

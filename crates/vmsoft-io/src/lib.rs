@@ -4,15 +4,18 @@
 //! Nothing here runs in the time-step loop: the run driver hands finished
 //! frames and event batches to a [`TrajectoryWriter`], which appends them to
 //! chunked, compressed datasets and flushes, so a killed run leaves a file
-//! that is readable up to its last flushed frame.
+//! that is readable up to its last flushed frame. [`available_memory`] tells
+//! the analyses how much memory they may take before they start.
 
 mod checkpoint;
 mod headroom;
 mod isoconf;
+mod memory;
 mod trajectory;
 
 pub use checkpoint::{read_checkpoint, write_checkpoint, Checkpoint};
 pub use isoconf::{read_isoconf, write_isoconf, Isoconf, ISOCONF_FORMAT};
+pub use memory::{available_memory, AvailableMemory};
 pub use trajectory::{
     refuse_if_open_elsewhere, CellTargets, Frame, Header, MinimizationOutcome, Record, T1Table,
     Trajectory, TrajectoryWriter,

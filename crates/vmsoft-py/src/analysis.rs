@@ -641,7 +641,7 @@ fn _build_training_set<'py>(
 
 /// `vmsoft analyze`: the report as JSON text; written to `output` when given.
 #[pyfunction]
-#[pyo3(signature = (runs, model, model_file, isos, options, output, force))]
+#[pyo3(signature = (runs, model, model_file, isos, options, max_memory, output, force))]
 #[allow(clippy::too_many_arguments)] // the Python wrapper's keywords, one to one
 fn _analyze(
     py: Python<'_>,
@@ -650,10 +650,14 @@ fn _analyze(
     model_file: Option<PathBuf>,
     isos: Vec<PathBuf>,
     options: &str,
+    max_memory: Option<u64>,
     output: Option<PathBuf>,
     force: bool,
 ) -> PyResult<String> {
-    let options: AnalyzeOptions = from_json("analysis options", options)?;
+    let options = AnalyzeOptions {
+        memory_budget: max_memory,
+        ..from_json("analysis options", options)?
+    };
     if let Some(path) = &output {
         check_output(path, force)?;
         // The model's file, if it was read from one, is an input too.

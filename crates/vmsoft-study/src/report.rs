@@ -97,6 +97,14 @@ pub struct AnalyzeOptions {
     pub hop_window: f64,
     /// Bins of `log10(P_h / T)` in `hop_distribution`.
     pub hop_bins: usize,
+    /// The most memory the analysis may take, in bytes; `None` for what the
+    /// machine and the process's control group have available
+    /// ([`vmsoft_io::available_memory`]). An analysis that would need more
+    /// ([`memory_needed`]) is refused before it starts. A property of the
+    /// machine, not of the results, so not written to the report.
+    #[serde(skip)]
+    #[schemars(skip)]
+    pub memory_budget: Option<u64>,
 }
 
 impl Default for AnalyzeOptions {
@@ -116,6 +124,7 @@ impl Default for AnalyzeOptions {
             isoconf_prior: 0.5,
             hop_window: 5.0,
             hop_bins: 40,
+            memory_budget: None,
         }
     }
 }
@@ -890,6 +899,151 @@ fn ranking_key(name: &str, x: &[f64]) -> Vec<f64> {
     }
 }
 
+/// Memory [`analyze`] holds per (cell, origin) sample to its end: the five
+/// quantities and label of every group's pooled samples (41 B), with
+/// their share of the cage lists.
+pub const BYTES_PER_SAMPLE: u64 = 48;
+
+/// Memory [`analyze`] takes per sample of the group it is reporting on, on
+/// top of [`BYTES_PER_SAMPLE`]: the copies that the information and
+/// percentile views sort. Peak resident size at N = 1024 (docs/benchmarks.md,
+/// "The analysis: its memory"): 77-84 B per sample for one group, 44 B for
+/// each sample of a second.
+pub const BYTES_PER_GROUP_SAMPLE: u64 = 40;
+
+/// Memory [`analyze`] holds per cell and frame of the run it is reading
+/// (positions, image counters and the unwrapped copies of the relaxation
+/// functions and the hop indicator): measured about 70 B for one run, and
+/// more after another run (the heap keeps freed frames of 16 kB).
+pub const BYTES_PER_CELL_FRAME: u64 = 88;
+
+/// Memory [`analyze`] holds whatever its input: the program, its libraries
+/// and the threads' stacks (about 15 MB measured), with a margin.
+pub const BYTES_FIXED: u64 = 32 << 20;
+
+/// The time origins of `run` that [`analyze`] uses at `stride`: every
+/// `stride`-th frame whose window lies inside the span its T1 log covers.
+fn origins_of(run: &RunData, stride: usize, window: (f64, f64)) -> usize {
+    let t1_origins = run.t1_origins();
+    let coverage = run.coverage();
+    (0..run.n_frames())
+        .step_by(stride.max(1))
+        .filter(|&f| window_inside(t1_origins[f], window, coverage))
+        .count()
+}
+
+/// The memory [`analyze`] needs for `runs` in `groups` (indices into
+/// `runs`, as the report groups them) at `stride` with `window`, in bytes:
+/// every group's pooled samples are held to the end, the working copies of
+/// one group and the frames of one run at a time ([`BYTES_PER_SAMPLE`],
+/// [`BYTES_PER_GROUP_SAMPLE`], [`BYTES_PER_CELL_FRAME`], [`BYTES_FIXED`]).
+/// An estimate from measurements (13-17% above the peaks measured), not a
+/// bound.
+pub fn memory_needed(
+    runs: &[RunData],
+    groups: &[Vec<usize>],
+    stride: usize,
+    window: (f64, f64),
+) -> u64 {
+    let samples_of = |g: &Vec<usize>| -> u64 {
+        g.iter()
+            .map(|&r| (runs[r].n * origins_of(&runs[r], stride, window)) as u64)
+            .sum()
+    };
+    let per_group: Vec<u64> = groups.iter().map(samples_of).collect();
+    let samples: u64 = per_group.iter().sum();
+    let largest_group = per_group.iter().copied().max().unwrap_or(0);
+    let largest_run = runs
+        .iter()
+        .map(|r| (r.n * r.n_frames()) as u64)
+        .max()
+        .unwrap_or(0);
+    BYTES_FIXED
+        .saturating_add(samples.saturating_mul(BYTES_PER_SAMPLE))
+        .saturating_add(largest_group.saturating_mul(BYTES_PER_GROUP_SAMPLE))
+        .saturating_add(largest_run.saturating_mul(BYTES_PER_CELL_FRAME))
+}
+
+/// `bytes` in MiB below a GiB, else in GiB, for messages.
+fn in_units(bytes: u64) -> String {
+    let mib = bytes as f64 / (1u64 << 20) as f64;
+    if mib < 1024.0 {
+        format!("{mib:.1} MiB")
+    } else {
+        format!("{:.2} GiB", mib / 1024.0)
+    }
+}
+
+/// Refuse, before any work, an analysis that would need more memory than
+/// `options.memory_budget` (or, without one, than is available), naming
+/// the smallest `--stride` that would fit.
+fn check_memory(
+    runs: &[RunData],
+    groups: &[Vec<usize>],
+    options: &AnalyzeOptions,
+) -> Result<(), StudyError> {
+    let available = match options.memory_budget {
+        Some(bytes) => vmsoft_io::AvailableMemory {
+            bytes,
+            source: "the memory budget given (--max-memory)".to_string(),
+        },
+        None => match vmsoft_io::available_memory() {
+            Some(found) => found,
+            None => return Ok(()),
+        },
+    };
+    let need = memory_needed(runs, groups, options.stride, options.window);
+    if need <= available.bytes {
+        return Ok(());
+    }
+    // The need falls (not strictly) with the stride: bisect for a stride
+    // that fits, if the largest does.
+    let fits = |k: usize| memory_needed(runs, groups, k, options.window) <= available.bytes;
+    let most = runs
+        .iter()
+        .map(|r| r.n_frames())
+        .max()
+        .unwrap_or(1)
+        .max(options.stride + 1);
+    let fitting = fits(most).then(|| {
+        let (mut low, mut high) = (options.stride, most);
+        while high - low > 1 {
+            let mid = low + (high - low) / 2;
+            if fits(mid) {
+                high = mid;
+            } else {
+                low = mid;
+            }
+        }
+        (high, memory_needed(runs, groups, high, options.window))
+    });
+    let samples: usize = runs
+        .iter()
+        .map(|r| r.n * origins_of(r, options.stride, options.window))
+        .sum();
+    let remedy = match fitting {
+        Some((k, bytes)) => format!(
+            "--stride {k} (a time origin every {k} frames) would need about {} (or set \
+             --max-memory to override)",
+            in_units(bytes)
+        ),
+        None => format!(
+            "no stride fits: the frames of the largest run and the program alone need about \
+             {}; analyse fewer or shorter runs, or on a machine with more memory (or set \
+             --max-memory to override)",
+            in_units(memory_needed(runs, groups, most, options.window))
+        ),
+    };
+    Err(StudyError::Input(format!(
+        "this analysis would need about {} of memory ({samples} (cell, origin) samples at \
+         stride {}, and the frames of the largest run), more than the {} available ({}); {remedy}",
+        in_units(need),
+        options.stride,
+        in_units(available.bytes),
+        available.source
+    )))
+}
+
 /// Run the analysis.
 pub fn analyze(
     runs: &[RunData],
@@ -963,16 +1117,10 @@ pub fn analyze(
         })
         .collect::<Result<_, _>>()?;
     let groups = group_runs(runs, &families);
+    check_memory(runs, &groups, options)?;
     let total_origins: usize = runs
         .iter()
-        .map(|r| {
-            let t = r.t1_origins();
-            let c = r.coverage();
-            (0..r.n_frames())
-                .step_by(options.stride.max(1))
-                .filter(|&f| window_inside(t[f], options.window, c))
-                .count()
-        })
+        .map(|r| origins_of(r, options.stride, options.window))
         .sum();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let counter = || {

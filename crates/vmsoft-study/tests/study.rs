@@ -599,3 +599,83 @@ fn runs_loaded_as_headers_give_identical_results() {
         .to_json();
     assert!(x == y, "analysis from headers differs");
 }
+
+#[test]
+fn an_analysis_that_would_not_fit_in_memory_is_refused_with_a_stride_that_fits() {
+    use vmsoft_study::report::memory_needed;
+    let f = fixture();
+    let (model, _) = trained();
+    let runs = load_runs(&[f.cold.clone(), f.hot.clone()]).unwrap();
+    let groups = [vec![0], vec![1]];
+    let window = AnalyzeOptions::default().window;
+    let need = memory_needed(&runs, &groups, 1, window);
+    let at_four = memory_needed(&runs, &groups, 4, window);
+    assert!(at_four < need, "{at_four} {need}");
+    // Pooled samples of both groups, the working copies of one, the frames
+    // of one run.
+    let samples = |stride: usize| -> u64 {
+        runs.iter()
+            .map(|r| {
+                let o = (0..r.n_frames())
+                    .step_by(stride)
+                    .filter(|&fr| {
+                        vmsoft_analysis::rearrangements::window_inside(
+                            r.t1_origins()[fr],
+                            window,
+                            r.coverage(),
+                        )
+                    })
+                    .count();
+                (o * r.n) as u64
+            })
+            .sum()
+    };
+    let frames = runs
+        .iter()
+        .map(|r| (r.n * r.n_frames()) as u64)
+        .max()
+        .unwrap();
+    let per_sample = (need - at_four) as f64 / (samples(1) - samples(4)) as f64;
+    // Both groups hold about equal samples: 48 B each, plus 40 B for one
+    // group's working copies.
+    assert!((55.0..=75.0).contains(&per_sample), "{per_sample}");
+    assert!(need > 88 * frames, "{need} {frames}");
+
+    // A budget between the need at stride 4 and at stride 1: refused, with
+    // a stride that fits, which then runs.
+    let budget = (at_four + need) / 2;
+    let tight = AnalyzeOptions {
+        memory_budget: Some(budget),
+        bootstrap: 0,
+        ..AnalyzeOptions::default()
+    };
+    let err = analyze(&runs, model, &[], &tight, None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("would need about"), "{err}");
+    let suggested: usize = err
+        .split("--stride ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|k| k.parse().ok())
+        .unwrap_or_else(|| panic!("no stride suggested: {err}"));
+    assert!((2..=4).contains(&suggested), "{err}");
+    assert!(memory_needed(&runs, &groups, suggested, window) <= budget);
+    assert!(memory_needed(&runs, &groups, suggested - 1, window) > budget);
+    let fits = AnalyzeOptions {
+        stride: suggested,
+        ..tight.clone()
+    };
+    let report = analyze(&runs, model, &[], &fits, None).unwrap();
+    assert_eq!(report.groups.len(), 2);
+
+    // Below what the frames of one run take, no stride helps.
+    let tiny = AnalyzeOptions {
+        memory_budget: Some(frames),
+        ..tight
+    };
+    let err = analyze(&runs, model, &[], &tiny, None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no stride fits"), "{err}");
+}

@@ -1,0 +1,164 @@
+//! How much memory this process may still take, so that a long analysis
+//! that would not fit is refused before it starts, with the setting that
+//! makes it fit, instead of being killed by the kernel's out-of-memory
+//! killer (or aborting on a failed allocation) an hour in.
+//!
+//! Two limits apply on Linux: the machine's `MemAvailable`
+//! (`/proc/meminfo`: free memory plus the caches the kernel can drop), and
+//! the limit of the control group the process runs in, which is how batch
+//! systems (Slurm, Kubernetes, `systemd-run -p MemoryMax=`) hold a job to
+//! what it asked for, whatever the node has. The smaller one counts.
+
+use std::path::{Path, PathBuf};
+
+/// Memory this process may still take, and which limit that is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AvailableMemory {
+    /// Bytes.
+    pub bytes: u64,
+    /// Where the figure comes from (`MemAvailable in /proc/meminfo`, or a
+    /// control group's `memory.max` less its `memory.current`).
+    pub source: String,
+}
+
+/// What this process may still allocate: the smaller of the machine's
+/// `MemAvailable` and the headroom of every control group above it that
+/// sets a limit (cgroup v2 `memory.max - memory.current`, or v1
+/// `memory.limit_in_bytes - memory.usage_in_bytes`). `None` where neither
+/// can be read (not Linux, or `/proc` not mounted).
+pub fn available_memory() -> Option<AvailableMemory> {
+    let mut best: Option<AvailableMemory> = None;
+    let mut offer = |bytes: u64, source: String| {
+        if best.as_ref().is_none_or(|b| bytes < b.bytes) {
+            best = Some(AvailableMemory { bytes, source });
+        }
+    };
+    if let Some(bytes) = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|text| mem_available(&text))
+    {
+        offer(bytes, "MemAvailable in /proc/meminfo".to_string());
+    }
+    let cgroups = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+    for (directory, max_file, current_file) in cgroup_directories(&cgroups) {
+        let read = |file: &str| std::fs::read_to_string(directory.join(file)).ok();
+        let (Some(max), Some(current)) = (read(max_file), read(current_file)) else {
+            continue;
+        };
+        if let Some(headroom) = cgroup_headroom(&max, &current) {
+            offer(
+                headroom,
+                format!(
+                    "the control group limit {} less its {current_file}",
+                    directory.join(max_file).display()
+                ),
+            );
+        }
+    }
+    best
+}
+
+/// `MemAvailable` of a `/proc/meminfo` text, in bytes.
+fn mem_available(meminfo: &str) -> Option<u64> {
+    let line = meminfo.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib.saturating_mul(1024))
+}
+
+/// A control group's headroom from the texts of its limit and usage files:
+/// `None` when it sets no limit (`max` in v2; v1 writes a huge number).
+fn cgroup_headroom(max: &str, current: &str) -> Option<u64> {
+    let max: u64 = max.trim().parse().ok()?;
+    // cgroup v1 reports "no limit" as the largest page-aligned i64.
+    if max >= 1 << 62 {
+        return None;
+    }
+    let current: u64 = current.trim().parse().ok()?;
+    Some(max.saturating_sub(current))
+}
+
+/// The directories of the control groups this process is in, and of their
+/// ancestors (a limit set on a parent holds its children too), with the
+/// names of their limit and usage files, from a `/proc/self/cgroup` text.
+fn cgroup_directories(proc_self_cgroup: &str) -> Vec<(PathBuf, &'static str, &'static str)> {
+    let mut found = Vec::new();
+    for line in proc_self_cgroup.lines() {
+        // hierarchy-id:controllers:path
+        let mut fields = line.splitn(3, ':');
+        let (Some(id), Some(controllers), Some(path)) =
+            (fields.next(), fields.next(), fields.next())
+        else {
+            continue;
+        };
+        let (root, max_file, current_file) = if id == "0" && controllers.is_empty() {
+            ("/sys/fs/cgroup", "memory.max", "memory.current")
+        } else if controllers.split(',').any(|c| c == "memory") {
+            (
+                "/sys/fs/cgroup/memory",
+                "memory.limit_in_bytes",
+                "memory.usage_in_bytes",
+            )
+        } else {
+            continue;
+        };
+        let mut directory = Path::new(root).join(path.trim_start_matches('/'));
+        loop {
+            found.push((directory.clone(), max_file, current_file));
+            if directory == Path::new(root) || !directory.pop() {
+                break;
+            }
+        }
+    }
+    found
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mem_available_is_read_in_kib() {
+        let text = "MemTotal:       24542004 kB\nMemFree:        23000000 kB\n\
+                    MemAvailable:   23657440 kB\nBuffers: 1 kB\n";
+        assert_eq!(mem_available(text), Some(23_657_440 * 1024));
+        assert_eq!(mem_available("MemTotal: 5 kB\n"), None);
+    }
+
+    #[test]
+    fn cgroup_limits_and_their_absence() {
+        assert_eq!(cgroup_headroom("max\n", "123\n"), None);
+        assert_eq!(cgroup_headroom("9223372036854771712\n", "5"), None);
+        assert_eq!(cgroup_headroom("1000\n", "300\n"), Some(700));
+        // Usage above the limit (reclaim lags): no headroom, not an underflow.
+        assert_eq!(cgroup_headroom("1000", "1200"), Some(0));
+    }
+
+    #[test]
+    fn cgroup_paths_include_every_ancestor() {
+        let v2 = cgroup_directories("0::/user.slice/job_42/step_0\n");
+        let dirs: Vec<String> = v2.iter().map(|d| d.0.display().to_string()).collect();
+        assert_eq!(
+            dirs,
+            [
+                "/sys/fs/cgroup/user.slice/job_42/step_0",
+                "/sys/fs/cgroup/user.slice/job_42",
+                "/sys/fs/cgroup/user.slice",
+                "/sys/fs/cgroup",
+            ]
+        );
+        assert!(v2.iter().all(|d| d.1 == "memory.max"));
+        let v1 = cgroup_directories("12:cpu,cpuacct:/a\n7:memory:/slurm/uid_1\n");
+        assert_eq!(v1.len(), 3);
+        assert_eq!(v1[0].0, Path::new("/sys/fs/cgroup/memory/slurm/uid_1"));
+        assert_eq!(v1[0].1, "memory.limit_in_bytes");
+        assert_eq!(cgroup_directories("0::/\n").len(), 1);
+    }
+
+    #[test]
+    fn this_machine_reports_some_memory() {
+        if cfg!(target_os = "linux") {
+            let m = available_memory().expect("/proc/meminfo is readable on Linux");
+            assert!(m.bytes > 0, "{m:?}");
+        }
+    }
+}
