@@ -589,9 +589,7 @@ def test_a_report_is_saved_through_a_symbolic_link(run: Path, trained, tmp_path:
         report.save(target)
 
 
-def test_an_analysis_beyond_its_memory_budget_names_a_stride_that_fits(
-    run: Path, trained
-) -> None:
+def test_an_analysis_beyond_its_memory_budget_names_a_stride_that_fits(run: Path, trained) -> None:
     model, _ = trained
     with pytest.raises(ValueError, match="max_memory must be a positive number of GiB"):
         vmsoft.analyze(run, model, max_memory=0)
