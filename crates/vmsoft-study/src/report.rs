@@ -678,153 +678,52 @@ fn group_runs(runs: &[RunData], families: &[String]) -> Vec<Vec<usize>> {
     groups
 }
 
-/// Samples of one run, one entry per origin frame.
-fn run_samples(
-    run: &RunData,
-    model: &SoftnessModel,
-    options: &AnalyzeOptions,
-    counter: &(dyn Fn() -> bool + Sync),
-) -> Result<(Vec<FrameSamples>, RunSummary), StudyError> {
-    let run = &*run.with_frames()?;
-    let (participation, flip_backs) = run.participation(options.min_lifetime)?;
-    let coverage = run.coverage();
-    let t1_origins = run.t1_origins();
-    let origins: Vec<usize> = (0..run.n_frames())
-        .step_by(options.stride.max(1))
-        .filter(|&f| window_inside(t1_origins[f], options.window, coverage))
-        .collect();
-    let frames: Vec<FrameSamples> = origins
-        .par_iter()
-        .map(|&f| {
-            let tess = run.tessellation(f)?;
-            let (quantities, x) = quantities_of(&tess, model)?;
-            let rearranged = participation.rearranging_at(t1_origins[f], options.window);
-            let mut feature_sums = FeatureMoments::new(N_FEATURES);
-            for (row, &s) in x.chunks_exact(N_FEATURES).zip(&quantities[0]) {
-                feature_sums.add(row, s);
-            }
-            if !counter() {
-                return Err(StudyError::Interrupted(
-                    "analysis stopped by the caller".to_string(),
-                ));
-            }
-            Ok(FrameSamples {
-                quantities,
-                rearranged,
-                feature_sums,
-            })
-        })
-        .collect::<Result<_, StudyError>>()?;
-    let hits: usize = frames
-        .iter()
-        .map(|f| f.rearranged.iter().filter(|&&r| r).count())
-        .sum();
-    let total: usize = frames.iter().map(|f| f.rearranged.len()).sum();
-    Ok((
-        frames,
-        RunSummary {
-            path: run.path.display().to_string(),
-            n_cells: run.n,
-            frames: run.n_frames(),
-            origins: origins.len(),
-            t1_events: run.t1_times.len(),
-            flip_backs_removed: flip_backs,
-            flip_back_census: run.flip_back_census(),
-            mean_rate: (total > 0).then(|| hits as f64 / total as f64),
-        },
-    ))
+/// The frame interval and lags of one group's relaxation functions, from
+/// its runs' headers, or why it has none.
+struct RelaxationPlan {
+    interval: f64,
+    lags: Vec<usize>,
 }
 
-/// Relaxation functions of a group's runs, or why there are none. Reports
-/// `relaxation` progress (seven parts per run: the cages, then up to six
-/// parts of the lags), since at thousands of frames this is a long stage
-/// of an analysis (85 s of 106 at N = 1024 and 8000 frames before session
-/// 20's speed-ups).
-fn relaxation_of(
-    runs: &[&RunData],
-    options: &AnalyzeOptions,
-    progress: Option<ProgressFn>,
-) -> Result<Result<RelaxationReport, String>, StudyError> {
+/// Relaxation parts reported per run (`relaxation` progress): one pass of
+/// `relaxation_functions` over all six correlators per part, since at
+/// thousands of frames this is a long stage of an analysis (85 s of 106 at
+/// N = 1024 and 8000 frames before session 20's speed-ups).
+const RELAXATION_PARTS: usize = 6;
+
+fn relaxation_plan(runs: &[&RunData], options: &AnalyzeOptions) -> Result<RelaxationPlan, String> {
     let intervals: Vec<Option<f64>> = runs.iter().map(|r| r.uniform_frame_interval()).collect();
     let Some(interval) = intervals[0] else {
-        return Ok(Err(format!(
+        return Err(format!(
             "{}: frames are not equally spaced (log-spaced output?)",
             runs[0].path.display()
-        )));
+        ));
     };
     if intervals
         .iter()
         .any(|i| i.is_none_or(|i| (i - interval).abs() > 1e-9 * interval))
     {
-        return Ok(Err(
-            "the group's runs have different frame intervals".to_string()
-        ));
+        return Err("the group's runs have different frame intervals".to_string());
     }
     let max_frames = runs.iter().map(|r| r.n_frames()).min().unwrap_or(0);
     let lags = log_spaced_lags(max_frames.saturating_sub(1), options.lags_per_decade);
     if lags.is_empty() {
-        return Ok(Err("fewer than two frames".to_string()));
+        return Err("fewer than two frames".to_string());
     }
-    let mut sums: Vec<Option<Correlator>> = vec![None; 6];
-    let parts = 7 * runs.len();
-    for (r, run) in runs.iter().enumerate() {
-        crate::go_on(progress, "relaxation", 7 * r, parts)?;
-        let run = &*run.with_frames()?;
-        let scale = (run.box_size[0] * run.box_size[1] / run.n as f64).sqrt();
-        let frames: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
-        let stride = options.stride.max(1);
-        let cages: Vec<CageNeighbours> = (0..run.n_frames())
-            .step_by(stride)
-            .collect::<Vec<_>>()
-            .into_par_iter()
-            .map(|f| {
-                let tess = run.tessellation(f)?;
-                let t = tess.triangulation();
-                let lists: Vec<Vec<u32>> = (0..run.n)
-                    .map(|i| {
-                        let mut l: Vec<u32> =
-                            t.neighbours_of(i).into_iter().map(|(j, _)| j).collect();
-                        l.sort_unstable();
-                        l.dedup();
-                        l.retain(|&j| j as usize != i);
-                        l
-                    })
-                    .collect();
-                Ok(CageNeighbours::from_lists(&lists))
-            })
-            .collect::<Result<_, StudyError>>()?;
-        let k = options.wave_number / scale;
-        let a = options.overlap_cutoff * scale;
-        // The lags in six parts, for progress: one pass of
-        // `relaxation_functions` over all six correlators per part.
-        let mut each: [Option<Correlator>; 6] = Default::default();
-        for (j, part) in lags.chunks(lags.len().div_ceil(6)).enumerate() {
-            crate::go_on(progress, "relaxation", 7 * r + 1 + j, parts)?;
-            let f = relaxation_functions(&frames, interval, a, k, part, stride, Some(&cages))?;
-            let [overlap_cage, scattering_cage, msd_cage] =
-                f.cage_relative.expect("cage neighbours were given");
-            let six = [
-                f.overlap,
-                overlap_cage,
-                f.scattering,
-                scattering_cage,
-                f.msd,
-                msd_cage,
-            ];
-            for (acc, c) in each.iter_mut().zip(six) {
-                match acc {
-                    None => *acc = Some(c),
-                    Some(acc) => {
-                        acc.lag_frames.extend(c.lag_frames);
-                        acc.lag_times.extend(c.lag_times);
-                        acc.values.extend(c.values);
-                        acc.origins.extend(c.origins);
-                    }
-                }
-            }
-        }
-        let each = each.map(|c| c.expect("at least one part of the lags"));
-        for (acc, c) in sums.iter_mut().zip(each) {
+    Ok(RelaxationPlan { interval, lags })
+}
+
+/// The six relaxation functions of a group (`Q`, `F_s`, MSD, each also
+/// cage-relative), summed over its runs with each lag weighted by its
+/// number of origins.
+#[derive(Default)]
+struct RelaxationSums {
+    sums: [Option<Correlator>; 6],
+}
+
+impl RelaxationSums {
+    fn add(&mut self, each: [Correlator; 6]) {
+        for (acc, c) in self.sums.iter_mut().zip(each) {
             match acc {
                 None => {
                     let mut weighted = c.clone();
@@ -842,36 +741,187 @@ fn relaxation_of(
             }
         }
     }
-    let mut done: Vec<Correlator> = sums
-        .into_iter()
-        .map(|c| {
-            let mut c = c.expect("at least one run");
-            for (v, &o) in c.values.iter_mut().zip(&c.origins) {
-                *v /= o.max(1) as f64;
-            }
-            c
+
+    /// The averages over origins, with `tau_alpha` of each.
+    fn report(self, interval: f64) -> RelaxationReport {
+        let [overlap, overlap_cage, scattering, scattering_cage, msd, msd_cage] =
+            self.sums.map(|c| {
+                let mut c = c.expect("at least one run");
+                for (v, &o) in c.values.iter_mut().zip(&c.origins) {
+                    *v /= o.max(1) as f64;
+                }
+                c
+            });
+        let e = (-1.0f64).exp();
+        RelaxationReport {
+            frame_interval: interval,
+            tau_alpha_overlap: relaxation_time(&overlap, e),
+            tau_alpha_overlap_cage: relaxation_time(&overlap_cage, e),
+            tau_alpha_scattering: relaxation_time(&scattering, e),
+            tau_alpha_scattering_cage: relaxation_time(&scattering_cage, e),
+            overlap,
+            overlap_cage,
+            scattering,
+            scattering_cage,
+            msd,
+            msd_cage,
+        }
+    }
+}
+
+/// The Voronoi neighbours of every cell of a tessellation, the cages of
+/// the cage-relative relaxation functions.
+fn cage_of(tess: &Tessellation) -> CageNeighbours {
+    let t = tess.triangulation();
+    let lists: Vec<Vec<u32>> = (0..t.n_cells())
+        .map(|i| {
+            let mut l: Vec<u32> = t.neighbours_of(i).into_iter().map(|(j, _)| j).collect();
+            l.sort_unstable();
+            l.dedup();
+            l.retain(|&j| j as usize != i);
+            l
         })
         .collect();
-    let e = (-1.0f64).exp();
-    let msd_cage = done.pop().unwrap();
-    let msd = done.pop().unwrap();
-    let scattering_cage = done.pop().unwrap();
-    let scattering = done.pop().unwrap();
-    let overlap_cage = done.pop().unwrap();
-    let overlap = done.pop().unwrap();
-    Ok(Ok(RelaxationReport {
-        frame_interval: interval,
-        tau_alpha_overlap: relaxation_time(&overlap, e),
-        tau_alpha_overlap_cage: relaxation_time(&overlap_cage, e),
-        tau_alpha_scattering: relaxation_time(&scattering, e),
-        tau_alpha_scattering_cage: relaxation_time(&scattering_cage, e),
-        overlap,
-        overlap_cage,
-        scattering,
-        scattering_cage,
-        msd,
-        msd_cage,
-    }))
+    CageNeighbours::from_lists(&lists)
+}
+
+/// Where a run stands in the analysis, for its progress reports.
+struct RunPosition<'a> {
+    /// Runs before this one, over every group.
+    before: usize,
+    /// Runs in all.
+    total: usize,
+    progress: Option<ProgressFn<'a>>,
+}
+
+/// The samples of every origin frame of a run (with its frames loaded),
+/// and with `with_cages` the cages of every `stride`-th frame, the time
+/// origins of the relaxation functions ([`relaxation_of_run`]): one
+/// tessellation of each frame used for both. The origins of the samples are
+/// the `stride`-th frames whose window lies in the recorded span.
+fn run_samples(
+    run: &RunData,
+    model: &SoftnessModel,
+    options: &AnalyzeOptions,
+    counter: &(dyn Fn() -> bool + Sync),
+    with_cages: bool,
+) -> Result<(Vec<FrameSamples>, RunSummary, Vec<CageNeighbours>), StudyError> {
+    let (participation, flip_backs) = run.participation(options.min_lifetime)?;
+    let coverage = run.coverage();
+    let t1_origins = run.t1_origins();
+    let stride = options.stride.max(1);
+    let frames: Vec<usize> = (0..run.n_frames()).step_by(stride).collect();
+    let per_frame: Vec<(Option<FrameSamples>, Option<CageNeighbours>)> = frames
+        .par_iter()
+        .map(|&f| {
+            let origin = window_inside(t1_origins[f], options.window, coverage);
+            if !origin && !with_cages {
+                return Ok((None, None));
+            }
+            let tess = run.tessellation(f)?;
+            let cage = with_cages.then(|| cage_of(&tess));
+            if !origin {
+                return Ok((None, cage));
+            }
+            let (quantities, x) = quantities_of(&tess, model)?;
+            let rearranged = participation.rearranging_at(t1_origins[f], options.window);
+            let mut feature_sums = FeatureMoments::new(N_FEATURES);
+            for (row, &s) in x.chunks_exact(N_FEATURES).zip(&quantities[0]) {
+                feature_sums.add(row, s);
+            }
+            if !counter() {
+                return Err(StudyError::Interrupted(
+                    "analysis stopped by the caller".to_string(),
+                ));
+            }
+            let samples = FrameSamples {
+                quantities,
+                rearranged,
+                feature_sums,
+            };
+            Ok((Some(samples), cage))
+        })
+        .collect::<Result<_, StudyError>>()?;
+    let (samples, cages): (Vec<Option<FrameSamples>>, Vec<Option<CageNeighbours>>) =
+        per_frame.into_iter().unzip();
+    let samples: Vec<FrameSamples> = samples.into_iter().flatten().collect();
+    let cages: Vec<CageNeighbours> = cages.into_iter().flatten().collect();
+    let hits: usize = samples
+        .iter()
+        .map(|f| f.rearranged.iter().filter(|&&r| r).count())
+        .sum();
+    let total: usize = samples.iter().map(|f| f.rearranged.len()).sum();
+    let origins = samples.len();
+    Ok((
+        samples,
+        RunSummary {
+            path: run.path.display().to_string(),
+            n_cells: run.n,
+            frames: run.n_frames(),
+            origins,
+            t1_events: run.t1_times.len(),
+            flip_backs_removed: flip_backs,
+            flip_back_census: run.flip_back_census(),
+            mean_rate: (total > 0).then(|| hits as f64 / total as f64),
+        },
+        cages,
+    ))
+}
+
+/// Add the relaxation functions of one run (with its frames loaded; time
+/// origins every `stride`-th frame, with their `cages`) to its group's sums, reporting `relaxation`
+/// progress in [`RELAXATION_PARTS`] parts of the lags.
+fn relaxation_of_run(
+    run: &RunData,
+    options: &AnalyzeOptions,
+    plan: &RelaxationPlan,
+    cages: &[CageNeighbours],
+    position: &RunPosition,
+    sums: &mut RelaxationSums,
+) -> Result<(), StudyError> {
+    let scale = (run.box_size[0] * run.box_size[1] / run.n as f64).sqrt();
+    let frames: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
+    let k = options.wave_number / scale;
+    let a = options.overlap_cutoff * scale;
+    let parts = RELAXATION_PARTS * position.total;
+    let mut each: [Option<Correlator>; 6] = Default::default();
+    let chunk = plan.lags.len().div_ceil(RELAXATION_PARTS);
+    for (j, part) in plan.lags.chunks(chunk).enumerate() {
+        let done = RELAXATION_PARTS * position.before + j;
+        crate::go_on(position.progress, "relaxation", done, parts)?;
+        let f = relaxation_functions(
+            &frames,
+            plan.interval,
+            a,
+            k,
+            part,
+            options.stride.max(1),
+            Some(cages),
+        )?;
+        let [overlap_cage, scattering_cage, msd_cage] =
+            f.cage_relative.expect("cage neighbours were given");
+        let six = [
+            f.overlap,
+            overlap_cage,
+            f.scattering,
+            scattering_cage,
+            f.msd,
+            msd_cage,
+        ];
+        for (acc, c) in each.iter_mut().zip(six) {
+            match acc {
+                None => *acc = Some(c),
+                Some(acc) => {
+                    acc.lag_frames.extend(c.lag_frames);
+                    acc.lag_times.extend(c.lag_times);
+                    acc.values.extend(c.values);
+                    acc.origins.extend(c.origins);
+                }
+            }
+        }
+    }
+    sums.add(each.map(|c| c.expect("at least one part of the lags")));
+    Ok(())
 }
 
 /// Pooled samples of one group.
@@ -880,6 +930,8 @@ struct GroupSamples {
     rearranged: Vec<bool>,
     moments: FeatureMoments,
     runs: Vec<RunSummary>,
+    /// The relaxation functions, or why there are none.
+    relaxation: Result<RelaxationReport, String>,
 }
 
 /// `I_X` on `bins` equal-count bins of `key`, a monotone image of `X`
@@ -900,22 +952,23 @@ fn ranking_key(name: &str, x: &[f64]) -> Vec<f64> {
 }
 
 /// Memory [`analyze`] holds per (cell, origin) sample to its end: the five
-/// quantities and label of every group's pooled samples (41 B), with
-/// their share of the cage lists.
+/// quantities and label of every group's pooled samples (41 B).
 pub const BYTES_PER_SAMPLE: u64 = 48;
 
 /// Memory [`analyze`] takes per sample of the group it is reporting on, on
 /// top of [`BYTES_PER_SAMPLE`]: the copies that the information and
-/// percentile views sort. Peak resident size at N = 1024 (docs/benchmarks.md,
-/// "The analysis: its memory"): 77-84 B per sample for one group, 44 B for
-/// each sample of a second.
+/// percentile views sort.
 pub const BYTES_PER_GROUP_SAMPLE: u64 = 40;
 
-/// Memory [`analyze`] holds per cell and frame of the run it is reading
-/// (positions, image counters and the unwrapped copies of the relaxation
-/// functions and the hop indicator): measured about 70 B for one run, and
-/// more after another run (the heap keeps freed frames of 16 kB).
-pub const BYTES_PER_CELL_FRAME: u64 = 88;
+/// Memory [`analyze`] takes per cell of every `stride`-th frame of the run
+/// it is reading: the cages of the relaxation functions (32 B) and the
+/// run's samples before they join the pool.
+pub const BYTES_PER_RUN_SAMPLE: u64 = 32;
+
+/// Memory [`analyze`] holds per cell and frame of the run it is reading:
+/// positions and image counters, and the unwrapped copies of the
+/// relaxation functions and the hop indicator.
+pub const BYTES_PER_CELL_FRAME: u64 = 72;
 
 /// Memory [`analyze`] holds whatever its input: the program, its libraries
 /// and the threads' stacks (about 15 MB measured), with a margin.
@@ -936,9 +989,10 @@ fn origins_of(run: &RunData, stride: usize, window: (f64, f64)) -> usize {
 /// `runs`, as the report groups them) at `stride` with `window`, in bytes:
 /// every group's pooled samples are held to the end, the working copies of
 /// one group and the frames of one run at a time ([`BYTES_PER_SAMPLE`],
-/// [`BYTES_PER_GROUP_SAMPLE`], [`BYTES_PER_CELL_FRAME`], [`BYTES_FIXED`]).
-/// An estimate from measurements (13-17% above the peaks measured), not a
-/// bound.
+/// [`BYTES_PER_GROUP_SAMPLE`], [`BYTES_PER_RUN_SAMPLE`],
+/// [`BYTES_PER_CELL_FRAME`], [`BYTES_FIXED`]). An estimate from
+/// measurements (11-15% above the peaks measured at N = 1024,
+/// docs/benchmarks.md, "The analysis: its memory"), not a bound.
 pub fn memory_needed(
     runs: &[RunData],
     groups: &[Vec<usize>],
@@ -953,15 +1007,19 @@ pub fn memory_needed(
     let per_group: Vec<u64> = groups.iter().map(samples_of).collect();
     let samples: u64 = per_group.iter().sum();
     let largest_group = per_group.iter().copied().max().unwrap_or(0);
-    let largest_run = runs
-        .iter()
-        .map(|r| (r.n * r.n_frames()) as u64)
-        .max()
-        .unwrap_or(0);
+    let largest_run = |per_frame: &dyn Fn(&RunData) -> usize| -> u64 {
+        runs.iter()
+            .map(|r| (r.n * per_frame(r)) as u64)
+            .max()
+            .unwrap_or(0)
+    };
+    let run_frames = largest_run(&|r| r.n_frames());
+    let run_origins = largest_run(&|r| r.n_frames().div_ceil(stride.max(1)));
     BYTES_FIXED
         .saturating_add(samples.saturating_mul(BYTES_PER_SAMPLE))
         .saturating_add(largest_group.saturating_mul(BYTES_PER_GROUP_SAMPLE))
-        .saturating_add(largest_run.saturating_mul(BYTES_PER_CELL_FRAME))
+        .saturating_add(run_origins.saturating_mul(BYTES_PER_RUN_SAMPLE))
+        .saturating_add(run_frames.saturating_mul(BYTES_PER_CELL_FRAME))
 }
 
 /// `bytes` in MiB below a GiB, else in GiB, for messages.
@@ -1133,17 +1191,32 @@ pub fn analyze(
             })
         })
     };
-    // Pass 1: samples of every group.
+    // Pass 1: samples and relaxation functions of every group, one run at
+    // a time.
     let mut pooled: Vec<GroupSamples> = Vec::with_capacity(groups.len());
+    let mut before = 0;
     for g in &groups {
+        let members: Vec<&RunData> = g.iter().map(|&r| &runs[r]).collect();
+        let plan = relaxation_plan(&members, options);
+        let mut sums = RelaxationSums::default();
         let mut acc = GroupSamples {
             quantities: Default::default(),
             rearranged: Vec::new(),
             moments: FeatureMoments::new(N_FEATURES),
             runs: Vec::new(),
+            relaxation: Err(String::new()),
         };
-        for &r in g {
-            let (frames, summary) = run_samples(&runs[r], model, options, &counter)?;
+        for run in members {
+            let position = RunPosition {
+                before,
+                total: runs.len(),
+                progress,
+            };
+            // One read of the run's frames for its samples and its
+            // relaxation functions, and one tessellation of each frame.
+            let run = &*run.with_frames()?;
+            let (frames, summary, cages) =
+                run_samples(run, model, options, &counter, plan.is_ok())?;
             for f in frames {
                 for (q, v) in acc.quantities.iter_mut().zip(f.quantities) {
                     q.extend(v);
@@ -1152,7 +1225,12 @@ pub fn analyze(
                 acc.moments.merge(&f.feature_sums);
             }
             acc.runs.push(summary);
+            if let Ok(plan) = &plan {
+                relaxation_of_run(run, options, plan, &cages, &position, &mut sums)?;
+            }
+            before += 1;
         }
+        acc.relaxation = plan.map(|p| sums.report(p.interval));
         pooled.push(acc);
     }
     // Common softness bins over every sample of every group.
@@ -1231,9 +1309,9 @@ pub fn analyze(
             })
             .collect();
         let members: Vec<&RunData> = g.iter().map(|&r| &runs[r]).collect();
-        let (relaxation, relaxation_note) = match relaxation_of(&members, options, progress)? {
-            Ok(r) => (Some(r), None),
-            Err(note) => (None, Some(note)),
+        let (relaxation, relaxation_note) = match &p.relaxation {
+            Ok(r) => (Some(r.clone()), None),
+            Err(note) => (None, Some(note.clone())),
         };
         let (hop_distribution, hop_zero, hop_note) = match hop_values(&members, options.hop_window)
         {

@@ -637,9 +637,9 @@ fn an_analysis_that_would_not_fit_in_memory_is_refused_with_a_stride_that_fits()
         .unwrap();
     let per_sample = (need - at_four) as f64 / (samples(1) - samples(4)) as f64;
     // Both groups hold about equal samples: 48 B each, plus 40 B for one
-    // group's working copies.
-    assert!((55.0..=75.0).contains(&per_sample), "{per_sample}");
-    assert!(need > 88 * frames, "{need} {frames}");
+    // group's working copies and 32 B for one run's cages.
+    assert!((75.0..=95.0).contains(&per_sample), "{per_sample}");
+    assert!(need > 72 * frames, "{need} {frames}");
 
     // A budget between the need at stride 4 and at stride 1: refused, with
     // a stride that fits, which then runs.
