@@ -45,11 +45,13 @@ pub fn available_memory() -> Option<AvailableMemory> {
         let (Some(max), Some(current)) = (read(max_file), read(current_file)) else {
             continue;
         };
-        if let Some(headroom) = cgroup_headroom(&max, &current) {
+        let stat = read("memory.stat").unwrap_or_default();
+        if let Some(headroom) = cgroup_headroom(&max, &current, &stat) {
             offer(
                 headroom,
                 format!(
-                    "the control group limit {} less its {current_file}",
+                    "the control group limit {} less its {current_file} without the \
+                     reclaimable file cache",
                     directory.join(max_file).display()
                 ),
             );
@@ -65,16 +67,28 @@ fn mem_available(meminfo: &str) -> Option<u64> {
     Some(kib.saturating_mul(1024))
 }
 
-/// A control group's headroom from the texts of its limit and usage files:
-/// `None` when it sets no limit (`max` in v2; v1 writes a huge number).
-fn cgroup_headroom(max: &str, current: &str) -> Option<u64> {
+/// A control group's headroom from the texts of its limit, usage and
+/// `memory.stat` files: `None` when it sets no limit (`max` in v2; v1
+/// writes a huge number). The usage counts the page cache of files the
+/// group read or wrote, which the kernel drops before it kills anything, so
+/// its inactive part (`inactive_file`, or v1's hierarchical
+/// `total_inactive_file`) is not counted as used: the working set, as
+/// container runtimes measure it.
+fn cgroup_headroom(max: &str, current: &str, stat: &str) -> Option<u64> {
     let max: u64 = max.trim().parse().ok()?;
     // cgroup v1 reports "no limit" as the largest page-aligned i64.
     if max >= 1 << 62 {
         return None;
     }
     let current: u64 = current.trim().parse().ok()?;
-    Some(max.saturating_sub(current))
+    let field = |name: &str| -> Option<u64> {
+        stat.lines()
+            .find_map(|l| l.strip_prefix(name)?.strip_prefix(' ')?.trim().parse().ok())
+    };
+    let inactive_file = field("total_inactive_file")
+        .or_else(|| field("inactive_file"))
+        .unwrap_or(0);
+    Some(max.saturating_sub(current.saturating_sub(inactive_file)))
 }
 
 /// The directories of the control groups this process is in, and of their
@@ -126,11 +140,19 @@ mod tests {
 
     #[test]
     fn cgroup_limits_and_their_absence() {
-        assert_eq!(cgroup_headroom("max\n", "123\n"), None);
-        assert_eq!(cgroup_headroom("9223372036854771712\n", "5"), None);
-        assert_eq!(cgroup_headroom("1000\n", "300\n"), Some(700));
+        assert_eq!(cgroup_headroom("max\n", "123\n", ""), None);
+        assert_eq!(cgroup_headroom("9223372036854771712\n", "5", ""), None);
+        assert_eq!(cgroup_headroom("1000\n", "300\n", ""), Some(700));
         // Usage above the limit (reclaim lags): no headroom, not an underflow.
-        assert_eq!(cgroup_headroom("1000", "1200"), Some(0));
+        assert_eq!(cgroup_headroom("1000", "1200", ""), Some(0));
+        // The inactive file cache is reclaimable: v2, then v1's hierarchical
+        // figure, which wins over the group's own.
+        let v2 = "anon 100\nfile 400\nactive_file 150\ninactive_file 250\n";
+        assert_eq!(cgroup_headroom("1000", "600", v2), Some(650));
+        let v1 = "cache 400\ninactive_file 100\ntotal_inactive_file 300\n";
+        assert_eq!(cgroup_headroom("1000", "600", v1), Some(700));
+        // More cache than usage (counters read at different moments).
+        assert_eq!(cgroup_headroom("1000", "200", v2), Some(1000));
     }
 
     #[test]
