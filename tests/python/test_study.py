@@ -414,6 +414,25 @@ except KeyboardInterrupt as e:
 """
 
 
+def test_isoconf_ctrl_c_stops_within_a_frame_of_short_replicas(run: Path, workdir: Path) -> None:
+    # Replicas shorter than the 4096 steps between checks inside one: the
+    # stop was only seen once the frame's whole ensemble had run.
+    settings = {"frames": [1], "replicas": 200_000, "window": 1.0, "seed": 5}
+    out = workdir / "iso_short_replicas.h5"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ISOCONF_SCRIPT.format(settings=settings), str(run), str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(2.0)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 3, (stdout, stderr)
+    assert "holds 0 of 1 frames" in stdout
+    assert not out.exists()
+
+
 def test_isoconf_ctrl_c_stops_after_a_frame_and_resumes(run: Path, workdir: Path) -> None:
     settings = {"frames": list(range(12)), "replicas": 2, "window": 20.0, "seed": 5}
     out = workdir / "iso_interrupted.h5"

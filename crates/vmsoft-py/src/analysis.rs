@@ -780,30 +780,17 @@ fn _isoconf<'py>(
         seed,
         min_lifetime,
     };
-    let caller = std::thread::current().id();
-    let stop = AtomicBool::new(false);
-    let iso = py
-        .detach(|| {
-            // The callback runs on worker threads after each replica (the
-            // answer is ignored there) and on this thread after each frame
-            // is written: check for Ctrl-C here, where Python's signal
-            // handlers can run.
-            let check = |_: &Progress| {
-                if std::thread::current().id() == caller
-                    && Python::attach(|py| py.check_signals().is_err())
-                {
-                    stop.store(true, Ordering::Relaxed);
+    // Ctrl-C is seen within one replica (the study asks before each and
+    // every 4096 steps of one); finished frames are kept for a resume.
+    let iso = interruptible(py, |progress| {
+        vmsoft_study::isoconf::isoconf(&run, &output, &options, resume, force, Some(progress))
+            .map_err(|e| match e {
+                StudyError::Interrupted(m) => {
+                    StudyError::Interrupted(format!("{m} (call isoconf(..., resume=True))"))
                 }
-                !stop.load(Ordering::Relaxed)
-            };
-            vmsoft_study::isoconf::isoconf(&run, &output, &options, resume, force, Some(&check))
-        })
-        .map_err(|e| match e {
-            StudyError::Interrupted(m) => PyKeyboardInterrupt::new_err(format!(
-                "interrupted: {m} (call isoconf(..., resume=True))"
-            )),
-            e => study_error(e),
-        })?;
+                e => e,
+            })
+    })?;
     isoconf_dict(py, iso)
 }
 

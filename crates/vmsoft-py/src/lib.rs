@@ -65,5 +65,9 @@ fn _vmsoft(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("HEXAGON_SHAPE_INDEX", vmsoft_dynamics::HEXAGON_SHAPE_INDEX)?;
     m.add("GRID_BITS", vmsoft_geometry::GRID_BITS)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // Load NumPy's C API now, not at the first array a function returns:
+    // loaded then, it runs Python code, where a Ctrl-C pending from the
+    // long call before it raised, and the numpy crate panics on that.
+    numpy::PyArray1::<f64>::zeros(py, 0, false);
     Ok(())
 }

@@ -46,6 +46,10 @@ fn replica_seed(seed: u64, run_seed: u64, frame: i64, replica: usize) -> u64 {
     SplitMix64::stream(base, replica as u64).next_u64()
 }
 
+/// The most replicas per frame: each cell's count of rearranging replicas
+/// is stored as a 32-bit integer.
+pub const MAX_REPLICAS: usize = u32::MAX as usize;
+
 /// The most time steps one replica runs (its window and flip-back
 /// steps): about a day of one core at N = 1024.
 pub const MAX_REPLICA_STEPS: u64 = 1_000_000_000;
@@ -123,6 +127,13 @@ pub fn isoconf(
 ) -> Result<Isoconf, StudyError> {
     if options.replicas == 0 {
         return Err(StudyError::Input("replicas must be at least 1".to_string()));
+    }
+    // Each cell's count of rearranging replicas is stored as a u32.
+    if options.replicas > MAX_REPLICAS {
+        return Err(StudyError::Input(format!(
+            "replicas must be at most {MAX_REPLICAS}, got {}",
+            options.replicas
+        )));
     }
     if !(options.window > 0.0 && options.window.is_finite()) {
         return Err(StudyError::Input(format!(
@@ -257,67 +268,65 @@ pub fn isoconf(
             continue;
         }
         let positions = traj.positions(frame as isize)?;
-        let results: Vec<(Vec<bool>, u64)> = (0..options.replicas)
+        // Asked before each replica and every 4096 steps of one, so that
+        // Ctrl-C stops within one short replica (a frame of 3000 replicas
+        // of 400 steps ran 20 s past it when only the frames asked).
+        let keep_going = |frames_done: usize| match progress {
+            Some(cb)
+                if !cb(&Progress {
+                    stage: "replicas",
+                    done: done.load(std::sync::atomic::Ordering::Relaxed),
+                    total,
+                }) =>
+            {
+                Err(interrupted(frames_done))
+            }
+            _ => Ok(()),
+        };
+        let before = iso.frames.len();
+        let within = || keep_going(before);
+        // Counts summed as the replicas finish (integer sums: the same for
+        // any order and thread count), not one flag row kept per replica.
+        let tally = || (vec![0u32; traj.n], 0u64);
+        let (counts, events) = (0..options.replicas)
             .into_par_iter()
-            .map(|r| {
+            .try_fold(tally, |(mut counts, events), r| {
+                within()?;
                 let dynamics = Dynamics {
                     seed: replica_seed(options.seed, scene.run.seed, frame, r),
                     ..base
                 };
-                let keep_going = || match progress {
-                    Some(cb)
-                        if !cb(&Progress {
-                            stage: "replicas",
-                            done: done.load(std::sync::atomic::Ordering::Relaxed),
-                            total,
-                        }) =>
-                    {
-                        Err(interrupted(iso.frames.len()))
-                    }
-                    _ => Ok(()),
-                };
-                let out = run_replica(
+                let (flags, e) = run_replica(
                     &positions,
                     periodic_box,
                     &model,
                     dynamics,
                     (steps, extra),
                     options.min_lifetime,
-                    &keep_going,
+                    &within,
                 )?;
-                let d = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-                if let Some(cb) = progress {
-                    cb(&Progress {
-                        stage: "replicas",
-                        done: d,
-                        total,
-                    });
+                for (c, &f) in counts.iter_mut().zip(&flags) {
+                    *c += u32::from(f);
                 }
-                Ok(out)
+                done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                Ok::<_, StudyError>((counts, events + e))
             })
-            .collect::<Result<_, StudyError>>()?;
-        let mut counts = vec![0u32; traj.n];
-        let mut events = 0;
-        for (flags, e) in &results {
-            events += e;
-            for (c, &f) in counts.iter_mut().zip(flags) {
-                *c += f as u32;
-            }
-        }
+            .try_reduce(tally, |(mut a, ea), (b, eb)| {
+                for (x, y) in a.iter_mut().zip(&b) {
+                    *x += y;
+                }
+                Ok((a, ea + eb))
+            })?;
         iso.frames.push(frame);
         iso.times.push(times[frame as usize]);
         iso.positions.push(positions);
         iso.rearranged.push(counts);
         iso.events.push(events);
         write_isoconf(output, &iso)?;
-        if let Some(cb) = progress {
-            if !cb(&Progress {
-                stage: "replicas",
-                done: done.load(std::sync::atomic::Ordering::Relaxed),
-                total,
-            }) {
-                return Err(interrupted(iso.frames.len()));
-            }
+        // A stop asked for during the last frame finds the ensemble whole.
+        let complete = planned.iter().all(|f| iso.frames.contains(f));
+        if !complete {
+            keep_going(iso.frames.len())?;
         }
     }
     Ok(iso)
