@@ -869,9 +869,16 @@ pub struct IsoconfInformation {
     pub plug_in: f64,
     /// Miller-Madow: `H_MM(i) = H(k_i / M) + (m_i - 1) / (2 M ln 2)` with
     /// `m_i` the number of outcomes observed (2 when `0 < k_i < M`, else 1).
+    /// May be negative (see `bayesian`).
     pub miller_madow: f64,
     /// Fixed-prior Bayesian: `H_est(i)` the posterior mean of `H(p)` under
-    /// `Beta(a + k_i, a + M - k_i)` (Wolpert & Wolf 1995).
+    /// `Beta(a + k_i, a + M - k_i)` (Wolpert & Wolf 1995). May be negative:
+    /// where rearrangements are rare the prior pulls each cell's rate
+    /// towards 1/2, so the cells' entropies can exceed `H_max`, which is
+    /// taken from the observed mean rate (with no rearrangement at all,
+    /// `-0.22` bits at `M = 10`). Not clamped at 0, which would bias it; a
+    /// negative value means no information resolved. The `recommended`
+    /// estimate is 0 where no cell rearranges.
     pub bayesian: f64,
     /// Beta empirical Bayes: as `bayesian`, but with the prior
     /// `Beta(alpha, beta)` fitted to the `k_i` of all cells by the moments
