@@ -506,3 +506,23 @@ def test_frames_without_cells_are_named_as_such() -> None:
     # They were dropped, and the error said there were no frames.
     with pytest.raises(ValueError, match=r"at least one cell, got shape \(3, 0, 2\)"):
         vmsoft.mean_squared_displacement(np.zeros((3, 0, 2)), 1.0)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda u: vmsoft.hop_indicator(u, np.arange(len(u), dtype=float), 2.0),
+        lambda u: vmsoft.self_overlap(u, 1.0),
+        lambda u: vmsoft.self_intermediate_scattering(u, 1.0),
+        lambda u: vmsoft.mean_squared_displacement(u, 1.0),
+        lambda u: vmsoft.relaxation_functions(u, 1.0),
+    ],
+)
+def test_non_finite_positions_are_named_not_averaged(call, bad: float) -> None:
+    # A NaN gave NaN P_h and MSD values, and a cell that self_overlap
+    # counted as moved.
+    u = np.random.default_rng(3).normal(size=(12, 5, 2))
+    u[7, 3, 1] = bad
+    with pytest.raises(ValueError, match="cell 3 of frame 7 is at .*positions must be finite"):
+        call(u)

@@ -684,7 +684,8 @@ pub struct Correlation {
     /// [`pearson`]).
     pub value: Option<f64>,
     /// Standard deviation of the coefficient over the bootstrap resamples
-    /// (`n - 1` denominator); `null` with fewer than two valid resamples.
+    /// (`n - 1` denominator); `null` with fewer than two valid resamples,
+    /// and when `value` is (none is then drawn).
     pub bootstrap_error: Option<f64>,
     /// Number of bootstrap resamples requested.
     pub resamples: usize,
@@ -699,7 +700,8 @@ pub struct Correlation {
 /// standard deviation of those values. Resample `b` uses its own SplitMix64
 /// stream seeded from `(seed, b)`, and the resamples are evaluated in
 /// parallel with rayon but combined in index order, so the result is the
-/// same for any number of threads. Errors for mismatched lengths.
+/// same for any number of threads. Errors for mismatched lengths and
+/// non-finite values.
 pub fn bootstrap_correlation(
     x: &[f64],
     y: &[f64],
@@ -714,9 +716,19 @@ pub fn bootstrap_correlation(
             y.len()
         )));
     }
+    // Resamples that miss a NaN would give a finite error bar for a
+    // coefficient that is undefined on the sample itself.
+    for (name, v) in [("x", x), ("y", y)] {
+        if let Some(j) = v.iter().position(|a| !a.is_finite()) {
+            return Err(invalid(format!(
+                "correlation: {name}[{j}] is {}: leave out the non-finite pairs first",
+                v[j]
+            )));
+        }
+    }
     let n = x.len();
     let value = kind.compute(x, y);
-    let values: Vec<Option<f64>> = if n < 2 {
+    let values: Vec<Option<f64>> = if n < 2 || value.is_none() {
         vec![None; resamples]
     } else {
         (0..resamples)

@@ -272,6 +272,27 @@ impl HopIndicator {
     }
 }
 
+/// Refuse positions that are not finite, naming the first: a NaN would
+/// turn its cell's results into NaN, or (through a comparison) into a
+/// value that looks valid.
+pub(crate) fn check_finite_frames(
+    what: &str,
+    frames: &[Vec<[f64; 2]>],
+) -> Result<(), AnalysisError> {
+    for (f, frame) in frames.iter().enumerate() {
+        if let Some(i) = frame
+            .iter()
+            .position(|p| !(p[0].is_finite() && p[1].is_finite()))
+        {
+            return Err(invalid(format!(
+                "{what}: cell {i} of frame {f} is at ({}, {}): positions must be finite",
+                frame[i][0], frame[i][1]
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Hop indicator (Candelier, Dauchot & Biroli 2009; the paper's Sec. IV):
 ///
 /// `P_h(i; t) = sqrt( <(r_i - <r_i>_B)^2>_A  <(r_i - <r_i>_A)^2>_B )`,
@@ -312,6 +333,7 @@ pub fn hop_indicator(
             "hop indicator: frames have different numbers of cells".to_string(),
         ));
     }
+    check_finite_frames("hop indicator", unwrapped)?;
     let slack = 1e-9 * w;
     let (t_first, t_last) = match (times.first(), times.last()) {
         (Some(&a), Some(&b)) => (a, b),

@@ -219,6 +219,7 @@ fn validate(
             frames[t].len()
         )));
     }
+    crate::rearrangements::check_finite_frames("relaxation", frames)?;
     if !(frame_interval.is_finite() && frame_interval > 0.0) {
         return Err(invalid(format!(
             "relaxation: the frame interval must be finite and positive, got {frame_interval}"

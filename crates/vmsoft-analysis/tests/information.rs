@@ -367,6 +367,25 @@ fn bootstrap_error_matches_the_normal_theory() {
 }
 
 #[test]
+fn bootstrap_refuses_non_finite_values_and_gives_no_error_bar_without_a_value() {
+    let (x, y) = ([1.0, 2.0, f64::NAN, 4.0], [1.0, 2.0, 3.0, 5.0]);
+    for kind in [CorrelationKind::Pearson, CorrelationKind::Spearman] {
+        let err = bootstrap_correlation(&x, &y, kind, 100, 1).unwrap_err();
+        assert!(err.to_string().contains("x[2] is NaN"), "{err}");
+        let err =
+            bootstrap_correlation(&y, &[0.0, f64::INFINITY, 1.0, 2.0], kind, 100, 1).unwrap_err();
+        assert!(err.to_string().contains("y[1] is inf"), "{err}");
+        // A constant variable: no coefficient, so no error bar either
+        // (resamples are not drawn).
+        let c = bootstrap_correlation(&[3.0; 4], &y, kind, 100, 1).unwrap();
+        assert_eq!(
+            (c.value, c.bootstrap_error, c.valid_resamples),
+            (None, None, 0)
+        );
+    }
+}
+
+#[test]
 fn bootstrap_is_independent_of_the_thread_count() {
     let (x, y) = bivariate_normal(500, 0.3, 9);
     let run = |threads: usize, seed: u64| {
