@@ -42,7 +42,7 @@ pub struct TrainArgs {
     seed: u64,
     /// T1 labels: positives rearrange during [t + A, t + B) (time units;
     /// default 4,8).
-    #[arg(long, value_name = "A,B")]
+    #[arg(long, value_name = "A,B", allow_hyphen_values = true)]
     positive_window: Option<String>,
     /// T1 labels: negatives have no T1 during a window this wide centred on
     /// t (default 160).
@@ -141,7 +141,7 @@ pub struct AnalyzeArgs {
     #[arg(long)]
     iso: Vec<PathBuf>,
     /// P_R window: a cell rearranges at t if it takes part in a T1 during [t + A, t + B).
-    #[arg(long, value_name = "A,B", default_value = "0,4")]
+    #[arg(long, value_name = "A,B", default_value = "0,4", allow_hyphen_values = true)]
     window: String,
     /// Softness bins of P(S), P_R(S) and the Arrhenius fits.
     #[arg(long, default_value_t = 24)]

@@ -183,6 +183,26 @@ fn a_small_study_end_to_end() {
     assert!(report["arrhenius"][0]["fit"].is_object());
     assert_eq!(report["isoconf"][0]["replicas"], 3);
     fails_with(&["analyze", a, "--model", m, "-o", r], "--force");
+    // A window that starts before the frame is typed as it reads, not as
+    // `--window=-1,2` only (clap took `-1,2` for an option).
+    let before = dir.path().join("before.json");
+    ok(&[
+        "analyze",
+        a,
+        "--model",
+        m,
+        "-o",
+        before.to_str().unwrap(),
+        "--window",
+        "-1,2",
+        "--stride",
+        "8",
+        "--bootstrap",
+        "0",
+    ]);
+    let before: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&before).unwrap()).unwrap();
+    assert_eq!(before["settings"]["window"][0], -1.0);
     let other = dir.path().join("other.json");
     let o = other.to_str().unwrap();
     for (option, value, message) in [
