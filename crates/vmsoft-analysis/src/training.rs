@@ -359,11 +359,26 @@ pub fn sample_balanced(
     let positives: u64 = runs.iter().map(|r| r.positives).sum();
     let negatives: u64 = runs.iter().map(|r| r.negatives).sum();
     let frames: usize = runs.iter().map(|r| r.n_frames).sum();
-    if positives < per_class as u64 || negatives < per_class as u64 {
+    let (few_positives, few_negatives) =
+        (positives < per_class as u64, negatives < per_class as u64);
+    if few_positives || few_negatives {
+        // Widening a window gives more samples of one class and fewer of
+        // the other, so the advice names the window of the short class.
+        let windows = match (few_positives, few_negatives) {
+            (true, false) => {
+                "; or, for more rearranging samples, widen the positive window (T1 labels) or \
+                 lower the active threshold (hop labels)"
+            }
+            (false, true) => {
+                "; or, for more non-rearranging samples, shorten the quiet window (T1 labels) \
+                 or the inactive duration, or raise the inactive threshold (hop labels)"
+            }
+            _ => "",
+        };
         return Err(AnalysisError::TooFewSamples(format!(
             "found {positives} rearranging and {negatives} non-rearranging (cell, frame) \
              samples in {} run(s) ({frames} frames), but {per_class} of each were requested: \
-             lower the per-class count, add runs, record longer runs or widen the windows",
+             lower the per-class count, add runs or record longer runs{windows}",
             runs.len()
         )));
     }

@@ -67,11 +67,25 @@ fn too_few_samples_reports_the_counts() {
     let p = Participation::from_events(2, &[10.0], &[[0, -1, -1, -1]], None).unwrap();
     let times: Vec<f64> = (0..=200).map(f64::from).collect();
     let labels = FrameLabels::from_t1(&p, &times, (0.0, 200.0), (4.0, 8.0), 160.0);
-    let err = sample_balanced(&[labels], 4000, 0).unwrap_err();
+    let err = sample_balanced(&[labels.clone()], 4000, 0).unwrap_err();
     assert!(matches!(err, AnalysisError::TooFewSamples(_)));
     let text = err.to_string();
     assert!(text.contains("found 4 rearranging"), "{text}");
     assert!(text.contains("4000 of each"), "{text}");
+    // Both classes short: no window helps both.
+    assert!(!text.contains("window"), "{text}");
+    // Only the quiet class short: the quiet window is the one to shorten.
+    let quiet_too_long = FrameLabels::from_t1(&p, &times, (0.0, 200.0), (4.0, 8.0), 400.0);
+    let err = sample_balanced(&[quiet_too_long], 3, 0)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("found 4 rearranging and 0 non"), "{err}");
+    assert!(err.contains("shorten the quiet window"), "{err}");
+    assert!(!err.contains("widen"), "{err}");
+    // Only the rearranging class short: widen its window.
+    let err = sample_balanced(&[labels], 5, 0).unwrap_err().to_string();
+    assert!(err.contains("widen the positive window"), "{err}");
+    assert!(!err.contains("shorten"), "{err}");
 }
 
 #[test]

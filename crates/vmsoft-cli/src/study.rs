@@ -141,7 +141,12 @@ pub struct AnalyzeArgs {
     #[arg(long)]
     iso: Vec<PathBuf>,
     /// P_R window: a cell rearranges at t if it takes part in a T1 during [t + A, t + B).
-    #[arg(long, value_name = "A,B", default_value = "0,4", allow_hyphen_values = true)]
+    #[arg(
+        long,
+        value_name = "A,B",
+        default_value = "0,4",
+        allow_hyphen_values = true
+    )]
     window: String,
     /// Softness bins of P(S), P_R(S) and the Arrhenius fits.
     #[arg(long, default_value_t = 24)]
