@@ -375,6 +375,12 @@ def test_isoconf_reproducible_and_resumable(run: Path, trained, workdir: Path) -
         vmsoft.isoconf(run, workdir / "iso_b.h5", **settings)
     with pytest.raises(ValueError, match="cannot resume"):
         vmsoft.isoconf(run, workdir / "iso_b.h5", **{**settings, "seed": 9}, resume=True)
+    # A mistyped path is not a new ensemble; resume and force exclude each other.
+    with pytest.raises(ValueError, match="cannot resume .*iso_typo.h5: it does not exist"):
+        vmsoft.isoconf(run, workdir / "iso_typo.h5", **settings, resume=True)
+    assert not (workdir / "iso_typo.h5").exists()
+    with pytest.raises(ValueError, match="force=True and resume=True exclude each other"):
+        vmsoft.isoconf(run, workdir / "iso_b.h5", **settings, resume=True, force=True)
     # Cut the file back to its first frame, as an interruption leaves it, and resume.
     with h5py.File(workdir / "iso_b.h5", "r+") as f:
         for name in ("frames", "times", "positions", "rearranged", "events"):
@@ -429,7 +435,8 @@ def test_isoconf_ctrl_c_stops_within_a_frame_of_short_replicas(run: Path, workdi
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=30)
     assert proc.returncode == 3, (stdout, stderr)
-    assert "holds 0 of 1 frames" in stdout
+    assert "stopped before the first frame was done" in stdout
+    assert "without resume" in stdout
     assert not out.exists()
 
 

@@ -109,7 +109,7 @@ pub struct IsoconfArgs {
     #[arg(long, default_value_t = 0.0)]
     min_lifetime: f64,
     /// Continue an interrupted ensemble.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "force")]
     resume: bool,
     /// Overwrite an existing output.
     #[arg(long)]

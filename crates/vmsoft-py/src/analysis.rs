@@ -785,7 +785,7 @@ fn _isoconf<'py>(
     let iso = interruptible(py, |progress| {
         vmsoft_study::isoconf::isoconf(&run, &output, &options, resume, force, Some(progress))
             .map_err(|e| match e {
-                StudyError::Interrupted(m) => {
+                StudyError::Interrupted(m) if m.ends_with("resume to continue") => {
                     StudyError::Interrupted(format!("{m} (call isoconf(..., resume=True))"))
                 }
                 e => e,

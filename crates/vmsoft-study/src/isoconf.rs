@@ -128,6 +128,22 @@ pub fn isoconf(
     if options.replicas == 0 {
         return Err(StudyError::Input("replicas must be at least 1".to_string()));
     }
+    if resume && force {
+        return Err(StudyError::Input(
+            "resume and force exclude each other: resume continues the output, force \
+             replaces it"
+                .to_string(),
+        ));
+    }
+    // A mistyped path would otherwise start a new ensemble, as a run
+    // without resume does.
+    if resume && !output.exists() {
+        return Err(StudyError::Input(format!(
+            "cannot resume {}: it does not exist (an ensemble stopped before its first frame \
+             was done leaves no file; start it without resume)",
+            output.display()
+        )));
+    }
     // Each cell's count of rearranging replicas is stored as a u32.
     if options.replicas > MAX_REPLICAS {
         return Err(StudyError::Input(format!(
@@ -256,11 +272,19 @@ pub fn isoconf(
         .map_err(|e| StudyError::Input(format!("{}: box: {e}", source.display())))?;
     let total = planned.len() * options.replicas;
     let interrupted = |frames_done: usize| {
-        StudyError::Interrupted(format!(
-            "{} holds {frames_done} of {} frames; resume to continue",
-            output.display(),
-            planned.len()
-        ))
+        StudyError::Interrupted(if output.exists() {
+            format!(
+                "{} holds {frames_done} of {} frames; resume to continue",
+                output.display(),
+                planned.len()
+            )
+        } else {
+            format!(
+                "stopped before the first frame was done; {} was not written (start again \
+                 without resume)",
+                output.display()
+            )
+        })
     };
     let done = std::sync::atomic::AtomicUsize::new(iso.frames.len() * options.replicas);
     for &frame in &planned {
