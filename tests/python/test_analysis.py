@@ -524,5 +524,5 @@ def test_non_finite_positions_are_named_not_averaged(call, bad: float) -> None:
     # counted as moved.
     u = np.random.default_rng(3).normal(size=(12, 5, 2))
     u[7, 3, 1] = bad
-    with pytest.raises(ValueError, match="cell 3 of frame 7 is at .*positions must be finite"):
+    with pytest.raises(ValueError, match=r"cell 3 of frame 7 is at .*positions must be finite"):
         call(u)

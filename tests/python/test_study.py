@@ -376,7 +376,7 @@ def test_isoconf_reproducible_and_resumable(run: Path, trained, workdir: Path) -
     with pytest.raises(ValueError, match="cannot resume"):
         vmsoft.isoconf(run, workdir / "iso_b.h5", **{**settings, "seed": 9}, resume=True)
     # A mistyped path is not a new ensemble; resume and force exclude each other.
-    with pytest.raises(ValueError, match="cannot resume .*iso_typo.h5: it does not exist"):
+    with pytest.raises(ValueError, match=r"cannot resume .*iso_typo\.h5: it does not exist"):
         vmsoft.isoconf(run, workdir / "iso_typo.h5", **settings, resume=True)
     assert not (workdir / "iso_typo.h5").exists()
     with pytest.raises(ValueError, match="force=True and resume=True exclude each other"):
