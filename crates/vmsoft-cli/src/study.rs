@@ -170,6 +170,24 @@ pub struct AnalyzeArgs {
     /// Seed of the bootstrap.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Cut-off a of the self-overlap Q(t), in units of sqrt(<A>).
+    #[arg(long, default_value_t = AnalyzeOptions::default().overlap_cutoff)]
+    overlap_cutoff: f64,
+    /// Wave number k of F_s(k, t), in units of 1/sqrt(<A>) (2 pi).
+    #[arg(long, default_value_t = AnalyzeOptions::default().wave_number)]
+    wave_number: f64,
+    /// Lags per decade of the relaxation functions.
+    #[arg(long, default_value_t = AnalyzeOptions::default().lags_per_decade)]
+    lags_per_decade: usize,
+    /// a of the Beta(a, a) prior of the Bayesian I_iso (0.5: Jeffreys).
+    #[arg(long, default_value_t = AnalyzeOptions::default().isoconf_prior)]
+    isoconf_prior: f64,
+    /// Half-width w of the hop-indicator windows of hop_distribution (time units).
+    #[arg(long, default_value_t = AnalyzeOptions::default().hop_window)]
+    hop_window: f64,
+    /// Bins of log10(P_h / T) in hop_distribution.
+    #[arg(long, default_value_t = AnalyzeOptions::default().hop_bins)]
+    hop_bins: usize,
     /// The most memory the analysis may take, in GiB (default: what the
     /// machine and this job's control group have available). An analysis
     /// that needs more is refused before it starts, with the --stride that fits.
@@ -518,8 +536,13 @@ pub fn run_analyze(args: AnalyzeArgs) -> Result<()> {
         stride: args.stride,
         bootstrap: args.bootstrap,
         seed: args.seed,
+        overlap_cutoff: args.overlap_cutoff,
+        wave_number: args.wave_number,
+        lags_per_decade: args.lags_per_decade,
+        isoconf_prior: args.isoconf_prior,
+        hop_window: args.hop_window,
+        hop_bins: args.hop_bins,
         memory_budget: args.max_memory.map(memory_budget).transpose()?,
-        ..AnalyzeOptions::default()
     };
     let runs = load_run_headers(&args.runs)?;
     let isos = args

@@ -199,10 +199,17 @@ fn a_small_study_end_to_end() {
         "8",
         "--bootstrap",
         "0",
+        "--hop-window",
+        "3",
+        "--wave-number",
+        "3.5",
     ]);
     let before: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&before).unwrap()).unwrap();
     assert_eq!(before["settings"]["window"][0], -1.0);
+    assert_eq!(before["settings"]["hop_window"], 3.0);
+    assert_eq!(before["settings"]["wave_number"], 3.5);
+    assert_eq!(before["settings"]["lags_per_decade"], 10);
     let other = dir.path().join("other.json");
     let o = other.to_str().unwrap();
     for (option, value, message) in [
@@ -213,6 +220,12 @@ fn a_small_study_end_to_end() {
             "1",
             "information bins must be between 2 and",
         ),
+        (
+            "--wave-number",
+            "0",
+            "wave_number must be a finite number > 0",
+        ),
+        ("--hop-bins", "1", "hop bins must be between 2 and"),
         (
             "--max-memory",
             "0",
