@@ -1383,6 +1383,8 @@ class T1Participation:
         the steps after the frame (``(t_f + a, t_f + b]`` in logged times).
         """
         a, b = _window("window", window)
+        if not b > a:
+            raise ValueError(f"window [{a}, {b}) is empty: it needs a < b")
         return self.counts_in(t + a, t + b) > 0
 
 
@@ -1414,8 +1416,8 @@ def t1_participation(
     Raises
     ------
     ValueError
-        for mismatched lengths, a non-finite time, a cell index out of range
-        or a negative ``min_lifetime``.
+        for mismatched lengths, a non-finite time, times out of logged order
+        (decreasing), a cell index out of range or a negative ``min_lifetime``.
     """
     cells = np.asarray(cells)
     if cells.size:

@@ -526,3 +526,13 @@ def test_non_finite_positions_are_named_not_averaged(call, bad: float) -> None:
     u[7, 3, 1] = bad
     with pytest.raises(ValueError, match=r"cell 3 of frame 7 is at .*positions must be finite"):
         call(u)
+
+
+def test_t1_logs_out_of_order_and_empty_windows_are_refused() -> None:
+    cells = [[0, 1, 2, 3], [1, 2, 3, 4]]
+    with pytest.raises(ValueError, match="event 1 at time 1 comes before event 0 at 2"):
+        vmsoft.t1_participation(8, [2.0, 1.0], cells)
+    p = vmsoft.t1_participation(8, [1.0, 2.0], cells)
+    assert p.rearranging_at(0.5, (0.0, 4.0))[:5].all()
+    with pytest.raises(ValueError, match=r"window \[4.0, 0.0\) is empty"):
+        p.rearranging_at(10.0, (4.0, 0.0))

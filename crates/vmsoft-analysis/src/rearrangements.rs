@@ -143,6 +143,15 @@ impl Participation {
             if !t.is_finite() {
                 return Err(invalid(format!("T1 log: event {e} has time {t}")));
             }
+            // Windows are found by bisection over the times.
+            if e > 0 && t < times[e - 1] {
+                return Err(invalid(format!(
+                    "T1 log: event {e} at time {t} comes before event {} at {}: events must \
+                     be in the order they were logged",
+                    e - 1,
+                    times[e - 1]
+                )));
+            }
             if let Some(&bad) = c.iter().find(|&&x| x < -1 || x >= n_cells as i32) {
                 return Err(invalid(format!(
                     "T1 log: event {e} names cell {bad}, but the run has {n_cells} cells"
