@@ -9,6 +9,7 @@ import json
 import math
 import pickle
 import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -659,3 +660,24 @@ def test_python_keyword_defaults_are_the_librarys() -> None:
     train = inspect.signature(vmsoft.train).parameters
     for name, value in defaults["train"].items():
         assert train[name].default == value, name
+
+
+def test_edited_frames_are_refused_with_the_frame_named(run: Path, trained, tmp_path: Path) -> None:
+    # Both were accepted: the analysis then used wrong windows or paths.
+    import h5py
+
+    model, _ = trained
+    backwards, outside = tmp_path / "backwards.h5", tmp_path / "outside.h5"
+    shutil.copy(run, backwards)
+    shutil.copy(run, outside)
+    with h5py.File(backwards, "r+") as f:
+        f["frames/step"][3] = 0
+        f["frames/time"][3] = 0.0
+    with h5py.File(outside, "r+") as f:
+        p = f["frames/positions"][5]
+        p[7, 0] = 1e6
+        f["frames/positions"][5] = p
+    with pytest.raises(ValueError, match="frame 3 at time 0 does not come after frame 2"):
+        vmsoft.analyze(backwards, model)
+    with pytest.raises(ValueError, match=r"cell 7 of frame 5 is at \(1000000, .*outside the box"):
+        vmsoft.analyze(outside, model)

@@ -104,11 +104,35 @@ impl RunData {
             )));
         }
         let times = traj.times()?;
+        // The writer stores increasing times and wrapped positions; a file
+        // edited since would give wrong windows and unwrapped paths.
+        let increases =
+            |f: usize| times[f].partial_cmp(&times[f - 1]) == Some(std::cmp::Ordering::Greater);
+        if let Some(f) = (1..frames).find(|&f| !increases(f)) {
+            return Err(StudyError::Input(format!(
+                "{name}: frame {f} at time {} does not come after frame {} at time {}: frame \
+                 times must increase",
+                times[f],
+                f - 1,
+                times[f - 1]
+            )));
+        }
         let mut positions = Vec::new();
         let mut images = Vec::new();
         if with_frames {
+            let [lx, ly] = traj.box_size;
             for f in 0..frames {
-                positions.push(traj.positions(f as isize)?);
+                let frame = traj.positions(f as isize)?;
+                let outside =
+                    |p: &[f64; 2]| !((0.0..lx).contains(&p[0]) && (0.0..ly).contains(&p[1]));
+                if let Some(i) = frame.iter().position(outside) {
+                    return Err(StudyError::Input(format!(
+                        "{name}: cell {i} of frame {f} is at ({}, {}), outside the box [0, {lx}) x \
+                         [0, {ly}): frames hold wrapped positions",
+                        frame[i][0], frame[i][1]
+                    )));
+                }
+                positions.push(frame);
                 images.push(traj.images(f as isize)?);
             }
         }
