@@ -67,7 +67,7 @@ fn too_few_samples_reports_the_counts() {
     let p = Participation::from_events(2, &[10.0], &[[0, -1, -1, -1]], None).unwrap();
     let times: Vec<f64> = (0..=200).map(f64::from).collect();
     let labels = FrameLabels::from_t1(&p, &times, (0.0, 200.0), (4.0, 8.0), 160.0);
-    let err = sample_balanced(&[labels.clone()], 4000, 0).unwrap_err();
+    let err = sample_balanced(std::slice::from_ref(&labels), 4000, 0).unwrap_err();
     assert!(matches!(err, AnalysisError::TooFewSamples(_)));
     let text = err.to_string();
     assert!(text.contains("found 4 rearranging"), "{text}");
