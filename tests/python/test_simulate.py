@@ -534,3 +534,13 @@ def test_scene_lattices_number_their_cells_as_the_python_ones(
     with vmsoft.Trajectory(out) as t:
         np.testing.assert_allclose(t.box, [box.lx, box.ly], rtol=1e-12)
         np.testing.assert_allclose(t.positions(0), points, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("threads", [-1, 0, 10**6])
+def test_a_thread_count_out_of_range_is_named_with_its_range(threads: int, tmp_path: Path) -> None:
+    with pytest.raises(
+        ValueError, match=rf"threads must be an integer from 1 to \d+, got {threads}"
+    ):
+        vmsoft.simulate(
+            {"system": {"n": 16}, "run": {"steps": 1}}, tmp_path / "t.h5", threads=threads
+        )

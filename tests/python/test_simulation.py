@@ -224,7 +224,7 @@ def test_noise_refinement_couples_runs_to_a_finer_path() -> None:
     fine = vmsoft.Simulation(points, box, free, temperature=0.05, dt=0.0025, seed=3)
     coarse = vmsoft.Simulation(points, box, free, temperature=0.05, dt=0.01, seed=3)
     assert coarse.noise_refinement == 1
-    with pytest.raises(ValueError, match="noise_refinement must be an integer from 0 to"):
+    with pytest.raises(ValueError, match="noise_refinement must be an integer from 1 to"):
         coarse.noise_refinement = -1
     coarse.noise_refinement = 4
     assert coarse.noise_refinement == 4

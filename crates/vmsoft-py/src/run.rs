@@ -37,7 +37,7 @@ fn to_toml_value(key: &str, obj: &Bound<'_, PyAny>) -> PyResult<Value> {
     if obj.is_instance_of::<PyInt>() {
         let i: i64 = obj.extract().map_err(|_| {
             PyValueError::new_err(format!(
-                "scene: {key}: integer {obj} does not fit in 64 bits"
+                "scene: {key}: integer {obj} is outside the signed 64-bit range"
             ))
         })?;
         return Ok(Value::Integer(i));
@@ -540,8 +540,14 @@ pub fn simulate(
     threads: Option<i64>,
     sections: Option<&Bound<'_, PyDict>>,
 ) -> PyResult<PyRunSummary> {
+    let most = vmsoft_run::MAX_THREADS;
     let threads = threads
-        .map(|t| crate::convert::non_negative_usize("threads", t))
+        .map(|t| match usize::try_from(t) {
+            Ok(t) if (1..=most).contains(&t) => Ok(t),
+            _ => Err(PyValueError::new_err(format!(
+                "threads must be an integer from 1 to {most}, got {t}"
+            ))),
+        })
         .transpose()?;
     let scene_file = scene.and_then(|s| s.extract::<PathBuf>().ok());
     if scene_file.is_some_and(|f| vmsoft_io::same_file(&f, &out)) {

@@ -419,7 +419,7 @@ impl PySimulation {
     fn set_noise_refinement(&mut self, refinement: i64) -> PyResult<()> {
         let refinement = u32::try_from(refinement).map_err(|_| {
             PyValueError::new_err(format!(
-                "noise_refinement must be an integer from 0 to {}, got {refinement}",
+                "noise_refinement must be an integer from 1 to {}, got {refinement}",
                 u32::MAX
             ))
         })?;
