@@ -1995,5 +1995,13 @@ def relaxation_time(
     -------
     float or None
         ``None`` if it never falls that low, or already is at the first lag.
+
+    Raises
+    ------
+    ValueError
+        for a threshold that is not finite.
     """
-    return _vmsoft._relaxation_time(_json.dumps(_raw_of(correlator)), float(threshold))
+    threshold = float(threshold)
+    if not math.isfinite(threshold):
+        raise ValueError(f"threshold must be finite, got {threshold}")
+    return _vmsoft._relaxation_time(_json.dumps(_raw_of(correlator)), threshold)

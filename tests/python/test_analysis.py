@@ -348,6 +348,9 @@ def test_arrhenius_recovers_sigma_and_delta_e() -> None:
     assert vmsoft.arrhenius(temperatures, [vmsoft.BinnedRate(r) for r in rates]) == fit
     with pytest.raises(ValueError, match="two temperatures"):
         vmsoft.arrhenius(temperatures[:1], rates[:1])
+    # Every bin was left unfitted, with no word of why.
+    with pytest.raises(ValueError, match="two different temperatures, got 2 at 0.004"):
+        vmsoft.arrhenius([0.004, 0.004], rates[:2])
 
 
 def test_weighted_linear_fit_matches_numpy() -> None:
@@ -526,6 +529,14 @@ def test_non_finite_positions_are_named_not_averaged(call, bad: float) -> None:
     u[7, 3, 1] = bad
     with pytest.raises(ValueError, match=r"cell 3 of frame 7 is at .*positions must be finite"):
         call(u)
+
+
+def test_a_relaxation_time_needs_a_finite_threshold() -> None:
+    walks = np.cumsum(np.random.default_rng(5).normal(0.0, 0.3, size=(40, 30, 2)), axis=0)
+    c = vmsoft.self_overlap(walks, 1.0)
+    assert vmsoft.relaxation_time(c, 0.5) is not None
+    with pytest.raises(ValueError, match="threshold must be finite, got nan"):
+        vmsoft.relaxation_time(c, float("nan"))
 
 
 def test_t1_logs_out_of_order_and_empty_windows_are_refused() -> None:

@@ -380,6 +380,14 @@ pub fn arrhenius(
             temperatures[k]
         )));
     }
+    // 1/T is the fit's abscissa: equal temperatures leave no slope.
+    if temperatures.iter().all(|&t| t == temperatures[0]) {
+        return Err(invalid(format!(
+            "Arrhenius fit needs at least two different temperatures, got {} at {}",
+            temperatures.len(),
+            temperatures[0]
+        )));
+    }
     let edges = &rates[0].edges;
     if edges.len() < 2 {
         return Err(invalid("Arrhenius fit: binned rate 0 has no bins"));
