@@ -349,7 +349,7 @@ def test_arrhenius_recovers_sigma_and_delta_e() -> None:
     with pytest.raises(ValueError, match="two temperatures"):
         vmsoft.arrhenius(temperatures[:1], rates[:1])
     # Every bin was left unfitted, with no word of why.
-    with pytest.raises(ValueError, match="two different temperatures, got 2 at 0.004"):
+    with pytest.raises(ValueError, match=r"two different temperatures, got 2 at 0\.004"):
         vmsoft.arrhenius([0.004, 0.004], rates[:2])
 
 
