@@ -58,7 +58,11 @@ struct SimulateArgs {
     #[arg(long, short)]
     quiet: bool,
     /// Print a commented example scene (thermal, active or minimize) and exit.
-    #[arg(long, value_name = "KIND")]
+    #[arg(
+        long,
+        value_name = "KIND",
+        conflicts_with_all = ["scene", "output", "overrides", "resume", "force"]
+    )]
     example: Option<String>,
 }
 
