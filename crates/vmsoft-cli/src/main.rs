@@ -225,22 +225,26 @@ impl ProgressDisplay {
         let elapsed = since.elapsed().as_secs_f64().max(1e-9);
         let rate = p.step.saturating_sub(first_step) as f64 / elapsed;
         let cell_rate = rate * p.n_cells as f64;
+        // At a phase's first report no step has been timed yet: say so
+        // rather than print a rate of 0.
+        let speed = if p.step > first_step {
+            format!("{rate:.0} steps/s, {cell_rate:.2e} cell-steps/s")
+        } else {
+            "starting".to_string()
+        };
         if let Some(bar) = &self.bar {
             bar.set_length(p.total);
             bar.set_position(p.step);
             bar.set_prefix(p.phase);
-            bar.set_message(format!(
-                "{rate:.0} steps/s  {cell_rate:.2e} cell-steps/s  T1 {}",
-                p.t1_events
-            ));
+            bar.set_message(format!("{speed}  T1 {}", p.t1_events));
         } else if self.plain
             && (self.last_line.elapsed() >= Duration::from_secs(5)
                 || p.step == p.total
                 || new_phase)
         {
             eprintln!(
-                "{}: step {}/{} ({:.0} steps/s, {:.2e} cell-steps/s, T1 {})",
-                p.phase, p.step, p.total, rate, cell_rate, p.t1_events
+                "{}: step {}/{} ({speed}, T1 {})",
+                p.phase, p.step, p.total, p.t1_events
             );
             self.last_line = Instant::now();
         }
