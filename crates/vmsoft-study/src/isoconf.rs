@@ -272,7 +272,9 @@ pub fn isoconf(
         .map_err(|e| StudyError::Input(format!("{}: box: {e}", source.display())))?;
     let total = planned.len() * options.replicas;
     let interrupted = |frames_done: usize| {
-        StudyError::Interrupted(if output.exists() {
+        // With force, the old file is still there until the first frame
+        // replaces it: what it holds is not this ensemble.
+        StudyError::Interrupted(if resume || frames_done > 0 {
             format!(
                 "{} holds {frames_done} of {} frames; resume to continue",
                 output.display(),

@@ -298,7 +298,11 @@ pub struct GroupReport {
 /// `log10(P_h / T)` of every cell at every frame where `P_h` is defined,
 /// pooled over runs, and the number of zero values.
 fn hop_values(runs: &[&RunData], window: f64) -> Result<(Vec<f64>, usize), StudyError> {
-    let mut out = Vec::new();
+    // Reserved at its largest (pages beyond what is written stay unused):
+    // grown by doubling, its last copy held twice the values at once
+    // ([`BYTES_PER_GROUP_CELL_FRAME`]).
+    let most: usize = runs.iter().map(|r| r.n * r.n_frames()).sum();
+    let mut out = Vec::with_capacity(most);
     let mut zero = 0;
     for run in runs {
         let run = &*run.with_frames()?;
@@ -785,15 +789,6 @@ fn cage_of(tess: &Tessellation) -> CageNeighbours {
     CageNeighbours::from_lists(&lists)
 }
 
-/// Where a run stands in the analysis, for its progress reports.
-struct RunPosition<'a> {
-    /// Runs before this one, over every group.
-    before: usize,
-    /// Runs in all.
-    total: usize,
-    progress: Option<ProgressFn<'a>>,
-}
-
 /// The samples of every origin frame of a run (with its frames loaded),
 /// and with `with_cages` the cages of every `stride`-th frame, the time
 /// origins of the relaxation functions ([`relaxation_of_run`]): one
@@ -869,26 +864,29 @@ fn run_samples(
 }
 
 /// Add the relaxation functions of one run (with its frames loaded; time
-/// origins every `stride`-th frame, with their `cages`) to its group's sums, reporting `relaxation`
-/// progress in [`RELAXATION_PARTS`] parts of the lags.
+/// origins every `stride`-th frame, with their `cages`) to its group's sums,
+/// in [`RELAXATION_PARTS`] parts of the lags, each a unit of the analysis's
+/// progress (`counter`, which also says whether to go on).
 fn relaxation_of_run(
     run: &RunData,
     options: &AnalyzeOptions,
     plan: &RelaxationPlan,
     cages: &[CageNeighbours],
-    position: &RunPosition,
+    counter: &(dyn Fn() -> bool + Sync),
     sums: &mut RelaxationSums,
 ) -> Result<(), StudyError> {
     let scale = (run.box_size[0] * run.box_size[1] / run.n as f64).sqrt();
     let frames: Vec<Vec<[f64; 2]>> = (0..run.n_frames()).map(|f| run.unwrapped(f)).collect();
     let k = options.wave_number / scale;
     let a = options.overlap_cutoff * scale;
-    let parts = RELAXATION_PARTS * position.total;
     let mut each: [Option<Correlator>; 6] = Default::default();
     let chunk = plan.lags.len().div_ceil(RELAXATION_PARTS);
-    for (j, part) in plan.lags.chunks(chunk).enumerate() {
-        let done = RELAXATION_PARTS * position.before + j;
-        crate::go_on(position.progress, "relaxation", done, parts)?;
+    for part in plan.lags.chunks(chunk) {
+        if !counter() {
+            return Err(StudyError::Interrupted(
+                "analysis stopped by the caller".to_string(),
+            ));
+        }
         let f = relaxation_functions(
             &frames,
             plan.interval,
@@ -967,8 +965,14 @@ pub const BYTES_PER_RUN_SAMPLE: u64 = 32;
 
 /// Memory [`analyze`] holds per cell and frame of the run it is reading:
 /// positions and image counters, and the unwrapped copies of the
-/// relaxation functions and the hop indicator.
-pub const BYTES_PER_CELL_FRAME: u64 = 72;
+/// relaxation functions and the hop indicator (72 B measured with one run
+/// per group, the hop values' 8 B included).
+pub const BYTES_PER_CELL_FRAME: u64 = 64;
+
+/// Memory [`analyze`] takes per cell and frame of every run of the group it
+/// is reporting on: the hop indicator's values, which do not thin with the
+/// stride.
+pub const BYTES_PER_GROUP_CELL_FRAME: u64 = 8;
 
 /// Memory [`analyze`] holds whatever its input: the program, its libraries
 /// and the threads' stacks (about 15 MB measured), with a margin.
@@ -990,8 +994,8 @@ fn origins_of(run: &RunData, stride: usize, window: (f64, f64)) -> usize {
 /// every group's pooled samples are held to the end, the working copies of
 /// one group and the frames of one run at a time ([`BYTES_PER_SAMPLE`],
 /// [`BYTES_PER_GROUP_SAMPLE`], [`BYTES_PER_RUN_SAMPLE`],
-/// [`BYTES_PER_CELL_FRAME`], [`BYTES_FIXED`]). An estimate from
-/// measurements (11-15% above the peaks measured at N = 1024,
+/// [`BYTES_PER_CELL_FRAME`], [`BYTES_PER_GROUP_CELL_FRAME`], [`BYTES_FIXED`]). An estimate from
+/// measurements (5-21% above the peaks measured at N = 256 and 1024,
 /// docs/benchmarks.md, "The analysis: its memory"), not a bound.
 pub fn memory_needed(
     runs: &[RunData],
@@ -1015,11 +1019,29 @@ pub fn memory_needed(
     };
     let run_frames = largest_run(&|r| r.n_frames());
     let run_origins = largest_run(&|r| r.n_frames().div_ceil(stride.max(1)));
+    let group_frames = groups
+        .iter()
+        .map(|g| {
+            g.iter()
+                .map(|&r| (runs[r].n * runs[r].n_frames()) as u64)
+                .sum::<u64>()
+        })
+        .max()
+        .unwrap_or(0);
     BYTES_FIXED
+        .saturating_add(group_frames.saturating_mul(BYTES_PER_GROUP_CELL_FRAME))
         .saturating_add(samples.saturating_mul(BYTES_PER_SAMPLE))
         .saturating_add(largest_group.saturating_mul(BYTES_PER_GROUP_SAMPLE))
         .saturating_add(run_origins.saturating_mul(BYTES_PER_RUN_SAMPLE))
         .saturating_add(run_frames.saturating_mul(BYTES_PER_CELL_FRAME))
+}
+
+/// The refusal of an analysis without a single (cell, origin) sample.
+fn no_samples((a, b): (f64, f64)) -> StudyError {
+    StudyError::Input(format!(
+        "no (cell, origin) samples: no frame of the runs has its window [t + {a}, t + {b}) \
+         inside the recorded span (record longer runs or shorten --window)"
+    ))
 }
 
 /// `bytes` in MiB below a GiB, else in GiB, for messages.
@@ -1054,8 +1076,10 @@ fn check_memory(
     if need <= available.bytes {
         return Ok(());
     }
-    // The need falls (not strictly) with the stride: bisect for a stride
-    // that fits, if the largest does.
+    // The need falls with the stride, though not always monotonically (the
+    // origins of a window that starts late can be hit or missed): bisect
+    // for a stride that fits, if the largest does, and name it only if it
+    // leaves some origin.
     let fits = |k: usize| memory_needed(runs, groups, k, options.window) <= available.bytes;
     let most = runs
         .iter()
@@ -1063,18 +1087,20 @@ fn check_memory(
         .max()
         .unwrap_or(1)
         .max(options.stride + 1);
-    let fitting = fits(most).then(|| {
-        let (mut low, mut high) = (options.stride, most);
-        while high - low > 1 {
-            let mid = low + (high - low) / 2;
-            if fits(mid) {
-                high = mid;
-            } else {
-                low = mid;
+    let fitting = fits(most)
+        .then(|| {
+            let (mut low, mut high) = (options.stride, most);
+            while high - low > 1 {
+                let mid = low + (high - low) / 2;
+                if fits(mid) {
+                    high = mid;
+                } else {
+                    low = mid;
+                }
             }
-        }
-        (high, memory_needed(runs, groups, high, options.window))
-    });
+            (high, memory_needed(runs, groups, high, options.window))
+        })
+        .filter(|&(k, _)| runs.iter().any(|r| origins_of(r, k, options.window) > 0));
     let samples: usize = runs
         .iter()
         .map(|r| r.n * origins_of(r, options.stride, options.window))
@@ -1175,10 +1201,28 @@ pub fn analyze(
         })
         .collect::<Result<_, _>>()?;
     let groups = group_runs(runs, &families);
-    check_memory(runs, &groups, options)?;
     let total_origins: usize = runs
         .iter()
         .map(|r| origins_of(r, options.stride, options.window))
+        .sum();
+    // Refused before any work (the relaxation functions, the longest part,
+    // run in the same pass as the samples).
+    if total_origins == 0 {
+        return Err(no_samples(options.window));
+    }
+    check_memory(runs, &groups, options)?;
+    // One progress stage for the pass over the runs: its units are the
+    // origin frames and the relaxation functions' parts of each run whose
+    // group has them, so the bar neither swaps stages nor resets per run.
+    let plans: Vec<Result<RelaxationPlan, String>> = groups
+        .iter()
+        .map(|g| relaxation_plan(&g.iter().map(|&r| &runs[r]).collect::<Vec<_>>(), options))
+        .collect();
+    let relaxation_units: usize = groups
+        .iter()
+        .zip(&plans)
+        .filter(|(_, p)| p.is_ok())
+        .map(|(g, _)| RELAXATION_PARTS * g.len())
         .sum();
     let done = std::sync::atomic::AtomicUsize::new(0);
     let counter = || {
@@ -1187,17 +1231,14 @@ pub fn analyze(
             cb(&Progress {
                 stage: "frames",
                 done: d,
-                total: total_origins,
+                total: total_origins + relaxation_units,
             })
         })
     };
     // Pass 1: samples and relaxation functions of every group, one run at
     // a time.
     let mut pooled: Vec<GroupSamples> = Vec::with_capacity(groups.len());
-    let mut before = 0;
-    for g in &groups {
-        let members: Vec<&RunData> = g.iter().map(|&r| &runs[r]).collect();
-        let plan = relaxation_plan(&members, options);
+    for (g, plan) in groups.iter().zip(plans) {
         let mut sums = RelaxationSums::default();
         let mut acc = GroupSamples {
             quantities: Default::default(),
@@ -1206,15 +1247,10 @@ pub fn analyze(
             runs: Vec::new(),
             relaxation: Err(String::new()),
         };
-        for run in members {
-            let position = RunPosition {
-                before,
-                total: runs.len(),
-                progress,
-            };
+        for &r in g {
             // One read of the run's frames for its samples and its
             // relaxation functions, and one tessellation of each frame.
-            let run = &*run.with_frames()?;
+            let run = &*runs[r].with_frames()?;
             let (frames, summary, cages) =
                 run_samples(run, model, options, &counter, plan.is_ok())?;
             for f in frames {
@@ -1226,9 +1262,8 @@ pub fn analyze(
             }
             acc.runs.push(summary);
             if let Ok(plan) = &plan {
-                relaxation_of_run(run, options, plan, &cages, &position, &mut sums)?;
+                relaxation_of_run(run, options, plan, &cages, &counter, &mut sums)?;
             }
-            before += 1;
         }
         acc.relaxation = plan.map(|p| sums.report(p.interval));
         pooled.push(acc);
@@ -1239,10 +1274,7 @@ pub fn analyze(
         (lo.min(s), hi.max(s))
     });
     if !(lo.is_finite() && hi.is_finite()) {
-        return Err(StudyError::Input(format!(
-            "no (cell, origin) samples: no frame of the runs has its window [t + {a}, t + {b}) \
-             inside the recorded span (record longer runs or shorten --window)"
-        )));
+        return Err(no_samples(options.window));
     }
     let (lo, hi) = if hi > lo {
         (lo, hi)
