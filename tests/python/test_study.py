@@ -421,17 +421,22 @@ except KeyboardInterrupt as e:
 """
 
 
-def test_isoconf_ctrl_c_stops_within_a_frame_of_short_replicas(run: Path, workdir: Path) -> None:
-    # Replicas shorter than the 4096 steps between checks inside one: the
-    # stop was only seen once the frame's whole ensemble had run.
-    settings = {"frames": [1], "replicas": 200_000, "window": 1.0, "seed": 5}
-    out = workdir / "iso_short_replicas.h5"
-    proc = subprocess.Popen(
+def _start_isoconf(run: Path, out: Path, settings: dict) -> subprocess.Popen:
+    """`ISOCONF_SCRIPT` in a child Python, its output captured as text."""
+    return subprocess.Popen(
         [sys.executable, "-c", ISOCONF_SCRIPT.format(settings=settings), str(run), str(out)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+def test_isoconf_ctrl_c_stops_within_a_frame_of_short_replicas(run: Path, workdir: Path) -> None:
+    # Replicas shorter than the 4096 steps between checks inside one: the
+    # stop was only seen once the frame's whole ensemble had run.
+    settings = {"frames": [1], "replicas": 200_000, "window": 1.0, "seed": 5}
+    out = workdir / "iso_short_replicas.h5"
+    proc = _start_isoconf(run, out, settings)
     time.sleep(2.0)
     proc.send_signal(signal.SIGINT)
     stdout, stderr = proc.communicate(timeout=30)
@@ -444,12 +449,7 @@ def test_isoconf_ctrl_c_stops_within_a_frame_of_short_replicas(run: Path, workdi
 def test_isoconf_ctrl_c_stops_after_a_frame_and_resumes(run: Path, workdir: Path) -> None:
     settings = {"frames": list(range(12)), "replicas": 2, "window": 20.0, "seed": 5}
     out = workdir / "iso_interrupted.h5"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", ISOCONF_SCRIPT.format(settings=settings), str(run), str(out)],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _start_isoconf(run, out, settings)
     # The file appears when the first frame is done: interrupt then.
     deadline = time.time() + 60
     while not out.exists() and time.time() < deadline and proc.poll() is None:
