@@ -689,9 +689,10 @@ struct RelaxationPlan {
     lags: Vec<usize>,
 }
 
-/// Relaxation parts reported per run (`relaxation` progress): one pass of
+/// Parts of each run's relaxation functions, each a unit of the `frames`
+/// progress stage beside the run's origins: one pass of
 /// `relaxation_functions` over all six correlators per part, since at
-/// thousands of frames this is a long stage of an analysis (85 s of 106 at
+/// thousands of frames they are a long part of an analysis (85 s of 106 at
 /// N = 1024 and 8000 frames before session 20's speed-ups).
 const RELAXATION_PARTS: usize = 6;
 
