@@ -8,6 +8,9 @@
 
 #![allow(missing_docs)]
 
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use rand::{Rng, SeedableRng};
 use std::time::Duration;

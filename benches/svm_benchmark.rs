@@ -9,6 +9,9 @@
 
 #![allow(missing_docs)]
 
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
+
 use criterion::{criterion_group, criterion_main, Criterion};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};

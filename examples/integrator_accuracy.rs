@@ -19,6 +19,9 @@
 
 #![allow(missing_docs)]
 
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
+
 use std::time::Instant;
 
 use rayon::prelude::*;

@@ -7,6 +7,9 @@
 
 #![allow(missing_docs)]
 
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
+
 use std::time::Instant;
 
 use vmsoft::dynamics::{Dynamics, Integrator, Motion, Simulation, VoronoiModel};

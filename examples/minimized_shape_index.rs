@@ -5,6 +5,9 @@
 
 #![allow(missing_docs)]
 
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
+
 use vmsoft::dynamics::rng::{uniform_pair, Stream};
 use vmsoft::dynamics::{Dynamics, Integrator, Motion, Simulation, VoronoiModel};
 use vmsoft::geometry::PeriodicBox;

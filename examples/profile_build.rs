@@ -1,4 +1,7 @@
 #![allow(missing_docs)]
+
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
 use rand::{Rng, SeedableRng};
 use vmsoft::geometry::{PeriodicBox, Tessellation};
 fn main() {

@@ -12,12 +12,17 @@
 //! of N cells and of 1024, alternated round by round, for the growth of the
 //! cost per cell with N; part = latency: the round trip of a cache line
 //! between two threads (on a VM, how far apart the host placed its two
-//! CPUs just then). With `PAIR=1`, the threads mode adds rounds in
+//! CPUs just then); part = pages: whole steps of two states of N cells,
+//! one built with the allocator's huge-page advice off and one with it on
+//! (`vmsoft_alloc`), alternated round by round. With `PAIR=1`, the threads mode adds rounds in
 //! which two copies of the state step at once, each on its own thread: what
 //! the host's two CPUs give to independent work in the same spells, the
 //! ceiling of any two-thread speed-up there.
 
 #![allow(missing_docs)]
+
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -73,6 +78,29 @@ fn run() {
             [4_000_000 / 1024, iterations],
             rounds,
         );
+        return;
+    }
+    if part == "pages" {
+        let rounds = std::env::var("ROUNDS").map_or(20, |r| r.parse().unwrap());
+        drop(state);
+        let huge_pages = || {
+            let rollup = std::fs::read_to_string("/proc/self/smaps_rollup").unwrap_or_default();
+            let line = rollup.lines().find(|l| l.starts_with("AnonHugePages:"));
+            line.and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+                .unwrap_or(0)
+        };
+        vmsoft_alloc::HugePageAllocator::set_advice(false);
+        let mut small_pages = ThermalState::new(n);
+        let before = huge_pages();
+        vmsoft_alloc::HugePageAllocator::set_advice(true);
+        let mut advised = ThermalState::new(n);
+        println!(
+            "huge pages: {} MiB in the state built without advice, {} MiB in the advised one",
+            before / 1024,
+            (huge_pages() - before) / 1024
+        );
+        println!("first line: without advice; second: advised; ratio advised over not");
+        compare_sizes([&mut small_pages, &mut advised], [iterations; 2], rounds);
         return;
     }
     if part == "threads" {

@@ -12,6 +12,10 @@ use vmsoft_study::StudyError;
 mod interrupt;
 mod study;
 
+/// Large buffers backed by huge pages (see vmsoft-alloc).
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
+
 #[derive(Parser)]
 #[command(
     name = "vmsoft",

@@ -33,6 +33,10 @@ mod svm;
 mod tessellation;
 mod trajectory;
 
+/// Large buffers backed by huge pages (see vmsoft-alloc).
+#[global_allocator]
+static ALLOCATOR: vmsoft_alloc::HugePageAllocator = vmsoft_alloc::HugePageAllocator;
+
 /// Python exception types defined by the module.
 pub mod errors {
     pyo3::create_exception!(
