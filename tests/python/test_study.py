@@ -681,3 +681,20 @@ def test_edited_frames_are_refused_with_the_frame_named(run: Path, trained, tmp_
         vmsoft.analyze(backwards, model)
     with pytest.raises(ValueError, match=r"cell 7 of frame 5 is at \(1000000, .*outside the box"):
         vmsoft.analyze(outside, model)
+
+
+def test_a_scene_that_does_not_parse_is_refused_by_train_as_by_analyze(
+    run: Path, trained, tmp_path: Path
+) -> None:
+    # train accepted it and recorded it in the model; analyze refused it.
+    import h5py
+
+    model, _ = trained
+    edited = tmp_path / "edited.h5"
+    shutil.copy(run, edited)
+    with h5py.File(edited, "r+") as f:
+        f.attrs["scene"] = "not = [a scene"
+    refusal = r"edited\.h5: the scene stored in the file does not parse"
+    for call in (lambda: vmsoft.train([edited]), lambda: vmsoft.analyze(edited, model)):
+        with pytest.raises(ValueError, match=refusal):
+            call()
