@@ -58,14 +58,29 @@ impl HugePageAllocator {
             ON => true,
             OFF => false,
             _ => {
-                // Reading the environment allocates only a few bytes, below
-                // the threshold, so it cannot recurse here.
-                let on = std::env::var_os("VMSOFT_HUGE_PAGES").is_none_or(|v| v != "0");
+                let on = !environment_says_off();
                 Self::set_advice(on);
                 on
             }
         }
     }
+}
+
+/// Whether `VMSOFT_HUGE_PAGES` is `0`. Read with the C library's `getenv`,
+/// which neither allocates nor takes the lock of `std::env` (an allocation
+/// made while another thread holds that lock would otherwise wait on it).
+fn environment_says_off() -> bool {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: a NUL-terminated name; the value, if any, is a
+        // NUL-terminated string owned by the environment, read at once.
+        unsafe {
+            let value = libc::getenv(c"VMSOFT_HUGE_PAGES".as_ptr());
+            !value.is_null() && std::ffi::CStr::from_ptr(value).to_bytes() == b"0"
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    false
 }
 
 /// Advise the whole huge pages inside `size` bytes at `ptr`, if the
