@@ -56,6 +56,16 @@ def test_sigint_checkpoints_and_resume_matches(tmp_path: Path, threads: int | No
     assert proc.returncode == 3, (stdout, stderr)
     assert "resume=True" in stdout
     assert Path(str(out) + ".ckpt").exists()
+    # The stopped file is complete up to the stop, T1 log included (it held
+    # only whole chunks of 4096 events, so a short run's log looked empty).
+    h5py = pytest.importorskip("h5py")
+    with h5py.File(out, "r") as f:
+        complete = int(f.attrs["t1_complete_steps"])
+        stopped_steps = f["t1/step"][:]
+    with vmsoft.Trajectory(out) as stopped, vmsoft.Trajectory(reference) as whole:
+        assert complete >= stopped.steps[-1]
+        np.testing.assert_array_equal(stopped_steps, whole.t1["step"][whole.t1["step"] < complete])
+        assert len(stopped_steps) > 0
     vmsoft.simulate(SCENE, out=out, resume=True)
     with vmsoft.Trajectory(reference) as a, vmsoft.Trajectory(out) as b:
         assert len(a) == len(b) == 21

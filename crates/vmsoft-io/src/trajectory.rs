@@ -659,6 +659,29 @@ impl TrajectoryWriter {
         self.mark_t1_complete(steps_done)
     }
 
+    /// When a run stops to be resumed later: write the queued events to the
+    /// file as well, so that its log is complete for the steps before
+    /// `steps_done` and the file can be read and analysed as it stands,
+    /// while they stay queued for the checkpoint ([`Self::pending_events`]),
+    /// which still counts only the whole chunks before them. A resume
+    /// truncates the log to those chunks and writes the queued events again,
+    /// so a kill in the middle of this write, or of the resumed one, cannot
+    /// damage events a checkpoint counts (the rule of [`Self::write_t1`]).
+    pub fn publish_pending_t1(&mut self, steps_done: u64) -> Result<(), IoError> {
+        if !self.record.t1 {
+            return Ok(());
+        }
+        if !self.pending.is_empty() {
+            let counted = self.events;
+            let pending = std::mem::take(&mut self.pending);
+            let written = self.append_t1(&pending);
+            self.pending = pending;
+            self.events = counted;
+            written?;
+        }
+        self.mark_t1_complete(steps_done)
+    }
+
     /// Record that the log holds every flip of the steps before `steps`
     /// (written after the events themselves, so it never claims more).
     /// Record a minimisation's outcome as root attributes (docs/format.md):

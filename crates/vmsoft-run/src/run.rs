@@ -481,6 +481,9 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 });
                 if !go_on {
                     flush_events(&mut sim, &mut writer)?;
+                    // The file then holds every event up to the stop, for
+                    // anyone who reads it before resuming.
+                    writer.publish_pending_t1(sim.step_count())?;
                     checkpoint(&sim, &writer)?;
                     return Err(RunError::Interrupted(sim.step_count()));
                 }
