@@ -7,7 +7,9 @@
 //! (`/proc/meminfo`: free memory plus the caches the kernel can drop), and
 //! the limit of the control group the process runs in, which is how batch
 //! systems (Slurm, Kubernetes, `systemd-run -p MemoryMax=`) hold a job to
-//! what it asked for, whatever the node has. The smaller one counts.
+//! what it asked for, whatever the node has. A third, an address-space
+//! limit (`ulimit -v`, RLIMIT_AS), makes allocations fail instead. The
+//! smallest one counts.
 
 use std::path::{Path, PathBuf};
 
@@ -25,7 +27,8 @@ pub struct AvailableMemory {
 /// `MemAvailable` and the headroom of every control group above it that
 /// sets a limit (cgroup v2 `memory.max - memory.current`, or v1
 /// `memory.limit_in_bytes - memory.usage_in_bytes`). `None` where neither
-/// can be read (not Linux, or `/proc` not mounted).
+/// can be read (not Linux, or `/proc` not mounted). An address-space limit
+/// (`ulimit -v`) counts too, less the process's virtual size.
 pub fn available_memory() -> Option<AvailableMemory> {
     let mut best: Option<AvailableMemory> = None;
     let mut offer = |bytes: u64, source: String| {
@@ -38,6 +41,12 @@ pub fn available_memory() -> Option<AvailableMemory> {
         .and_then(|text| mem_available(&text))
     {
         offer(bytes, "MemAvailable in /proc/meminfo".to_string());
+    }
+    if let Some(bytes) = address_space_headroom() {
+        offer(
+            bytes,
+            "the address-space limit (ulimit -v) less this process's virtual size".to_string(),
+        );
     }
     let cgroups = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
     for (directory, max_file, current_file) in cgroup_directories(&cgroups) {
@@ -58,6 +67,47 @@ pub fn available_memory() -> Option<AvailableMemory> {
         }
     }
     best
+}
+
+/// RLIMIT_AS less the process's virtual size (`/proc/self/statm`), if the
+/// limit is set: what it may still map before an allocation fails.
+fn address_space_headroom() -> Option<u64> {
+    #[cfg(target_os = "linux")]
+    {
+        let mut limit = libc::rlimit {
+            rlim_cur: 0,
+            rlim_max: 0,
+        };
+        // SAFETY: `limit` is a valid rlimit to fill.
+        if unsafe { libc::getrlimit(libc::RLIMIT_AS, &mut limit) } != 0
+            || limit.rlim_cur == libc::RLIM_INFINITY
+        {
+            return None;
+        }
+        let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
+        Some(address_space_left(limit.rlim_cur, &statm, page_size()))
+    }
+    #[cfg(not(target_os = "linux"))]
+    None
+}
+
+/// The bytes an address-space limit of `limit` leaves a process whose
+/// `/proc/self/statm` reads `statm` (its first field, pages of `page`
+/// bytes, is the virtual size).
+fn address_space_left(limit: u64, statm: &str, page: u64) -> u64 {
+    let pages: u64 = statm
+        .split_whitespace()
+        .next()
+        .and_then(|p| p.parse().ok())
+        .unwrap_or(0);
+    limit.saturating_sub(pages.saturating_mul(page))
+}
+
+#[cfg(target_os = "linux")]
+fn page_size() -> u64 {
+    // SAFETY: sysconf has no preconditions.
+    let size = unsafe { libc::sysconf(libc::_SC_PAGESIZE) };
+    u64::try_from(size).unwrap_or(4096)
 }
 
 /// `MemAvailable` of a `/proc/meminfo` text, in bytes.
@@ -129,6 +179,17 @@ fn cgroup_directories(proc_self_cgroup: &str) -> Vec<(PathBuf, &'static str, &'s
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_address_space_limit_leaves_the_limit_less_the_virtual_size() {
+        // statm: size resident shared text lib data dt, in pages.
+        assert_eq!(
+            address_space_left(1 << 30, "1000 200 50 10 0 300 0\n", 4096),
+            (1 << 30) - 4_096_000
+        );
+        assert_eq!(address_space_left(1000, "1000 200 50 10 0 300 0", 4096), 0);
+        assert_eq!(address_space_left(5000, "", 4096), 5000);
+    }
 
     #[test]
     fn mem_available_is_read_in_kib() {

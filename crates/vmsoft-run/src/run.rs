@@ -99,35 +99,26 @@ pub fn dynamics_of(scene: &Scene) -> Dynamics {
 /// memory was 753-881 bytes per cell at N = 2^20 (docs/benchmarks.md).
 const BYTES_PER_CELL: u64 = 1024;
 
-/// Refuse a run of `n` cells that would need more memory than the machine
-/// has available (`MemAvailable` of /proc/meminfo, where there is one),
-/// before anything is allocated: otherwise the allocation fails and the
+/// Refuse a run of `n` cells that would need more memory than the process
+/// may take ([`vmsoft_io::available_memory`]: the machine's `MemAvailable`,
+/// its control group's limit, `ulimit -v`), before anything is allocated: otherwise the allocation fails and the
 /// process aborts, or the kernel kills it part-way.
 fn check_memory(n: usize) -> Result<(), RunError> {
-    let Ok(meminfo) = std::fs::read_to_string("/proc/meminfo") else {
+    let Some(available) = vmsoft_io::available_memory() else {
         return Ok(());
     };
-    let available_kib = meminfo.lines().find_map(|line| {
-        let rest = line.strip_prefix("MemAvailable:")?;
-        rest.trim()
-            .trim_end_matches("kB")
-            .trim()
-            .parse::<u64>()
-            .ok()
-    });
     let needed = n as u64 * BYTES_PER_CELL;
-    match available_kib {
-        Some(kib) if needed > kib * 1024 => {
-            let gib = |bytes: u64| bytes as f64 / (1u64 << 30) as f64;
-            Err(RunError::Scene(format!(
-                "system.n: {n} cells need about {:.1} GiB of memory (about {BYTES_PER_CELL} bytes \
-                 per cell), but only {:.1} GiB are available",
-                gib(needed),
-                gib(kib * 1024)
-            )))
-        }
-        _ => Ok(()),
+    if needed > available.bytes {
+        let gib = |bytes: u64| bytes as f64 / (1u64 << 30) as f64;
+        return Err(RunError::Scene(format!(
+            "system.n: {n} cells need about {:.1} GiB of memory (about {BYTES_PER_CELL} bytes \
+             per cell), but only {:.1} GiB are available ({})",
+            gib(needed),
+            gib(available.bytes),
+            available.source
+        )));
     }
+    Ok(())
 }
 
 /// Run `scene`, writing its trajectory (and checkpoints) to `options.output`.
