@@ -53,6 +53,32 @@ fn run() {
         .map(|s| s.parse().unwrap())
         .unwrap_or((4_000_000 / n).max(3));
     let part = args.next().unwrap_or_else(|| "all".into());
+    if part == "pages" {
+        let rounds = std::env::var("ROUNDS").map_or(20, |r| r.parse().unwrap());
+        let huge_pages = || {
+            let rollup = std::fs::read_to_string("/proc/self/smaps_rollup").unwrap_or_default();
+            let line = rollup.lines().find(|l| l.starts_with("AnonHugePages:"));
+            line.and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+                .unwrap_or(0)
+        };
+        // Built first, before any state of this process has used (and
+        // freed) advised memory that it could reuse. The steps allocate
+        // nothing once the states are built, so the advice, global, does
+        // not reach the first state's buffers later.
+        vmsoft_alloc::HugePageAllocator::set_advice(false);
+        let mut small_pages = ThermalState::new(n);
+        let before = huge_pages();
+        vmsoft_alloc::HugePageAllocator::set_advice(true);
+        let mut advised = ThermalState::new(n);
+        println!(
+            "huge pages in the process: {} MiB after building the first state (no advice), {} MiB more after the second (advised)",
+            before / 1024,
+            huge_pages().saturating_sub(before) / 1024
+        );
+        println!("first line: without advice; second: advised; ratio advised over not");
+        compare_sizes([&mut small_pages, &mut advised], [iterations; 2], rounds);
+        return;
+    }
     let mut state = ThermalState::new(n);
     // Energy and forces at a fixed configuration. The force passes write
     // over the fan slots' Voronoi vertices, which a step's update forms
@@ -78,29 +104,6 @@ fn run() {
             [4_000_000 / 1024, iterations],
             rounds,
         );
-        return;
-    }
-    if part == "pages" {
-        let rounds = std::env::var("ROUNDS").map_or(20, |r| r.parse().unwrap());
-        drop(state);
-        let huge_pages = || {
-            let rollup = std::fs::read_to_string("/proc/self/smaps_rollup").unwrap_or_default();
-            let line = rollup.lines().find(|l| l.starts_with("AnonHugePages:"));
-            line.and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
-                .unwrap_or(0)
-        };
-        vmsoft_alloc::HugePageAllocator::set_advice(false);
-        let mut small_pages = ThermalState::new(n);
-        let before = huge_pages();
-        vmsoft_alloc::HugePageAllocator::set_advice(true);
-        let mut advised = ThermalState::new(n);
-        println!(
-            "huge pages: {} MiB in the state built without advice, {} MiB in the advised one",
-            before / 1024,
-            (huge_pages() - before) / 1024
-        );
-        println!("first line: without advice; second: advised; ratio advised over not");
-        compare_sizes([&mut small_pages, &mut advised], [iterations; 2], rounds);
         return;
     }
     if part == "threads" {

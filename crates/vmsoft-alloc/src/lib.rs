@@ -7,10 +7,14 @@
 //! Why: a time step of a large tissue walks arrays of hundreds of
 //! megabytes (about 600 MB at 2^20 cells), and with 4 KiB pages most of
 //! its cache misses also miss the TLB. Backed by 2 MiB pages the step at
-//! 2^20 cells took about 0.95 of the time (docs/benchmarks.md, session 22);
-//! systems that fit the caches see no change. Most distributions ship
-//! transparent huge pages in `madvise` mode, where only advised memory gets
-//! them, hence the advice.
+//! 2^20 cells took about 0.95 of the time (docs/benchmarks.md, "Session
+//! 22"); systems that fit the caches see no change. Many kernels (Ubuntu's,
+//! and the project's test machines') run transparent huge pages in
+//! `madvise` mode, where only advised memory gets them, hence the advice;
+//! in `always` mode it adds little, in `never` mode it is ignored.
+//! The advice is aligned to 2 MiB, the huge page of x86-64 and of arm64
+//! with 4 KiB base pages; where huge pages are larger (arm64 with 64 KiB
+//! pages: 512 MiB) it is harmless but mostly gives nothing.
 //!
 //! The library crates do not choose an allocator: the binaries do (the
 //! `vmsoft` CLI, the Python module, the benches and examples), each with
@@ -58,9 +62,12 @@ impl HugePageAllocator {
             ON => true,
             OFF => false,
             _ => {
-                let on = !environment_says_off();
-                Self::set_advice(on);
-                on
+                let read = if environment_says_off() { OFF } else { ON };
+                // A `set_advice` made meanwhile wins over the environment.
+                match ADVICE.compare_exchange(UNSET, read, Ordering::Relaxed, Ordering::Relaxed) {
+                    Ok(_) => read == ON,
+                    Err(set) => set == ON,
+                }
             }
         }
     }
@@ -154,6 +161,7 @@ mod tests {
     fn large_buffers_keep_their_contents_through_growth() {
         // Grown past the threshold by reallocation, filled, shrunk: every
         // value survives, advised or not.
+        let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
         for on in [true, false] {
             HugePageAllocator::set_advice(on);
             let mut values: Vec<u64> = Vec::new();

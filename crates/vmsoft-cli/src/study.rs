@@ -135,7 +135,7 @@ pub struct AnalyzeArgs {
     #[arg(short, long, required_unless_present = "schema")]
     output: Option<PathBuf>,
     /// Print the report's JSON Schema and exit.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "output")]
     schema: bool,
     /// Isoconfigurational ensembles (from `vmsoft isoconf`).
     #[arg(long)]

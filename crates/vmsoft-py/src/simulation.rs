@@ -270,6 +270,10 @@ impl PySimulation {
     /// first steps blow up, and can stall FIRE far from a minimum). The
     /// energy decreases at every accepted move. The GIL is released.
     ///
+    /// The descent's moves advance :attr:`step_count` and :attr:`time` (and
+    /// T1 events are logged with those steps), as :meth:`minimize` does; call
+    /// :meth:`restart_clock` afterwards to count the dynamics from 0.
+    ///
     /// Parameters
     /// ----------
     /// target_drift : float, optional

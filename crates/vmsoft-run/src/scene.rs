@@ -446,7 +446,7 @@ fn non_negative(key: &str, v: f64) -> Result<f64, RunError> {
     if v.is_finite() && v >= 0.0 {
         Ok(v)
     } else {
-        Err(bad(key, format!("must be >= 0, got {v}")))
+        Err(bad(key, format!("must be finite and >= 0, got {v}")))
     }
 }
 
