@@ -688,6 +688,18 @@ impl Scene {
                 ));
             }
         }
+        let zero = ["every", "per_decade"].into_iter().find(|key| {
+            source == Source::User && out.get(key).is_some_and(|v| v.as_integer() == Some(0))
+        });
+        if let Some(key) = zero {
+            // 0 stands for "not set" inside; typed, it read as a request
+            // that the default silently replaced.
+            return Err(bad(
+                &format!("output.{key}"),
+                "must be >= 1 (leave it out for the default, a frame every run.steps / 100 \
+                 steps)",
+            ));
+        }
         let every = out.uint("every", 0)?;
         let per_decade = out.uint("per_decade", 0)?;
         let schedule = match (every, per_decade) {
@@ -942,6 +954,21 @@ mod tests {
             Ok(_) => panic!("{overrides:?} was accepted"),
             Err(e) => e.to_string(),
         }
+    }
+
+    #[test]
+    fn a_frame_interval_typed_as_zero_is_refused_not_replaced() {
+        let scene = "[system]\nn = 64\n[run]\nsteps = 100\n";
+        for key in ["output.every", "output.per_decade"] {
+            let message = refusal(scene, &[&format!("{key}=0")]);
+            assert!(
+                message.contains(&format!("{key}: must be >= 1")),
+                "{message}"
+            );
+        }
+        // Left out, the default applies: a frame every steps / 100.
+        let resolved = Scene::parse(scene, &[]).unwrap();
+        assert!(matches!(resolved.output.schedule, Schedule::Every(1)));
     }
 
     #[test]
