@@ -64,7 +64,9 @@ pub fn io_error(e: IoError) -> PyErr {
 /// [`io_error`].
 pub fn run_error(e: RunError) -> PyErr {
     match e {
-        RunError::Scene(_) | RunError::InitialState { .. } => PyValueError::new_err(e.to_string()),
+        RunError::Scene(_) | RunError::InitialState { .. } | RunError::BadOutput(_) => {
+            PyValueError::new_err(e.to_string())
+        }
         // The library's message names the CLI flags; name the keyword arguments instead.
         RunError::OutputExists(path) => PyFileExistsError::new_err(format!(
             "{path} exists: pass force=True to overwrite it or resume=True to continue it"

@@ -23,6 +23,10 @@ pub enum RunError {
     /// The scene is malformed or out of range (the message names the key).
     #[error("scene: {0}")]
     Scene(String),
+    /// The output cannot be a trajectory (a directory, a device, ...) or
+    /// would destroy an input.
+    #[error("{0}")]
+    BadOutput(String),
     /// The output file exists and neither `--force` nor `--resume` was given.
     #[error("{0} exists: pass --force to overwrite it or --resume to continue it")]
     OutputExists(String),

@@ -194,17 +194,18 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
         )?;
         (sim, writer)
     } else {
+        // Before "exists: pass --force", which would not help.
+        if let Some(problem) = vmsoft_io::not_a_regular_file(&output) {
+            return Err(RunError::BadOutput(format!(
+                "cannot write the trajectory: {problem}; choose another output"
+            )));
+        }
         if output.exists() && !options.force {
             return Err(RunError::OutputExists(output.display().to_string()));
         }
         // Before anything is removed: the checkpoint of a run still writing
         // the output is that run's too.
         vmsoft_io::refuse_if_open_elsewhere(&output)?;
-        if let Some(problem) = vmsoft_io::not_a_regular_file(&output) {
-            return Err(RunError::Scene(format!(
-                "cannot write the trajectory: {problem}; choose another output"
-            )));
-        }
         if let crate::Init::File(start) = &scene.system.init {
             // Hard links too: the same file under another name.
             if vmsoft_io::same_file(start, &output) {
