@@ -698,3 +698,25 @@ def test_a_scene_that_does_not_parse_is_refused_by_train_as_by_analyze(
     for call in (lambda: vmsoft.train([edited]), lambda: vmsoft.analyze(edited, model)):
         with pytest.raises(ValueError, match=refusal):
             call()
+
+
+def test_a_scene_edited_against_its_frames_is_refused(run: Path, trained, tmp_path: Path) -> None:
+    # Both were accepted: the report then gave the run the edited temperature.
+    import re
+
+    import h5py
+
+    model, _ = trained
+    for key, value in (("n", "512"), ("temperature", "0.005")):
+        edited = tmp_path / f"edited_{key}.h5"
+        shutil.copy(run, edited)
+        with h5py.File(edited, "r+") as f:
+            scene = f.attrs["scene"]
+            changed = re.sub(rf"(?m)^{key} = .*$", f"{key} = {value}", scene, count=1)
+            assert changed != scene
+            f.attrs["scene"] = changed
+        refusal = rf"edited_{key}\.h5: the stored scene says {key} = {value} but the file"
+        with pytest.raises(ValueError, match=refusal):
+            vmsoft.train([edited])
+        with pytest.raises(ValueError, match=refusal):
+            vmsoft.analyze(edited, model)

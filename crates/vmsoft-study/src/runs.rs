@@ -97,6 +97,39 @@ impl RunData {
                 "{name}: the trajectory has no T1 log (record it with output.record = [..., \"t1\"])"
             )));
         }
+        // A scene edited by hand that still parses would group the run, and
+        // give it a temperature, that its frames do not have.
+        if let Ok(scene) = vmsoft_run::Scene::parse_stored(&traj.scene) {
+            let differs = |a: f64, b: f64| (a - b).abs() > 1e-9 * a.abs().max(b.abs());
+            let mismatch = if scene.system.n != traj.n {
+                Some(format!(
+                    "n = {} but the file holds {} cells",
+                    scene.system.n, traj.n
+                ))
+            } else if scene.dynamics.kind != vmsoft_run::Kind::Minimize
+                && differs(scene.dynamics.dt, traj.dt)
+            {
+                Some(format!(
+                    "dt = {} but the file's frames are {} apart per step",
+                    scene.dynamics.dt, traj.dt
+                ))
+            } else if scene.dynamics.kind == vmsoft_run::Kind::Thermal
+                && differs(scene.dynamics.temperature, traj.effective_temperature)
+            {
+                Some(format!(
+                    "temperature = {} but the file's effective_temperature is {}",
+                    scene.dynamics.temperature, traj.effective_temperature
+                ))
+            } else {
+                None
+            };
+            if let Some(what) = mismatch {
+                return Err(StudyError::Input(format!(
+                    "{name}: the stored scene says {what}: the file was edited, or its scene \
+                     belongs to another run"
+                )));
+            }
+        }
         let frames = traj.n_frames();
         if frames < 2 {
             return Err(StudyError::Input(format!(
