@@ -388,6 +388,15 @@ impl<'a> Section<'a> {
             None => Ok(default),
             Some(Value::Integer(i)) => Ok(*i),
             Some(Value::Float(x)) if x.fract() == 0.0 && x.abs() < 9e15 => Ok(*x as i64),
+            // A `--set` value that TOML could not read as an integer arrives
+            // as a bare word: all digits, it overflowed TOML's 64-bit range.
+            Some(Value::String(s)) if is_integer_word(s) => Err(bad(
+                &full,
+                format!(
+                    "{s} is out of range (integers here are at most {})",
+                    i64::MAX
+                ),
+            )),
             Some(other) => Err(bad(&full, format!("expected an integer, got {other}"))),
         }
     }
@@ -440,6 +449,12 @@ fn positive(key: &str, v: f64) -> Result<f64, RunError> {
     } else {
         Err(bad(key, format!("must be > 0, got {v}")))
     }
+}
+
+/// Whether `s` is an integer written out (digits, perhaps signed).
+fn is_integer_word(s: &str) -> bool {
+    let digits = s.strip_prefix(['-', '+']).unwrap_or(s);
+    !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit())
 }
 
 fn non_negative(key: &str, v: f64) -> Result<f64, RunError> {
@@ -954,6 +969,18 @@ mod tests {
             Ok(_) => panic!("{overrides:?} was accepted"),
             Err(e) => e.to_string(),
         }
+    }
+
+    #[test]
+    fn an_integer_beyond_toml_s_range_is_named_as_such() {
+        let scene = "[system]\nn = 64\n[run]\nsteps = 100\n";
+        let message = refusal(scene, &["run.seed=18446744073709551615"]);
+        assert!(
+            message.contains("run.seed: 18446744073709551615 is out of range"),
+            "{message}"
+        );
+        let message = refusal(scene, &["run.seed=-"]);
+        assert!(message.contains("expected an integer"), "{message}");
     }
 
     #[test]
