@@ -1066,7 +1066,7 @@ fn check_memory(
     let available = match options.memory_budget {
         Some(bytes) => vmsoft_io::AvailableMemory {
             bytes,
-            source: "the memory budget given (--max-memory)".to_string(),
+            source: "the memory budget given (--max-memory, or max_memory= in Python)".to_string(),
         },
         None => match vmsoft_io::available_memory() {
             Some(found) => found,
@@ -1108,14 +1108,14 @@ fn check_memory(
         .sum();
     let remedy = match fitting {
         Some((k, bytes)) => format!(
-            "--stride {k} (a time origin every {k} frames) would need about {} (or set \
-             --max-memory to override)",
+            "--stride {k} (a time origin every {k} frames; stride={k} in Python) would need \
+             about {} (or set --max-memory, max_memory= in Python, to override)",
             in_units(bytes)
         ),
         None => format!(
             "no stride fits: the frames of the largest run and the program alone need about \
              {}; analyse fewer or shorter runs, or on a machine with more memory (or set \
-             --max-memory to override)",
+             --max-memory, max_memory= in Python, to override)",
             in_units(memory_needed(runs, groups, most, options.window))
         ),
     };
