@@ -45,7 +45,9 @@ pub fn available_memory() -> Option<AvailableMemory> {
     if let Some(bytes) = address_space_headroom() {
         offer(
             bytes,
-            "the address-space limit (ulimit -v) less this process's virtual size".to_string(),
+            "the address-space limit (ulimit -v): half of what this process's mappings and \
+             its threads' malloc arenas leave of it"
+                .to_string(),
         );
     }
     let cgroups = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
@@ -69,8 +71,9 @@ pub fn available_memory() -> Option<AvailableMemory> {
     best
 }
 
-/// RLIMIT_AS less the process's virtual size (`/proc/self/statm`), if the
-/// limit is set: what it may still map before an allocation fails.
+/// What an address-space limit (RLIMIT_AS), if one is set, leaves for the
+/// memory estimates of this crate's callers, which count resident bytes:
+/// see [`address_space_left`].
 fn address_space_headroom() -> Option<u64> {
     #[cfg(target_os = "linux")]
     {
@@ -85,22 +88,42 @@ fn address_space_headroom() -> Option<u64> {
             return None;
         }
         let statm = std::fs::read_to_string("/proc/self/statm").ok()?;
-        Some(address_space_left(limit.rlim_cur, &statm, page_size()))
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()) as u64;
+        Some(address_space_left(
+            limit.rlim_cur,
+            &statm,
+            page_size(),
+            threads,
+        ))
     }
     #[cfg(not(target_os = "linux"))]
     None
 }
 
-/// The bytes an address-space limit of `limit` leaves a process whose
-/// `/proc/self/statm` reads `statm` (its first field, pages of `page`
-/// bytes, is the virtual size).
-fn address_space_left(limit: u64, statm: &str, page: u64) -> u64 {
+/// Address space that glibc reserves for the malloc arena of each thread
+/// that allocates (HEAP_MAX_SIZE on 64-bit systems), mostly never touched.
+const ARENA_RESERVATION: u64 = 64 << 20;
+
+/// The resident bytes a process whose `/proc/self/statm` reads `statm`
+/// (its first field, pages of `page` bytes, is the virtual size) can count
+/// on under an address-space limit of `limit`, with `threads` worker
+/// threads. The limit counts address space, not memory: every thread that
+/// allocates reserves an arena ([`ARENA_RESERVATION`]), and buffers grown
+/// by doubling map more than they fill. So the arenas of the threads and
+/// of the main one come off first, and half of the rest is counted
+/// (measured: a 200,000-cell `simulate` peaked at 2.3 times its resident
+/// estimate in virtual size, and under limits between the two it aborted).
+fn address_space_left(limit: u64, statm: &str, page: u64, threads: u64) -> u64 {
     let pages: u64 = statm
         .split_whitespace()
         .next()
         .and_then(|p| p.parse().ok())
         .unwrap_or(0);
-    limit.saturating_sub(pages.saturating_mul(page))
+    let arenas = (threads + 1).saturating_mul(ARENA_RESERVATION);
+    limit
+        .saturating_sub(pages.saturating_mul(page))
+        .saturating_sub(arenas)
+        / 2
 }
 
 #[cfg(target_os = "linux")]
@@ -181,14 +204,19 @@ mod tests {
     use super::*;
 
     #[test]
-    fn an_address_space_limit_leaves_the_limit_less_the_virtual_size() {
+    fn an_address_space_limit_counts_half_of_what_the_arenas_leave() {
         // statm: size resident shared text lib data dt, in pages.
+        let (gib, arenas) = (1u64 << 30, 3 * ARENA_RESERVATION);
+        let statm = "1000 200 50 10 0 300 0\n";
         assert_eq!(
-            address_space_left(1 << 30, "1000 200 50 10 0 300 0\n", 4096),
-            (1 << 30) - 4_096_000
+            address_space_left(gib, statm, 4096, 2),
+            (gib - 4_096_000 - arenas) / 2
         );
-        assert_eq!(address_space_left(1000, "1000 200 50 10 0 300 0", 4096), 0);
-        assert_eq!(address_space_left(5000, "", 4096), 5000);
+        assert_eq!(address_space_left(1000, statm, 4096, 2), 0);
+        assert_eq!(
+            address_space_left(gib, "", 4096, 0),
+            (gib - ARENA_RESERVATION) / 2
+        );
     }
 
     #[test]

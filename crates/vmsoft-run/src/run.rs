@@ -109,12 +109,18 @@ fn check_memory(n: usize) -> Result<(), RunError> {
     };
     let needed = n as u64 * BYTES_PER_CELL;
     if needed > available.bytes {
-        let gib = |bytes: u64| bytes as f64 / (1u64 << 30) as f64;
+        let in_units = |bytes: u64| {
+            if bytes >= 1 << 30 {
+                format!("{:.1} GiB", bytes as f64 / (1u64 << 30) as f64)
+            } else {
+                format!("{:.0} MiB", bytes as f64 / (1u64 << 20) as f64)
+            }
+        };
         return Err(RunError::Scene(format!(
-            "system.n: {n} cells need about {:.1} GiB of memory (about {BYTES_PER_CELL} bytes \
-             per cell), but only {:.1} GiB are available ({})",
-            gib(needed),
-            gib(available.bytes),
+            "system.n: {n} cells need about {} of memory (about {BYTES_PER_CELL} bytes per \
+             cell), but only {} are available ({})",
+            in_units(needed),
+            in_units(available.bytes),
             available.source
         )));
     }
@@ -473,10 +479,14 @@ pub fn run_scene(scene: &Scene, mut options: RunOptions) -> Result<RunSummary, R
                 });
                 if !go_on {
                     flush_events(&mut sim, &mut writer)?;
-                    // The file then holds every event up to the stop, for
-                    // anyone who reads it before resuming.
-                    writer.publish_pending_t1(sim.step_count())?;
                     checkpoint(&sim, &writer)?;
+                    // Then the file holds every event up to the stop, for
+                    // anyone who reads it before resuming. After the
+                    // checkpoint, which counts only the events before them,
+                    // so that a failure here (a full disk) loses nothing:
+                    // the file's log then stays complete to its last whole
+                    // chunk, as after a kill, and its attribute says so.
+                    let _ = writer.publish_pending_t1(sim.step_count());
                     return Err(RunError::Interrupted(sim.step_count()));
                 }
             }
