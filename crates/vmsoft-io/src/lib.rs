@@ -15,7 +15,7 @@ mod trajectory;
 
 pub use checkpoint::{read_checkpoint, write_checkpoint, Checkpoint};
 pub use isoconf::{read_isoconf, write_isoconf, Isoconf, ISOCONF_FORMAT};
-pub use memory::{available_memory, AvailableMemory};
+pub use memory::{available_memory, in_units, AvailableMemory};
 pub use trajectory::{
     refuse_if_open_elsewhere, CellTargets, Frame, Header, MinimizationOutcome, Record, T1Table,
     Trajectory, TrajectoryWriter,

@@ -101,21 +101,16 @@ const BYTES_PER_CELL: u64 = 1024;
 
 /// Refuse a run of `n` cells that would need more memory than the process
 /// may take ([`vmsoft_io::available_memory`]: the machine's `MemAvailable`,
-/// its control group's limit, `ulimit -v`), before anything is allocated: otherwise the allocation fails and the
-/// process aborts, or the kernel kills it part-way.
+/// its control group's limit, `ulimit -v`), before anything is allocated:
+/// otherwise the allocation fails and the process aborts, or the kernel
+/// kills it part-way.
 fn check_memory(n: usize) -> Result<(), RunError> {
     let Some(available) = vmsoft_io::available_memory() else {
         return Ok(());
     };
     let needed = n as u64 * BYTES_PER_CELL;
     if needed > available.bytes {
-        let in_units = |bytes: u64| {
-            if bytes >= 1 << 30 {
-                format!("{:.1} GiB", bytes as f64 / (1u64 << 30) as f64)
-            } else {
-                format!("{:.0} MiB", bytes as f64 / (1u64 << 20) as f64)
-            }
-        };
+        let in_units = vmsoft_io::in_units;
         return Err(RunError::Scene(format!(
             "system.n: {n} cells need about {} of memory (about {BYTES_PER_CELL} bytes per \
              cell), but only {} are available ({})",

@@ -1045,16 +1045,6 @@ fn no_samples((a, b): (f64, f64)) -> StudyError {
     ))
 }
 
-/// `bytes` in MiB below a GiB, else in GiB, for messages.
-fn in_units(bytes: u64) -> String {
-    let mib = bytes as f64 / (1u64 << 20) as f64;
-    if mib < 1024.0 {
-        format!("{mib:.1} MiB")
-    } else {
-        format!("{:.2} GiB", mib / 1024.0)
-    }
-}
-
 /// Refuse, before any work, an analysis that would need more memory than
 /// `options.memory_budget` (or, without one, than is available), naming
 /// the smallest `--stride` that would fit.
@@ -1110,21 +1100,21 @@ fn check_memory(
         Some((k, bytes)) => format!(
             "--stride {k} (a time origin every {k} frames; stride={k} in Python) would need \
              about {} (or set --max-memory, max_memory= in Python, to override)",
-            in_units(bytes)
+            vmsoft_io::in_units(bytes)
         ),
         None => format!(
             "no stride fits: the frames of the largest run and the program alone need about \
              {}; analyse fewer or shorter runs, or on a machine with more memory (or set \
              --max-memory, max_memory= in Python, to override)",
-            in_units(memory_needed(runs, groups, most, options.window))
+            vmsoft_io::in_units(memory_needed(runs, groups, most, options.window))
         ),
     };
     Err(StudyError::Input(format!(
         "this analysis would need about {} of memory ({samples} (cell, origin) samples at \
          stride {}, and the frames of the largest run), more than the {} available ({}); {remedy}",
-        in_units(need),
+        vmsoft_io::in_units(need),
         options.stride,
-        in_units(available.bytes),
+        vmsoft_io::in_units(available.bytes),
         available.source
     )))
 }
