@@ -212,18 +212,21 @@ fn memory_budget(gib: f64) -> Result<u64> {
     Ok((gib * (1u64 << 30) as f64).min(u64::MAX as f64) as u64)
 }
 
-/// Use `threads` worker threads for the whole process.
+/// Use `threads` worker threads for the whole process (default: rayon's,
+/// `RAYON_NUM_THREADS` or one per core). The pool is started here either
+/// way, so that a failure to start its threads (under a tight `ulimit -v`,
+/// say) is an error message rather than a panic at its first use.
 pub fn set_threads(threads: Option<usize>) -> Result<()> {
+    let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(t) = threads {
         let most = vmsoft_run::MAX_THREADS;
         if !(1..=most).contains(&t) {
             bail!("--threads must be between 1 and {most}, got {t}");
         }
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(t)
-            .build_global()
-            .context("cannot start the thread pool")?;
+        pool = pool.num_threads(t);
     }
+    pool.build_global()
+        .context("cannot start the thread pool")?;
     Ok(())
 }
 
