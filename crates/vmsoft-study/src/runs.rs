@@ -97,8 +97,12 @@ impl RunData {
                 "{name}: the trajectory has no T1 log (record it with output.record = [..., \"t1\"])"
             )));
         }
-        // A scene edited by hand that still parses would group the run, and
-        // give it a temperature, that its frames do not have.
+        // Every study groups runs by their scene and records it, so a scene
+        // that does not parse is refused here, for all of them; and one
+        // edited by hand that still parses would group the run, and give it
+        // a temperature, that its frames do not have.
+        crate::report::family_of(&traj.scene)
+            .map_err(|e| StudyError::Input(format!("{name}: {e}")))?;
         if let Ok(scene) = vmsoft_run::Scene::parse_stored(&traj.scene) {
             let differs = |a: f64, b: f64| (a - b).abs() > 1e-9 * a.abs().max(b.abs());
             let mismatch = if scene.system.n != traj.n {

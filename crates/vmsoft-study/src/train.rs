@@ -120,13 +120,6 @@ pub fn build_training_set(
     seed: u64,
     progress: Option<ProgressFn>,
 ) -> Result<TrainingSet, StudyError> {
-    // The model records each run's scene, and `analyze` groups runs by it:
-    // a file whose scene does not parse (edited by hand, or written by
-    // another version) is refused here as it would be there, before the work.
-    for run in runs {
-        crate::report::family_of(&run.scene)
-            .map_err(|e| StudyError::Input(format!("{}: {e}", run.path.display())))?;
-    }
     let labels = label_runs(runs, rule)?;
     let samples = sample_balanced(&labels, per_class, seed)?;
     // One tessellation per (run, frame) that holds samples.
